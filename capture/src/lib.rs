@@ -1,0 +1,23 @@
+#![warn(missing_docs)]
+//! Capture folders and spline files of DLOGrasp (DESIGN.md "Capture folder", version 1).
+//!
+//! Reading validates everything before any computation starts, and every error names the file
+//! and the field, so that a user can fix a capture by reading one line. Writing is atomic: a file
+//! is written under a temporary name in the same folder and renamed into place, so an
+//! interrupted or failed run never leaves a half-written output behind.
+
+mod atomic;
+mod error;
+mod fields;
+mod folder;
+mod json;
+mod npy;
+mod spline_file;
+
+pub use atomic::write_atomic;
+pub use error::CaptureError;
+pub use folder::{
+    load_capture, Capture, CaptureFrame, CaptureWriter, DepthSpec, FrameRecord, FRAMES_VERSION,
+};
+pub use npy::{read_npy_f32, write_npy_f32};
+pub use spline_file::{GraspRecord, SplineFile, SPLINE_VERSION};

@@ -1,0 +1,16 @@
+//! `dlograsp`: reconstruct and evaluate DLO splines from capture folders.
+
+use std::process::ExitCode;
+
+use clap::Parser;
+
+fn main() -> ExitCode {
+    let cli = dlograsp::Cli::parse();
+    match dlograsp::run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

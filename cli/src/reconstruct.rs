@@ -1,0 +1,144 @@
+//! `dlograsp reconstruct CAPTURE --out spline.json [--config ..] [--report DIR]`.
+
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::Context;
+use dlo_capture::{load_capture, SplineFile};
+use dlo_core::config::Config;
+use dlo_core::pipeline::{reconstruct, Clock, Reconstruction};
+use serde_json::json;
+
+/// The process's monotonic clock.
+pub struct MonotonicClock(Instant);
+
+impl MonotonicClock {
+    /// A clock whose origin is now.
+    pub fn new() -> Self {
+        Self(Instant::now())
+    }
+}
+
+impl Default for MonotonicClock {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Clock for MonotonicClock {
+    fn now_ns(&self) -> u64 {
+        u64::try_from(self.0.elapsed().as_nanos()).unwrap_or(u64::MAX)
+    }
+}
+
+/// What a reconstruction produced, for the command's one-line answer.
+#[derive(Debug, Clone)]
+pub struct Summary {
+    /// Configuration name.
+    pub config: String,
+    /// The output file.
+    pub out: std::path::PathBuf,
+    /// Spline length (m).
+    pub length_m: f64,
+    /// Cycles run.
+    pub cycles: usize,
+    /// Mean projection distance after the last cycle (px).
+    pub chamfer_px: f64,
+    /// Time of the whole reconstruction, decoding excluded (ms).
+    pub compute_ms: f64,
+    /// The result.
+    pub reconstruction: Reconstruction,
+}
+
+impl Summary {
+    /// `wrote spline.json: config default, 4 cycles, length 0.792 m, chamfer 0.41 px, 23.1 ms`.
+    pub fn one_line(&self) -> String {
+        format!(
+            "wrote {}: config {}, {} cycles, length {:.3} m, final chamfer {:.2} px, {:.1} ms",
+            self.out.display(),
+            self.config,
+            self.cycles,
+            self.length_m,
+            self.chamfer_px,
+            self.compute_ms
+        )
+    }
+}
+
+/// The diagnostics recorded in the spline file.
+pub fn diagnostics(r: &Reconstruction, config: &Config) -> serde_json::Value {
+    json!({
+        "config": config.name,
+        "depth_affine": {
+            "kind": format!("{:?}", r.init.affine.affine.kind).to_lowercase(),
+            "alpha": r.init.affine.affine.alpha,
+            "beta": r.init.affine.affine.beta,
+            "chamfer_px": r.init.affine.chamfer_px,
+            "points": r.init.affine.points,
+        },
+        "initial": {
+            "branch_px": r.init.branch.len(),
+            "points": r.init.points.len(),
+            "fit_residual_ss_m2": r.init.fit_residual_ss,
+            "length_m": r.init.spline.arc_length(),
+        },
+        "cycles": r.cycles.iter().map(|c| json!({
+            "frame": c.frame,
+            "chamfer_before_px": c.refine.chamfer_before_px,
+            "chamfer_after_px": c.refine.chamfer_after_px,
+            "length_m": c.spline.arc_length(),
+            "stages": c.refine.stages.iter().map(|s| json!({
+                "stage": s.stage, "samples": s.samples, "iterations": s.iterations,
+                "evaluations": s.evaluations, "cost_start": s.cost_start, "cost_end": s.cost_end,
+            })).collect::<Vec<_>>(),
+        })).collect::<Vec<_>>(),
+        "timings_ms": r.timings.iter().map(|t| json!({"stage": t.stage, "ms": t.ns as f64 / 1e6})).collect::<Vec<_>>(),
+    })
+}
+
+/// Reads the capture, reconstructs, writes the spline file (and the report).
+pub fn run(
+    capture_dir: &Path,
+    out: &Path,
+    config: Config,
+    report: Option<&Path>,
+) -> anyhow::Result<Summary> {
+    let capture = load_capture(capture_dir)?;
+    let frames = capture.load_frames()?;
+    let depth = capture.load_depth()?;
+    let clock = MonotonicClock::new();
+    let start = clock.now_ns();
+    let reconstruction = reconstruct(
+        capture.camera.clone(),
+        &frames,
+        &depth,
+        config.clone(),
+        &clock,
+    )
+    .with_context(|| format!("{}", capture_dir.display()))?;
+    let compute_ms = clock.now_ns().saturating_sub(start) as f64 / 1e6;
+    let file = SplineFile::new(
+        &reconstruction.spline,
+        Some(&reconstruction.grasp),
+        diagnostics(&reconstruction, &config),
+    );
+    file.write(out)?;
+    if let Some(dir) = report {
+        crate::report::write(dir, &reconstruction, &config, compute_ms)?;
+    }
+    let chamfer_px = reconstruction
+        .cycles
+        .last()
+        .map_or(reconstruction.init.affine.chamfer_px, |c| {
+            c.refine.chamfer_after_px
+        });
+    Ok(Summary {
+        config: config.name.clone(),
+        out: out.to_path_buf(),
+        length_m: reconstruction.spline.arc_length(),
+        cycles: reconstruction.cycles.len(),
+        chamfer_px,
+        compute_ms,
+        reconstruction,
+    })
+}

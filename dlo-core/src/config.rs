@@ -1,0 +1,346 @@
+//! Named, validated configurations of the reconstruction.
+//!
+//! Two configurations ship with the project as TOML files under `configs/`: `thesis`, which
+//! reproduces the settings of the thesis' section 5.3, and `default`, ours. A user copies one, edits
+//! it and passes the file; unknown keys are errors so that a typo cannot silently fall back to a
+//! default. Parsing a string is all this module does (no file I/O).
+
+use serde::Deserialize;
+
+/// The `thesis` configuration (section 5.3), as shipped in `configs/thesis.toml`.
+pub const THESIS_TOML: &str = include_str!("../../configs/thesis.toml");
+/// Our `default` configuration, as shipped in `configs/default.toml`.
+pub const DEFAULT_TOML: &str = include_str!("../../configs/default.toml");
+
+/// Why a configuration was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The TOML does not parse or has an unknown, missing or mistyped key; the message names it.
+    #[error("{0}")]
+    Toml(#[from] toml::de::Error),
+    /// A value is outside its valid range; fix the named key.
+    #[error("invalid value for `{key}`: {reason}")]
+    Invalid {
+        /// The dotted key, e.g. `refine.lambda_curve`.
+        key: &'static str,
+        /// What the valid range is.
+        reason: &'static str,
+    },
+}
+
+/// A complete, validated configuration. Build it with [`Config::from_toml_str`],
+/// [`Config::thesis`] or [`Config::default_config`].
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// The configuration's name, reported with every result.
+    pub name: String,
+    /// Initial B-spline fit.
+    pub fit: FitConfig,
+    /// Skeleton graph.
+    pub skeleton: SkeletonConfig,
+    /// Depth-affine recovery.
+    pub depth: DepthConfig,
+    /// Refinement.
+    pub refine: RefineConfig,
+    /// Grasp point and pose.
+    pub grasp: GraspConfig,
+    /// Look-and-move control law.
+    pub control: ControlConfig,
+}
+
+/// Smoothing least-squares fit of the initial spline (thesis 3.5, 5.3).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FitConfig {
+    /// Number of control points (thesis: 20).
+    pub control_points: usize,
+    /// FITPACK smoothing `s` in m² (thesis: 1e-5).
+    pub smoothing: f64,
+}
+
+/// Skeleton graph parameters (thesis 4.1.2).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SkeletonConfig {
+    /// Components shorter than this (px) are discarded.
+    pub min_branch_px: usize,
+    /// Excision radius as a multiple of the mask's inside distance at the junction.
+    pub excision_scale: f64,
+    /// Lower bound of the excision radius (px).
+    pub min_excision_px: f64,
+}
+
+/// How the unknown affine of the relative depth is applied.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AffineModel {
+    /// `D' = αD + β` on the model output whatever it is (thesis Eq. 4.4).
+    Depth,
+    /// Follow the capture: `Z = αD + β` for depth, `1/Z = αd + β` for disparity.
+    Capture,
+}
+
+/// Depth-affine recovery (thesis 4.1.1).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DepthConfig {
+    /// How the affine is applied.
+    pub affine: AffineModel,
+    /// At most this many masked frame-0 pixels enter the Chamfer cost (evenly subsampled).
+    pub max_points: usize,
+}
+
+/// Budget of one refinement stage (thesis 4.4: rigid → coarse → fine).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StageConfig {
+    /// Spline samples `n_s` projected into every view.
+    pub samples: usize,
+    /// L-BFGS iteration limit.
+    pub max_iters: u64,
+}
+
+/// Refinement objective and stages (thesis 4.4, 5.3).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RefineConfig {
+    /// `λ_curve` (thesis: 0.05).
+    pub lambda_curve: f64,
+    /// `λ_drift` (thesis: 10).
+    pub lambda_drift: f64,
+    /// `η_d` of the view weights `w_l = η_d^(n−l)` (thesis: 1).
+    pub view_decay: f64,
+    /// Weight of the one-sided length-loss penalty (0 = off, as in the thesis).
+    pub lambda_length: f64,
+    /// Weight of the reverse (skeleton → spline) Chamfer term (0 = off, as in the thesis).
+    pub lambda_coverage: f64,
+    /// Scale (px) of the bounded loss of the reverse Chamfer term.
+    pub coverage_scale_px: f64,
+    /// Scale (px) of the bounded loss of the projection term; 0 = plain mean (thesis).
+    pub robust_scale_px: f64,
+    /// Translation-only stage.
+    pub rigid: StageConfig,
+    /// All control points, sparse samples.
+    pub coarse: StageConfig,
+    /// All control points, dense samples.
+    pub fine: StageConfig,
+}
+
+/// Which point of the spline is grasped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GraspPoint {
+    /// `g((t_k + t_n)/2)` (thesis Eq. 4.5).
+    ParameterMidpoint,
+    /// The point halfway along the arc length.
+    ArcLengthMidpoint,
+}
+
+/// Grasp (thesis 4.5, 5.1).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GraspConfig {
+    /// Which point is grasped.
+    pub point: GraspPoint,
+    /// Fingertip offset along the palm z axis (thesis: 0.083 m).
+    pub fingertip_offset_m: f64,
+}
+
+/// Control law (thesis 4.3, 5.3).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControlConfig {
+    /// Step fraction γ (thesis: 0.25).
+    pub gamma: f64,
+    /// Number of move–refine cycles (thesis: 4).
+    pub cycles: usize,
+}
+
+fn check(ok: bool, key: &'static str, reason: &'static str) -> Result<(), ConfigError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(ConfigError::Invalid { key, reason })
+    }
+}
+
+fn non_negative(x: f64) -> bool {
+    x.is_finite() && x >= 0.0
+}
+
+impl Config {
+    /// Parses and validates a TOML configuration.
+    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+        let config: Config = toml::from_str(text)?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// The shipped `thesis` configuration.
+    pub fn thesis() -> Self {
+        Self::builtin(THESIS_TOML)
+    }
+
+    /// The shipped `default` configuration.
+    pub fn default_config() -> Self {
+        Self::builtin(DEFAULT_TOML)
+    }
+
+    /// A shipped configuration by name (`thesis`, `default`).
+    pub fn named(name: &str) -> Option<Self> {
+        match name {
+            "thesis" => Some(Self::thesis()),
+            "default" => Some(Self::default_config()),
+            _ => None,
+        }
+    }
+
+    fn builtin(text: &str) -> Self {
+        // The shipped files are validated by this crate's tests; failing here is a build defect.
+        #[allow(clippy::expect_used)]
+        Self::from_toml_str(text).expect("shipped configuration is valid")
+    }
+
+    fn validate(&self) -> Result<(), ConfigError> {
+        let f = &self.fit;
+        check(
+            f.control_points >= 4,
+            "fit.control_points",
+            "at least 4 for a cubic spline",
+        )?;
+        check(
+            non_negative(f.smoothing),
+            "fit.smoothing",
+            "a finite value >= 0 (m^2)",
+        )?;
+        let s = &self.skeleton;
+        check(
+            s.excision_scale.is_finite() && s.excision_scale >= 0.0,
+            "skeleton.excision_scale",
+            "a finite value >= 0",
+        )?;
+        check(
+            non_negative(s.min_excision_px),
+            "skeleton.min_excision_px",
+            "a finite value >= 0 (px)",
+        )?;
+        check(
+            self.depth.max_points >= 10,
+            "depth.max_points",
+            "at least 10",
+        )?;
+        let r = &self.refine;
+        check(
+            non_negative(r.lambda_curve),
+            "refine.lambda_curve",
+            "a finite value >= 0",
+        )?;
+        check(
+            non_negative(r.lambda_drift),
+            "refine.lambda_drift",
+            "a finite value >= 0",
+        )?;
+        check(
+            r.view_decay.is_finite() && r.view_decay > 0.0 && r.view_decay <= 1.0,
+            "refine.view_decay",
+            "in (0, 1]",
+        )?;
+        check(
+            non_negative(r.lambda_length),
+            "refine.lambda_length",
+            "a finite value >= 0",
+        )?;
+        check(
+            non_negative(r.lambda_coverage),
+            "refine.lambda_coverage",
+            "a finite value >= 0",
+        )?;
+        check(
+            r.coverage_scale_px.is_finite() && r.coverage_scale_px > 0.0,
+            "refine.coverage_scale_px",
+            "a finite value > 0 (px)",
+        )?;
+        check(
+            non_negative(r.robust_scale_px),
+            "refine.robust_scale_px",
+            "a finite value >= 0 (px)",
+        )?;
+        for (stage, key_s) in [
+            (&r.rigid, "refine.rigid.samples"),
+            (&r.coarse, "refine.coarse.samples"),
+            (&r.fine, "refine.fine.samples"),
+        ] {
+            check(stage.samples >= 2, key_s, "at least 2")?;
+        }
+        check(
+            non_negative(self.grasp.fingertip_offset_m),
+            "grasp.fingertip_offset_m",
+            "a finite value >= 0 (m)",
+        )?;
+        let c = &self.control;
+        check(
+            c.gamma.is_finite() && c.gamma > 0.0 && c.gamma <= 1.0,
+            "control.gamma",
+            "in (0, 1]",
+        )?;
+        check(c.cycles >= 1, "control.cycles", "at least 1")?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn thesis_reproduces_section_5_3() {
+        let c = Config::thesis();
+        assert_eq!(c.name, "thesis");
+        assert_eq!(c.fit.control_points, 20);
+        assert_eq!(c.fit.smoothing, 1e-5);
+        assert_eq!(c.control.gamma, 0.25);
+        assert_eq!(c.control.cycles, 4);
+        assert_eq!(c.refine.lambda_curve, 0.05);
+        assert_eq!(c.refine.lambda_drift, 10.0);
+        assert_eq!(c.refine.view_decay, 1.0);
+        assert_eq!(c.refine.lambda_length, 0.0);
+        assert_eq!(c.refine.lambda_coverage, 0.0);
+        assert_eq!(c.refine.robust_scale_px, 0.0);
+        assert_eq!(c.grasp.point, GraspPoint::ParameterMidpoint);
+        assert_eq!(c.grasp.fingertip_offset_m, 0.083);
+        assert_eq!(c.depth.affine, AffineModel::Depth);
+    }
+
+    #[test]
+    fn default_adds_the_fixes_and_shares_the_budget() {
+        let d = Config::default_config();
+        let t = Config::thesis();
+        assert_eq!(d.name, "default");
+        assert!(d.refine.lambda_length > 0.0);
+        assert_eq!(d.grasp.point, GraspPoint::ArcLengthMidpoint);
+        assert_eq!(d.depth.affine, AffineModel::Capture);
+        assert_eq!(d.refine.fine, t.refine.fine);
+        assert_eq!(d.refine.coarse, t.refine.coarse);
+        assert_eq!(d.refine.rigid, t.refine.rigid);
+        assert_eq!(Config::named("default"), Some(d));
+        assert_eq!(Config::named("nope"), None);
+    }
+
+    #[test]
+    fn unknown_key_is_an_error_naming_it() {
+        let text = DEFAULT_TOML.replace("lambda_curve", "lambda_curv");
+        let err = Config::from_toml_str(&text).unwrap_err().to_string();
+        assert!(err.contains("lambda_curv"), "{err}");
+    }
+
+    #[test]
+    fn out_of_range_value_names_the_key() {
+        let text = DEFAULT_TOML.replace("gamma = 0.25", "gamma = 1.5");
+        let err = Config::from_toml_str(&text).unwrap_err().to_string();
+        assert!(err.contains("control.gamma"), "{err}");
+        let text = DEFAULT_TOML.replace("control_points = 20", "control_points = 3");
+        let err = Config::from_toml_str(&text).unwrap_err().to_string();
+        assert!(err.contains("fit.control_points"), "{err}");
+    }
+}

@@ -1,0 +1,295 @@
+//! Initialisation from two views (thesis 4.1): recover the unknown affine of frame 0's relative
+//! depth by minimising the one-sided Chamfer distance of the re-projected frame-0 points to the
+//! frame-1 mask (Eqs. 4.1–4.4), then back-project the longest skeleton branch and fit a spline.
+//!
+//! Two affine models are supported. The thesis applies `D' = αD + β` to the model output as if it
+//! were depth (`DepthKind::Depth`). Depth Anything V2's relative models predict affine-invariant
+//! *inverse* depth, for which the right model is `1/Z = α·d + β` (`DepthKind::Disparity`).
+//!
+//! Parametrisation: rather than `(α, β)` with bounds, we optimise `(ln m, s)` where `m` is the
+//! value of the corrected quantity (depth or inverse depth) at the median of the relative map and
+//! `s` its relative slope, `value = m·(1 + s·r)` with `r = (d − d_med)/d_spread`. This is the same
+//! affine family; the logarithm keeps the scale positive (the bound of L-BFGS-B), and both
+//! parameters are of order one, which conditions L-BFGS. A coarse grid over `(ln m, s)` seeds the
+//! solver, since the Chamfer cost has many local minima over a depth range of 0.1–4 m.
+
+use nalgebra::{Point2, Point3, Vector3};
+
+use crate::camera::Camera;
+use crate::grid::{Grid, Mask};
+use crate::pose::{CameraOptical, Pose, World};
+use crate::sampling::sample_bilinear;
+use crate::solver::{minimize, Objective};
+
+/// What a relative depth map holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DepthKind {
+    /// Depth up to an affine: `Z = α·D + β`.
+    Depth,
+    /// Inverse depth up to an affine: `1/Z = α·d + β` (Depth Anything V2 relative models).
+    Disparity,
+}
+
+/// The recovered affine of a relative depth map.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DepthAffine {
+    /// Which quantity the affine maps to.
+    pub kind: DepthKind,
+    /// Scale α.
+    pub alpha: f64,
+    /// Shift β.
+    pub beta: f64,
+}
+
+/// Depths closer than this to the camera (m) are invalid.
+pub const MIN_DEPTH_M: f64 = 0.02;
+
+impl DepthAffine {
+    /// Metric depth `Z` (m, along the optical axis) of relative value `d`, or `None` when the
+    /// affine maps it to a non-positive or non-finite depth.
+    pub fn depth(&self, d: f64) -> Option<f64> {
+        let z = match self.kind {
+            DepthKind::Depth => self.alpha * d + self.beta,
+            DepthKind::Disparity => 1.0 / (self.alpha * d + self.beta),
+        };
+        (z.is_finite() && z >= MIN_DEPTH_M).then_some(z)
+    }
+}
+
+/// Why the depth affine could not be recovered.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum AffineError {
+    /// Frame 0's mask has no pixel with a finite relative depth value; check the depth file and mask.
+    #[error("no masked pixel of frame 0 has a finite relative depth value")]
+    NoDepthInMask,
+    /// No affine puts the frame-0 points in front of camera 1; check the poses.
+    #[error("no depth affine puts the frame-0 points in front of camera 1 (check the poses)")]
+    NoValidAffine,
+}
+
+/// The recovered affine and how well it aligns the two views.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AffineEstimate {
+    /// The affine.
+    pub affine: DepthAffine,
+    /// Mean distance (px) of the re-projected frame-0 points to the frame-1 mask.
+    pub chamfer_px: f64,
+    /// Number of frame-0 points in the cost.
+    pub points: usize,
+    /// L-BFGS iterations.
+    pub iterations: u64,
+}
+
+/// Cost (px) of a point that lands behind camera 1 or at an invalid depth.
+const INVALID_COST_PX: f64 = 200.0;
+
+struct AffineCost<'a> {
+    kind: DepthKind,
+    /// Rays (x, y, 1) of the frame-0 pixels in camera 0, rotated into camera 1.
+    rays_in_1: Vec<Vector3<f64>>,
+    /// Normalised relative values r.
+    r: Vec<f64>,
+    /// Camera-0 origin in camera 1.
+    t_10: Vector3<f64>,
+    camera: &'a Camera,
+    dt1: &'a Grid<f32>,
+}
+
+impl AffineCost<'_> {
+    /// Depth and its derivatives with respect to (ln m, s) for normalised value r.
+    fn depth(&self, ln_m: f64, s: f64, r: f64) -> Option<(f64, f64, f64)> {
+        let m = ln_m.exp();
+        let value = m * (1.0 + s * r);
+        match self.kind {
+            DepthKind::Depth => (value >= MIN_DEPTH_M).then_some((value, value, m * r)),
+            DepthKind::Disparity => {
+                let z = 1.0 / value;
+                (value > 0.0 && z >= MIN_DEPTH_M).then(|| (z, -z, -m * r * z * z))
+            }
+        }
+    }
+}
+
+impl Objective for AffineCost<'_> {
+    fn evaluate(&self, x: &[f64], grad: &mut [f64]) -> f64 {
+        let (ln_m, s) = (x[0], x[1]);
+        grad[0] = 0.0;
+        grad[1] = 0.0;
+        let mut total = 0.0;
+        for (ray, &r) in self.rays_in_1.iter().zip(&self.r) {
+            let Some((z, dz_dlnm, dz_ds)) = self.depth(ln_m, s, r) else {
+                total += INVALID_COST_PX;
+                continue;
+            };
+            let p1 = Point3::from(ray * z + self.t_10);
+            let Some((uv, jac)) = self.camera.project_pinhole_with_jacobian(&p1) else {
+                total += INVALID_COST_PX;
+                continue;
+            };
+            if p1.z < MIN_DEPTH_M {
+                total += INVALID_COST_PX;
+                continue;
+            }
+            let sample = sample_bilinear(self.dt1, uv.x, uv.y);
+            total += sample.value;
+            // d(value)/dZ = ∇DT · J · ray
+            let d_uv = jac * ray;
+            let dv_dz = sample.d_du * d_uv.x + sample.d_dv * d_uv.y;
+            grad[0] += dv_dz * dz_dlnm;
+            grad[1] += dv_dz * dz_ds;
+        }
+        let n = self.r.len().max(1) as f64;
+        grad[0] /= n;
+        grad[1] /= n;
+        total / n
+    }
+}
+
+fn quantile_sorted(sorted: &[f64], q: f64) -> f64 {
+    let pos = q * (sorted.len() - 1) as f64;
+    let lo = pos.floor() as usize;
+    let hi = pos.ceil() as usize;
+    let t = pos - lo as f64;
+    sorted[lo] * (1.0 - t) + sorted[hi] * t
+}
+
+/// Recovers the affine of frame 0's relative depth (thesis 4.1.1).
+///
+/// `camera` is the rectified camera; `relative` (frame 0), `mask0` and `dt1` (the distance to
+/// frame 1's mask foreground) are rectified images of its size. At most `max_points` masked pixels,
+/// evenly subsampled, enter the cost.
+#[allow(clippy::too_many_arguments)]
+pub fn estimate_affine(
+    camera: &Camera,
+    relative: &Grid<f32>,
+    mask0: &Mask,
+    world_from_camera0: &Pose<World, CameraOptical>,
+    dt1: &Grid<f32>,
+    world_from_camera1: &Pose<World, CameraOptical>,
+    kind: DepthKind,
+    max_points: usize,
+) -> Result<AffineEstimate, AffineError> {
+    let pixels: Vec<(usize, usize, f64)> = mask0
+        .foreground()
+        .filter_map(|(u, v)| {
+            let d = f64::from(*relative.at(u, v));
+            d.is_finite().then_some((u, v, d))
+        })
+        .collect();
+    if pixels.is_empty() {
+        return Err(AffineError::NoDepthInMask);
+    }
+    let stride = pixels.len().div_ceil(max_points.max(1));
+    let chosen: Vec<&(usize, usize, f64)> = pixels.iter().step_by(stride).collect();
+
+    let mut sorted: Vec<f64> = chosen.iter().map(|p| p.2).collect();
+    sorted.sort_by(f64::total_cmp);
+    let d_med = quantile_sorted(&sorted, 0.5);
+    let spread = quantile_sorted(&sorted, 0.9) - quantile_sorted(&sorted, 0.1);
+    let d_spread = if spread > 1e-12 * d_med.abs().max(1.0) {
+        spread
+    } else {
+        1.0
+    };
+
+    let camera1_from_camera0 = world_from_camera1.inverse() * *world_from_camera0;
+    let rot = camera1_from_camera0.rotation();
+    let rays_in_1: Vec<Vector3<f64>> = chosen
+        .iter()
+        .map(|&&(u, v, _)| rot * camera.ray_pinhole(Point2::new(u as f64, v as f64)))
+        .collect();
+    let r: Vec<f64> = chosen.iter().map(|p| (p.2 - d_med) / d_spread).collect();
+    let cost = AffineCost {
+        kind,
+        rays_in_1,
+        r,
+        t_10: camera1_from_camera0.translation(),
+        camera,
+        dt1,
+    };
+
+    // Coarse grid over the median depth (0.08–4 m) and the relative slope.
+    let mut seeds: Vec<(f64, [f64; 2])> = Vec::new();
+    let mut scratch = [0.0; 2];
+    const DEPTH_STEPS: usize = 48;
+    for i in 0..DEPTH_STEPS {
+        let z_med = 0.08 * (4.0f64 / 0.08).powf(i as f64 / (DEPTH_STEPS - 1) as f64);
+        let ln_m = match kind {
+            DepthKind::Depth => z_med.ln(),
+            DepthKind::Disparity => -z_med.ln(),
+        };
+        for k in -6..=6 {
+            let s = k as f64 * 0.15;
+            let x = [ln_m, s];
+            let c = cost.evaluate(&x, &mut scratch);
+            if c.is_finite() {
+                seeds.push((c, x));
+            }
+        }
+    }
+    seeds.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let best = seeds
+        .iter()
+        .take(4)
+        .map(|(_, x)| minimize(&cost, x.to_vec(), 100))
+        .min_by(|a, b| a.cost.total_cmp(&b.cost))
+        .ok_or(AffineError::NoValidAffine)?;
+    if best.cost.is_nan() || best.cost >= INVALID_COST_PX {
+        return Err(AffineError::NoValidAffine);
+    }
+    let (m, s) = (best.x[0].exp(), best.x[1]);
+    // value = m (1 + s (d - d_med)/d_spread) = α d + β
+    let alpha = m * s / d_spread;
+    let beta = m - alpha * d_med;
+    Ok(AffineEstimate {
+        affine: DepthAffine { kind, alpha, beta },
+        chamfer_px: best.cost,
+        points: chosen.len(),
+        iterations: best.iterations,
+    })
+}
+
+/// Metric depth at a rectified pixel: the relative value there, or the median of the finite
+/// values of its 3×3 neighbourhood, mapped through the affine.
+pub fn depth_at(relative: &Grid<f32>, affine: &DepthAffine, u: usize, v: usize) -> Option<f64> {
+    let centre = f64::from(*relative.at(u, v));
+    if centre.is_finite() {
+        return affine.depth(centre);
+    }
+    let mut near: Vec<f64> = Vec::with_capacity(9);
+    for dv in -1i64..=1 {
+        for du in -1i64..=1 {
+            let (uu, vv) = (u as i64 + du, v as i64 + dv);
+            if relative.contains(uu, vv) {
+                let d = f64::from(*relative.at(uu as usize, vv as usize));
+                if d.is_finite() {
+                    near.push(d);
+                }
+            }
+        }
+    }
+    if near.is_empty() {
+        return None;
+    }
+    near.sort_by(f64::total_cmp);
+    affine.depth(near[near.len() / 2])
+}
+
+/// Back-projects ordered rectified pixels with the corrected depth into the world (Eq. 4.1);
+/// pixels without a valid depth are skipped.
+pub fn back_project_branch(
+    camera: &Camera,
+    relative: &Grid<f32>,
+    affine: &DepthAffine,
+    world_from_camera: &Pose<World, CameraOptical>,
+    pixels: &[(usize, usize)],
+) -> Vec<Point3<f64>> {
+    pixels
+        .iter()
+        .filter_map(|&(u, v)| {
+            let z = depth_at(relative, affine, u, v)?;
+            let p_cam = camera.back_project_pinhole(Point2::new(u as f64, v as f64), z);
+            Some(world_from_camera.transform_point(&p_cam))
+        })
+        .collect()
+}

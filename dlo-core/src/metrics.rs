@@ -1,0 +1,184 @@
+//! Evaluation metrics (DESIGN.md "Evaluation", thesis 5.5).
+//!
+//! Reconstruction error: the estimate sampled every 1 mm of arc length, each sample's distance to
+//! the closest point of the reference; min, Q25, median, Q75, max (quantiles with linear
+//! interpolation, as NumPy's default). Because that metric rewards a short estimate, coverage (the
+//! fraction of the reference length within 5 mm of the estimate) and the length ratio are
+//! reported too. Grasp-point error: the vector from the grasp point to the closest reference point.
+
+use nalgebra::{Point3, Vector3};
+
+use crate::bspline::BSpline;
+
+/// Arc-length spacing of the error samples (m).
+pub const SAMPLE_SPACING_M: f64 = 0.001;
+/// A reference point within this distance of the estimate is covered (m).
+pub const COVERAGE_RADIUS_M: f64 = 0.005;
+
+/// Order statistics of a set of distances (m).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ErrorStats {
+    /// Minimum.
+    pub min: f64,
+    /// First quartile.
+    pub q25: f64,
+    /// Median.
+    pub median: f64,
+    /// Third quartile.
+    pub q75: f64,
+    /// Maximum.
+    pub max: f64,
+    /// Mean.
+    pub mean: f64,
+}
+
+impl ErrorStats {
+    /// Statistics of `values`; `None` when empty or any is non-finite.
+    pub fn of(values: &[f64]) -> Option<Self> {
+        if values.is_empty() || values.iter().any(|v| !v.is_finite()) {
+            return None;
+        }
+        let mut s = values.to_vec();
+        s.sort_by(f64::total_cmp);
+        Some(Self {
+            min: s[0],
+            q25: quantile(&s, 0.25),
+            median: quantile(&s, 0.5),
+            q75: quantile(&s, 0.75),
+            max: s[s.len() - 1],
+            mean: s.iter().sum::<f64>() / s.len() as f64,
+        })
+    }
+}
+
+/// Linear-interpolation quantile of sorted values (NumPy's default).
+pub fn quantile(sorted: &[f64], q: f64) -> f64 {
+    let pos = q.clamp(0.0, 1.0) * (sorted.len() - 1) as f64;
+    let lo = pos.floor() as usize;
+    let hi = pos.ceil() as usize;
+    sorted[lo] + (sorted[hi] - sorted[lo]) * (pos - lo as f64)
+}
+
+/// Grasp-point error: the vector from the grasp point to the closest reference point (m).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GraspError {
+    /// Per-axis components (x, y, z).
+    pub vector: Vector3<f64>,
+    /// Its norm.
+    pub norm: f64,
+}
+
+/// All metrics of one estimate against one reference.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Metrics {
+    /// Distances of the estimate's 1-mm samples to the reference.
+    pub error: ErrorStats,
+    /// Fraction of the reference length within 5 mm of the estimate.
+    pub coverage: f64,
+    /// Estimate length / reference length.
+    pub length_ratio: f64,
+    /// Estimate length (m).
+    pub estimate_length_m: f64,
+    /// Reference length (m).
+    pub reference_length_m: f64,
+    /// Grasp-point error, when a grasp point was given.
+    pub grasp: Option<GraspError>,
+}
+
+fn arc_samples(spline: &BSpline) -> Vec<Point3<f64>> {
+    spline
+        .resample_by_arc_length(SAMPLE_SPACING_M)
+        .into_iter()
+        .map(|u| spline.point(u))
+        .collect()
+}
+
+/// Evaluates `estimate` against `reference`, with the grasp point if there is one.
+pub fn evaluate(
+    estimate: &BSpline,
+    reference: &BSpline,
+    grasp_point: Option<Point3<f64>>,
+) -> Metrics {
+    let distances: Vec<f64> = arc_samples(estimate)
+        .iter()
+        .map(|p| reference.closest_point(p).distance)
+        .collect();
+    let reference_samples = arc_samples(reference);
+    let covered = reference_samples
+        .iter()
+        .filter(|p| estimate.closest_point(p).distance <= COVERAGE_RADIUS_M)
+        .count();
+    let estimate_length_m = estimate.arc_length();
+    let reference_length_m = reference.arc_length();
+    let nan = f64::NAN;
+    Metrics {
+        error: ErrorStats::of(&distances).unwrap_or(ErrorStats {
+            min: nan,
+            q25: nan,
+            median: nan,
+            q75: nan,
+            max: nan,
+            mean: nan,
+        }),
+        coverage: covered as f64 / reference_samples.len().max(1) as f64,
+        length_ratio: estimate_length_m / reference_length_m,
+        estimate_length_m,
+        reference_length_m,
+        grasp: grasp_point.map(|g| {
+            let vector = reference.closest_point(&g).point - g;
+            GraspError {
+                vector,
+                norm: vector.norm(),
+            }
+        }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    fn line(from: [f64; 3], to: [f64; 3]) -> BSpline {
+        let (a, b) = (Vector3::from(from), Vector3::from(to));
+        let ctrl = (0..5)
+            .map(|i| Point3::from(a + (b - a) * (i as f64 / 4.0)))
+            .collect();
+        BSpline::clamped_uniform(ctrl).unwrap()
+    }
+
+    #[test]
+    fn quantiles_match_numpy_linear() {
+        let s = [1.0, 2.0, 3.0, 4.0];
+        assert_relative_eq!(quantile(&s, 0.25), 1.75);
+        assert_relative_eq!(quantile(&s, 0.5), 2.5);
+        assert_relative_eq!(quantile(&s, 0.75), 3.25);
+        assert!(ErrorStats::of(&[]).is_none());
+        assert!(ErrorStats::of(&[1.0, f64::NAN]).is_none());
+    }
+
+    #[test]
+    fn parallel_offset_line_has_constant_error() {
+        let reference = line([0.0, 0.0, 0.0], [0.5, 0.0, 0.0]);
+        let estimate = line([0.0, 0.003, 0.0], [0.5, 0.003, 0.0]);
+        let m = evaluate(&estimate, &reference, Some(Point3::new(0.25, 0.003, 0.001)));
+        assert_relative_eq!(m.error.median, 0.003, epsilon = 1e-7);
+        assert_relative_eq!(m.error.max, 0.003, epsilon = 1e-7);
+        assert_relative_eq!(m.coverage, 1.0);
+        assert_relative_eq!(m.length_ratio, 1.0, epsilon = 1e-9);
+        let g = m.grasp.unwrap();
+        assert_relative_eq!(g.vector, Vector3::new(0.0, -0.003, -0.001), epsilon = 1e-7);
+    }
+
+    #[test]
+    fn a_short_estimate_has_low_error_but_low_coverage() {
+        let reference = line([0.0, 0.0, 0.0], [0.8, 0.0, 0.0]);
+        let estimate = line([0.2, 0.0, 0.0], [0.4, 0.0, 0.0]);
+        let m = evaluate(&estimate, &reference, None);
+        assert!(m.error.max < 1e-7);
+        // [0.195, 0.405] of 0.8 m is covered.
+        assert_relative_eq!(m.coverage, 0.21 / 0.8, epsilon = 0.01);
+        assert_relative_eq!(m.length_ratio, 0.25, epsilon = 1e-9);
+        assert!(m.grasp.is_none());
+    }
+}

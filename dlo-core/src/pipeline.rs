@@ -1,0 +1,409 @@
+//! The offline reconstruction of one episode: prepare each view, initialise from frames 0 and 1,
+//! refine once per further frame (one look-and-move cycle each), plan the grasp.
+//!
+//! Everything here is pure: frames come in as decoded masks and poses, and time comes from a
+//! [`Clock`] the caller passes (a monotonic clock in the CLI, a logical one in replay), so that
+//! the result never depends on the wall clock.
+
+use nalgebra::Point3;
+
+use crate::bspline::BSpline;
+use crate::camera::Camera;
+use crate::config::{AffineModel, Config};
+use crate::edt::{distance_to_background, distance_to_foreground};
+use crate::fit::{fit_smoothing, FitError, FitParams};
+use crate::grasp::{plan_grasp, Grasp};
+use crate::grid::{Grid, Mask};
+use crate::init::{back_project_branch, estimate_affine, AffineError, AffineEstimate, DepthKind};
+use crate::pose::{CameraOptical, Pose, World};
+use crate::refine::{refine, RefineReport, RefineView};
+use crate::skeleton::{longest_branch, Branch, SkeletonParams};
+use crate::thinning::zhang_suen;
+use crate::undistort::UndistortMap;
+
+/// A monotonic nanosecond clock.
+pub trait Clock {
+    /// Nanoseconds since an arbitrary fixed origin.
+    fn now_ns(&self) -> u64;
+}
+
+/// One captured view: the DLO mask of the raw image and the camera pose.
+#[derive(Debug, Clone)]
+pub struct Frame {
+    /// The DLO mask in the raw (distorted) image.
+    pub mask: Mask,
+    /// The camera pose.
+    pub world_from_camera: Pose<World, CameraOptical>,
+}
+
+/// Relative depth of one frame, in the raw image.
+#[derive(Debug, Clone)]
+pub struct RelativeDepth {
+    /// Index of the frame it belongs to (the thesis: 0).
+    pub frame: usize,
+    /// What the values are.
+    pub kind: DepthKind,
+    /// The relative values, raw image.
+    pub values: Grid<f32>,
+}
+
+/// Why a reconstruction failed. Each names the frame concerned.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ReconstructError {
+    /// Initialisation needs frames 0 and 1.
+    #[error("need at least 2 frames (0 and 1 initialise), got {got}")]
+    TooFewFrames {
+        /// Frames given.
+        got: usize,
+    },
+    /// A mask's size differs from the camera's.
+    #[error("frame {frame}: mask is {got:?} (w, h) but the camera is {expected:?}")]
+    MaskSize {
+        /// Frame index.
+        frame: usize,
+        /// Camera size.
+        expected: (usize, usize),
+        /// Mask size.
+        got: (usize, usize),
+    },
+    /// A mask has no DLO pixel after rectification.
+    #[error("frame {frame}: the mask has no DLO pixel")]
+    EmptyMask {
+        /// Frame index.
+        frame: usize,
+    },
+    /// The depth map's size differs from the camera's.
+    #[error("depth: map is {got:?} (w, h) but the camera is {expected:?}")]
+    DepthSize {
+        /// Camera size.
+        expected: (usize, usize),
+        /// Depth size.
+        got: (usize, usize),
+    },
+    /// The depth belongs to another frame than 0.
+    #[error("depth: given for frame {frame}, but initialisation needs the depth of frame 0")]
+    DepthFrame {
+        /// The frame it was given for.
+        frame: usize,
+    },
+    /// The frame-0 skeleton has no branch long enough.
+    #[error("frame 0: the skeleton has no branch of at least {min_px} px")]
+    NoBranch {
+        /// The configured minimum.
+        min_px: usize,
+    },
+    /// The depth affine could not be recovered.
+    #[error("depth: {0}")]
+    Affine(#[from] AffineError),
+    /// Too few valid 3D points to fit the initial spline.
+    #[error("initial fit: {0}")]
+    Fit(#[from] FitError),
+}
+
+/// A frame made ready for the method: rectified mask, skeleton, distance maps.
+#[derive(Debug, Clone)]
+pub struct PreparedView {
+    /// Frame index.
+    pub frame: usize,
+    /// The camera pose.
+    pub world_from_camera: Pose<World, CameraOptical>,
+    /// Rectified mask.
+    pub mask: Mask,
+    /// Its Zhang–Suen skeleton.
+    pub skeleton: Mask,
+    /// Distance to the skeleton (px).
+    pub skeleton_distance: Grid<f32>,
+    /// Distance to the mask (px).
+    pub mask_distance: Grid<f32>,
+    /// Skeleton pixels, evenly subsampled, for the coverage term.
+    pub skeleton_pixels: Vec<(f64, f64)>,
+}
+
+/// The initial spline and how it came about.
+#[derive(Debug, Clone)]
+pub struct Initialisation {
+    /// The recovered depth affine.
+    pub affine: AffineEstimate,
+    /// The ordered frame-0 branch used.
+    pub branch: Branch,
+    /// Its back-projected 3D points.
+    pub points: Vec<Point3<f64>>,
+    /// The fitted spline.
+    pub spline: BSpline,
+    /// Residual of the fit (m²).
+    pub fit_residual_ss: f64,
+}
+
+/// One look-and-move cycle.
+#[derive(Debug, Clone)]
+pub struct Cycle {
+    /// The frame that was added.
+    pub frame: usize,
+    /// The refinement's work.
+    pub refine: RefineReport,
+    /// The spline after it.
+    pub spline: BSpline,
+}
+
+/// Time spent per stage (ns).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct StageTiming {
+    /// Stage name: `prepare[i]`, `initialise`, `refine[i]`, `grasp`.
+    pub stage: String,
+    /// Nanoseconds.
+    pub ns: u64,
+}
+
+/// The whole result.
+#[derive(Debug, Clone)]
+pub struct Reconstruction {
+    /// The rectified camera all views are in.
+    pub camera: Camera,
+    /// The final spline.
+    pub spline: BSpline,
+    /// The final grasp.
+    pub grasp: Grasp,
+    /// The initialisation.
+    pub init: Initialisation,
+    /// One per refined frame.
+    pub cycles: Vec<Cycle>,
+    /// All prepared views, in frame order.
+    pub views: Vec<PreparedView>,
+    /// Per-stage timings.
+    pub timings: Vec<StageTiming>,
+}
+
+/// At most this many skeleton pixels per view enter the coverage term.
+const MAX_COVERAGE_PIXELS: usize = 150;
+
+/// The method, set up for one camera and configuration.
+#[derive(Debug, Clone)]
+pub struct Reconstructor {
+    camera: Camera,
+    rectified: Camera,
+    map: UndistortMap,
+    config: Config,
+}
+
+impl Reconstructor {
+    /// Builds the undistortion map once for `camera` (the raw camera of the capture).
+    pub fn new(camera: Camera, config: Config) -> Self {
+        let map = UndistortMap::new(&camera);
+        let rectified = camera.rectified();
+        Self {
+            camera,
+            rectified,
+            map,
+            config,
+        }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// The camera of the rectified images.
+    pub fn rectified_camera(&self) -> &Camera {
+        &self.rectified
+    }
+
+    fn size(&self) -> (usize, usize) {
+        (self.camera.width(), self.camera.height())
+    }
+
+    /// Rectifies, skeletonises and distance-transforms one frame.
+    pub fn prepare(&self, index: usize, frame: &Frame) -> Result<PreparedView, ReconstructError> {
+        let got = (frame.mask.width(), frame.mask.height());
+        if got != self.size() {
+            return Err(ReconstructError::MaskSize {
+                frame: index,
+                expected: self.size(),
+                got,
+            });
+        }
+        let mask = if self.camera.distortion().is_zero() {
+            frame.mask.clone()
+        } else {
+            self.map
+                .remap_mask(&frame.mask)
+                .map_err(|_| ReconstructError::MaskSize {
+                    frame: index,
+                    expected: self.size(),
+                    got,
+                })?
+        };
+        let empty = |_| ReconstructError::EmptyMask { frame: index };
+        let mask_distance = distance_to_foreground(&mask).map_err(empty)?;
+        let skeleton = zhang_suen(&mask);
+        let skeleton_distance = distance_to_foreground(&skeleton).map_err(empty)?;
+        let pixels: Vec<(usize, usize)> = skeleton.foreground().collect();
+        let stride = pixels.len().div_ceil(MAX_COVERAGE_PIXELS).max(1);
+        let skeleton_pixels = pixels
+            .iter()
+            .step_by(stride)
+            .map(|&(u, v)| (u as f64, v as f64))
+            .collect();
+        Ok(PreparedView {
+            frame: index,
+            world_from_camera: frame.world_from_camera,
+            mask,
+            skeleton,
+            skeleton_distance,
+            mask_distance,
+            skeleton_pixels,
+        })
+    }
+
+    /// Initialises the spline from views 0 and 1 and frame 0's relative depth (thesis 4.1).
+    pub fn initialise(
+        &self,
+        view0: &PreparedView,
+        view1: &PreparedView,
+        depth: &RelativeDepth,
+    ) -> Result<Initialisation, ReconstructError> {
+        if depth.frame != view0.frame {
+            return Err(ReconstructError::DepthFrame { frame: depth.frame });
+        }
+        let got = (depth.values.width(), depth.values.height());
+        if got != self.size() {
+            return Err(ReconstructError::DepthSize {
+                expected: self.size(),
+                got,
+            });
+        }
+        let relative = if self.camera.distortion().is_zero() {
+            depth.values.clone()
+        } else {
+            self.map.remap_f32(&depth.values, f32::NAN).map_err(|_| {
+                ReconstructError::DepthSize {
+                    expected: self.size(),
+                    got,
+                }
+            })?
+        };
+        let kind = match self.config.depth.affine {
+            AffineModel::Depth => DepthKind::Depth,
+            AffineModel::Capture => depth.kind,
+        };
+        let affine = estimate_affine(
+            &self.rectified,
+            &relative,
+            &view0.mask,
+            &view0.world_from_camera,
+            &view1.mask_distance,
+            &view1.world_from_camera,
+            kind,
+            self.config.depth.max_points,
+        )?;
+        let sk = &self.config.skeleton;
+        let params = SkeletonParams {
+            min_branch_px: sk.min_branch_px,
+            excision_scale: sk.excision_scale,
+            min_excision_px: sk.min_excision_px,
+        };
+        let inside = distance_to_background(&view0.mask);
+        let branch = longest_branch(&view0.skeleton, &inside, &params).ok_or(
+            ReconstructError::NoBranch {
+                min_px: sk.min_branch_px,
+            },
+        )?;
+        let points = back_project_branch(
+            &self.rectified,
+            &relative,
+            &affine.affine,
+            &view0.world_from_camera,
+            &branch.pixels,
+        );
+        let fit = fit_smoothing(
+            &points,
+            &FitParams {
+                n_control_points: self.config.fit.control_points,
+                smoothing: self.config.fit.smoothing,
+            },
+        )?;
+        Ok(Initialisation {
+            affine,
+            branch,
+            points,
+            spline: fit.spline,
+            fit_residual_ss: fit.residual_ss,
+        })
+    }
+
+    /// One refinement against all `views` so far (thesis 4.4).
+    pub fn refine(&self, spline: &BSpline, views: &[PreparedView]) -> (BSpline, RefineReport) {
+        let refine_views: Vec<RefineView<'_>> = views
+            .iter()
+            .map(|v| RefineView {
+                camera_from_world: v.world_from_camera.inverse(),
+                skeleton_distance: &v.skeleton_distance,
+                skeleton_pixels: &v.skeleton_pixels,
+            })
+            .collect();
+        refine(spline, &self.rectified, &refine_views, &self.config.refine)
+    }
+
+    /// The final grasp of `spline` (thesis 4.5).
+    pub fn grasp(&self, spline: &BSpline) -> Grasp {
+        plan_grasp(spline, &self.config.grasp)
+    }
+}
+
+/// Runs the whole offline reconstruction over `frames` in order: 0 and 1 initialise, every
+/// further frame is one refinement cycle.
+pub fn reconstruct(
+    camera: Camera,
+    frames: &[Frame],
+    depth: &RelativeDepth,
+    config: Config,
+    clock: &dyn Clock,
+) -> Result<Reconstruction, ReconstructError> {
+    if frames.len() < 2 {
+        return Err(ReconstructError::TooFewFrames { got: frames.len() });
+    }
+    let mut timings = Vec::new();
+    let mut timed = |stage: String, start: u64| {
+        timings.push(StageTiming {
+            stage,
+            ns: clock.now_ns().saturating_sub(start),
+        });
+    };
+    let t = clock.now_ns();
+    let reconstructor = Reconstructor::new(camera, config);
+    timed("undistort_map".into(), t);
+    let mut views = Vec::with_capacity(frames.len());
+    for (i, frame) in frames.iter().enumerate() {
+        let t = clock.now_ns();
+        views.push(reconstructor.prepare(i, frame)?);
+        timed(format!("prepare[{i}]"), t);
+    }
+    let t = clock.now_ns();
+    let init = reconstructor.initialise(&views[0], &views[1], depth)?;
+    timed("initialise".into(), t);
+    let mut spline = init.spline.clone();
+    let mut cycles = Vec::new();
+    for i in 2..views.len() {
+        let t = clock.now_ns();
+        let (refined, report) = reconstructor.refine(&spline, &views[..=i]);
+        timed(format!("refine[{i}]"), t);
+        spline = refined;
+        cycles.push(Cycle {
+            frame: i,
+            refine: report,
+            spline: spline.clone(),
+        });
+    }
+    let t = clock.now_ns();
+    let grasp = reconstructor.grasp(&spline);
+    timed("grasp".into(), t);
+    Ok(Reconstruction {
+        camera: reconstructor.rectified_camera().clone(),
+        spline,
+        grasp,
+        init,
+        cycles,
+        views,
+        timings,
+    })
+}

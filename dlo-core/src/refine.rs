@@ -1,0 +1,485 @@
+//! Refinement of the 3D spline against the skeletons of every view (thesis 4.4).
+//!
+//! The objective is the thesis' `L_proj + L_curve + L_drift` (one-sided Chamfer of projected spline
+//! samples to each view's skeleton distance map, weights `w_l = η^(n−l)`, squared second
+//! derivative, squared control-point drift), minimised rigid → coarse → fine with analytic
+//! gradients and L-BFGS. Our configuration adds three optional terms (all zero in `thesis`):
+//!
+//! - a one-sided length-loss penalty `λ_len·max(0, 1 − L/L₀)²`, against the shrinkage that the
+//!   one-sided Chamfer term allows (thesis 5.7);
+//! - a reverse Chamfer ("coverage") term: every skeleton pixel should lie near the projected
+//!   spline, with a bounded loss `τ·ln(1 + d²/τ²)` so that false-positive blobs and a second tube
+//!   pull with bounded force; it lets the spline grow where the first mask was incomplete;
+//! - a bounded (Cauchy-like) loss `τ·ln(1 + d/τ)` on the projection term instead of the plain
+//!   distance, so that a sample over a gap of the mask is not dragged to a far skeleton.
+//!
+//! Only samples that project into a view at the start of a stage count for it (a close-up view
+//! sees part of the DLO and says nothing about the rest); the set stays fixed during the stage so
+//! that the objective is smooth for L-BFGS. `L₀` and the drift anchor are the spline at the start
+//! of the cycle (the spline of the previous cycle, from which the thesis starts each refinement).
+
+use std::cell::RefCell;
+
+use nalgebra::{Matrix2x3, Matrix3, Point3, Vector2, Vector3};
+
+use crate::bspline::{BSpline, BasisEval};
+use crate::camera::Camera;
+use crate::config::{RefineConfig, StageConfig};
+use crate::grid::Grid;
+use crate::pose::{CameraOptical, Pose, World};
+use crate::sampling::sample_bilinear;
+use crate::solver::{minimize, Objective};
+
+/// One view as the refinement sees it.
+#[derive(Debug, Clone, Copy)]
+pub struct RefineView<'a> {
+    /// The view's pose.
+    pub camera_from_world: Pose<CameraOptical, World>,
+    /// Distance (px) to the view's skeleton, rectified image.
+    pub skeleton_distance: &'a Grid<f32>,
+    /// Skeleton pixels (rectified, evenly subsampled) for the coverage term.
+    pub skeleton_pixels: &'a [(f64, f64)],
+}
+
+/// The work of one stage.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StageReport {
+    /// `rigid`, `coarse` or `fine`.
+    pub stage: &'static str,
+    /// Spline samples per view.
+    pub samples: usize,
+    /// L-BFGS iterations.
+    pub iterations: u64,
+    /// Objective evaluations.
+    pub evaluations: u64,
+    /// Objective before the stage.
+    pub cost_start: f64,
+    /// Objective after the stage.
+    pub cost_end: f64,
+}
+
+/// The work of one refinement.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct RefineReport {
+    /// The three stages in order.
+    pub stages: Vec<StageReport>,
+    /// Mean projection distance (px) over the visible samples of all views, before.
+    pub chamfer_before_px: f64,
+    /// The same, after.
+    pub chamfer_after_px: f64,
+}
+
+/// A sample nearer than this to a camera (m) is not visible in it.
+const MIN_VIEW_DEPTH_M: f64 = 0.03;
+
+struct ViewTerm<'a> {
+    rot: Matrix3<f64>,
+    trans: Vector3<f64>,
+    distance: &'a Grid<f32>,
+    skeleton: &'a [(f64, f64)],
+    /// w_l / W
+    weight: f64,
+    visible: Vec<bool>,
+    n_visible: usize,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Mode {
+    /// x is a translation of all control points.
+    Rigid,
+    /// x is the control points.
+    Free,
+}
+
+struct Scratch {
+    points: Vec<Point3<f64>>,
+    grad_points: Vec<Vector3<f64>>,
+    ctrl: Vec<Point3<f64>>,
+    grad_ctrl: Vec<Vector3<f64>>,
+    projected: Vec<Option<(Vector2<f64>, Matrix2x3<f64>)>>,
+}
+
+struct RefineCost<'a> {
+    camera: &'a Camera,
+    views: Vec<ViewTerm<'a>>,
+    bases: Vec<BasisEval>,
+    /// Every `coverage_stride`-th sample (and the last) forms the coverage polyline.
+    coverage_stride: usize,
+    anchor: Vec<Point3<f64>>,
+    length0: f64,
+    mode: Mode,
+    config: RefineConfig,
+    scratch: RefCell<Scratch>,
+}
+
+fn samples_of(bases: &[BasisEval], ctrl: &[Point3<f64>], out: &mut Vec<Point3<f64>>) {
+    out.clear();
+    out.extend(bases.iter().map(|b| {
+        let mut p = Vector3::zeros();
+        for (j, w) in b.values[0].iter().enumerate() {
+            p += ctrl[b.first + j].coords * *w;
+        }
+        Point3::from(p)
+    }));
+}
+
+fn polyline_length(points: &[Point3<f64>]) -> f64 {
+    points.windows(2).map(|w| (w[1] - w[0]).norm()).sum()
+}
+
+impl RefineCost<'_> {
+    fn n_samples(&self) -> usize {
+        self.bases.len()
+    }
+
+    fn unpack(&self, x: &[f64], ctrl: &mut Vec<Point3<f64>>) {
+        ctrl.clear();
+        match self.mode {
+            Mode::Rigid => {
+                let t = Vector3::new(x[0], x[1], x[2]);
+                ctrl.extend(self.anchor.iter().map(|c| c + t));
+            }
+            Mode::Free => {
+                ctrl.extend(x.chunks_exact(3).map(|c| Point3::new(c[0], c[1], c[2])));
+            }
+        }
+    }
+
+    /// Mean projection distance (px) over the visible samples of all views.
+    fn chamfer_px(&self, ctrl: &[Point3<f64>]) -> f64 {
+        let mut points = Vec::new();
+        samples_of(&self.bases, ctrl, &mut points);
+        let (mut sum, mut n) = (0.0, 0usize);
+        for view in &self.views {
+            for (p, _) in points.iter().zip(&view.visible).filter(|(_, &v)| v) {
+                let pc = Point3::from(view.rot * p.coords + view.trans);
+                if let Some(uv) = self.camera.project_pinhole(&pc) {
+                    sum += sample_bilinear(view.distance, uv.x, uv.y).value;
+                    n += 1;
+                }
+            }
+        }
+        if n == 0 {
+            0.0
+        } else {
+            sum / n as f64
+        }
+    }
+}
+
+impl Objective for RefineCost<'_> {
+    fn evaluate(&self, x: &[f64], grad: &mut [f64]) -> f64 {
+        let mut guard = self.scratch.borrow_mut();
+        let s = &mut *guard;
+        self.unpack(x, &mut s.ctrl);
+        samples_of(&self.bases, &s.ctrl, &mut s.points);
+        let ns = self.n_samples();
+        s.grad_points.clear();
+        s.grad_points.resize(ns, Vector3::zeros());
+        s.grad_ctrl.clear();
+        s.grad_ctrl.resize(s.ctrl.len(), Vector3::zeros());
+        let cfg = &self.config;
+        let mut total = 0.0;
+
+        // Projection term.
+        let tau = cfg.robust_scale_px;
+        for view in &self.views {
+            if view.n_visible == 0 {
+                continue;
+            }
+            let coef = view.weight / view.n_visible as f64;
+            for (j, p) in s.points.iter().enumerate() {
+                if !view.visible[j] {
+                    continue;
+                }
+                let pc = Point3::from(view.rot * p.coords + view.trans);
+                let Some((uv, jac)) = (pc.z > MIN_VIEW_DEPTH_M)
+                    .then(|| self.camera.project_pinhole_with_jacobian(&pc))
+                    .flatten()
+                else {
+                    // Behind the camera: a constant cost, no pull (the stage started with it visible).
+                    total += coef * 100.0;
+                    continue;
+                };
+                let sample = sample_bilinear(view.distance, uv.x, uv.y);
+                let (value, slope) = if tau > 0.0 {
+                    (
+                        tau * (sample.value / tau).ln_1p(),
+                        1.0 / (1.0 + sample.value / tau),
+                    )
+                } else {
+                    (sample.value, 1.0)
+                };
+                total += coef * value;
+                let g_uv = Vector2::new(sample.d_du, sample.d_dv) * (coef * slope);
+                s.grad_points[j] += view.rot.transpose() * (jac.transpose() * g_uv);
+            }
+        }
+
+        // Coverage term: skeleton pixels to the projected polyline.
+        if cfg.lambda_coverage > 0.0 {
+            let tau_c = cfg.coverage_scale_px;
+            let mut idx: Vec<usize> = (0..ns).step_by(self.coverage_stride).collect();
+            if idx.last() != Some(&(ns - 1)) {
+                idx.push(ns - 1);
+            }
+            for view in &self.views {
+                if view.skeleton.is_empty() {
+                    continue;
+                }
+                s.projected.clear();
+                s.projected.extend(idx.iter().map(|&j| {
+                    let pc = Point3::from(view.rot * s.points[j].coords + view.trans);
+                    if pc.z <= MIN_VIEW_DEPTH_M {
+                        return None;
+                    }
+                    self.camera
+                        .project_pinhole_with_jacobian(&pc)
+                        .map(|(uv, jac)| (uv.coords, jac * view.rot))
+                }));
+                let coef = cfg.lambda_coverage * view.weight / view.skeleton.len() as f64;
+                for &(qu, qv) in view.skeleton {
+                    let q = Vector2::new(qu, qv);
+                    // Nearest point on the polyline.
+                    let mut best: Option<(f64, usize, f64, Vector2<f64>)> = None;
+                    for k in 0..s.projected.len().saturating_sub(1) {
+                        let (Some((a, _)), Some((b, _))) = (&s.projected[k], &s.projected[k + 1])
+                        else {
+                            continue;
+                        };
+                        let ab = b - a;
+                        let len2 = ab.norm_squared();
+                        let t = if len2 > 0.0 {
+                            ((q - a).dot(&ab) / len2).clamp(0.0, 1.0)
+                        } else {
+                            0.0
+                        };
+                        let c = a + ab * t;
+                        let d2 = (q - c).norm_squared();
+                        if best.is_none_or(|bst| d2 < bst.0) {
+                            best = Some((d2, k, t, c));
+                        }
+                    }
+                    let Some((d2, k, t, c)) = best else { continue };
+                    total += coef * tau_c * (d2 / (tau_c * tau_c)).ln_1p();
+                    // d/dc of τ ln(1 + |q − c|²/τ²) = 2 (c − q) / (τ (1 + d²/τ²))
+                    let g_c = (c - q) * (coef * 2.0 / (tau_c * (1.0 + d2 / (tau_c * tau_c))));
+                    if let (Some((_, ma)), Some((_, mb))) = (&s.projected[k], &s.projected[k + 1]) {
+                        s.grad_points[idx[k]] += ma.transpose() * (g_c * (1.0 - t));
+                        s.grad_points[idx[k + 1]] += mb.transpose() * (g_c * t);
+                    }
+                }
+            }
+        }
+
+        // Length-loss term.
+        if cfg.lambda_length > 0.0 && self.length0 > 0.0 {
+            let length = polyline_length(&s.points);
+            let deficit = 1.0 - length / self.length0;
+            if deficit > 0.0 {
+                total += cfg.lambda_length * deficit * deficit;
+                let d_length = -2.0 * cfg.lambda_length * deficit / self.length0;
+                for j in 0..ns.saturating_sub(1) {
+                    let seg = s.points[j + 1] - s.points[j];
+                    let n = seg.norm();
+                    if n > 0.0 {
+                        let dir = seg / n * d_length;
+                        s.grad_points[j + 1] += dir;
+                        s.grad_points[j] -= dir;
+                    }
+                }
+            }
+        }
+
+        // Chain sample gradients to control points; add the curvature term on the way.
+        let curve_coef = cfg.lambda_curve / ns as f64;
+        for (j, b) in self.bases.iter().enumerate() {
+            let mut g2 = Vector3::zeros();
+            if curve_coef > 0.0 {
+                for (i, w) in b.values[2].iter().enumerate() {
+                    g2 += s.ctrl[b.first + i].coords * *w;
+                }
+                total += curve_coef * g2.norm_squared();
+            }
+            for i in 0..4 {
+                let k = b.first + i;
+                s.grad_ctrl[k] +=
+                    s.grad_points[j] * b.values[0][i] + g2 * (2.0 * curve_coef * b.values[2][i]);
+            }
+        }
+
+        // Drift term.
+        let drift_coef = cfg.lambda_drift / s.ctrl.len() as f64;
+        for (k, (c, c0)) in s.ctrl.iter().zip(&self.anchor).enumerate() {
+            let d = c - c0;
+            total += drift_coef * d.norm_squared();
+            s.grad_ctrl[k] += d * (2.0 * drift_coef);
+        }
+
+        match self.mode {
+            Mode::Rigid => {
+                let sum: Vector3<f64> = s.grad_ctrl.iter().sum();
+                grad[..3].copy_from_slice(sum.as_slice());
+            }
+            Mode::Free => {
+                for (k, g) in s.grad_ctrl.iter().enumerate() {
+                    grad[3 * k..3 * k + 3].copy_from_slice(g.as_slice());
+                }
+            }
+        }
+        total
+    }
+}
+
+fn uniform_params(spline: &BSpline, n: usize) -> Vec<f64> {
+    let (u0, u1) = spline.domain();
+    (0..n)
+        .map(|j| u0 + (u1 - u0) * j as f64 / (n - 1) as f64)
+        .collect()
+}
+
+fn build_cost<'a>(
+    spline: &BSpline,
+    anchor: &[Point3<f64>],
+    camera: &'a Camera,
+    views: &[RefineView<'a>],
+    config: &RefineConfig,
+    stage: &StageConfig,
+    mode: Mode,
+) -> RefineCost<'a> {
+    let ns = stage.samples.max(2);
+    let bases: Vec<BasisEval> = uniform_params(spline, ns)
+        .iter()
+        .map(|&u| spline.basis(u))
+        .collect();
+    let mut start_points = Vec::new();
+    samples_of(&bases, spline.control_points(), &mut start_points);
+    let mut anchor_points = Vec::new();
+    samples_of(&bases, anchor, &mut anchor_points);
+    let n = views.len();
+    let raw_weights: Vec<f64> = (0..n)
+        .map(|l| config.view_decay.powi((n - 1 - l) as i32))
+        .collect();
+    let w_total: f64 = raw_weights.iter().sum::<f64>().max(f64::MIN_POSITIVE);
+    let (w, h) = (camera.width() as f64 - 1.0, camera.height() as f64 - 1.0);
+    let terms = views
+        .iter()
+        .zip(&raw_weights)
+        .map(|(view, &wl)| {
+            let iso = view.camera_from_world.isometry();
+            let rot = *iso.rotation.to_rotation_matrix().matrix();
+            let trans = iso.translation.vector;
+            let visible: Vec<bool> = start_points
+                .iter()
+                .map(|p| {
+                    let pc = Point3::from(rot * p.coords + trans);
+                    pc.z > MIN_VIEW_DEPTH_M
+                        && camera
+                            .project_pinhole(&pc)
+                            .is_some_and(|uv| uv.x >= 0.0 && uv.y >= 0.0 && uv.x <= w && uv.y <= h)
+                })
+                .collect();
+            let n_visible = visible.iter().filter(|&&v| v).count();
+            ViewTerm {
+                rot,
+                trans,
+                distance: view.skeleton_distance,
+                skeleton: view.skeleton_pixels,
+                weight: wl / w_total,
+                visible,
+                n_visible,
+            }
+        })
+        .collect();
+    RefineCost {
+        camera,
+        views: terms,
+        coverage_stride: ns.div_ceil(60).max(1),
+        length0: polyline_length(&anchor_points),
+        anchor: anchor.to_vec(),
+        mode,
+        config: *config,
+        scratch: RefCell::new(Scratch {
+            points: Vec::with_capacity(ns),
+            grad_points: Vec::with_capacity(ns),
+            ctrl: Vec::with_capacity(anchor.len()),
+            grad_ctrl: Vec::with_capacity(anchor.len()),
+            projected: Vec::with_capacity(64),
+        }),
+        bases,
+    }
+}
+
+/// Refines `spline` against `views` (rectified `camera`), rigid → coarse → fine (thesis 4.4).
+/// Views are in capture order; the last is the newest (weight 1).
+pub fn refine(
+    spline: &BSpline,
+    camera: &Camera,
+    views: &[RefineView<'_>],
+    config: &RefineConfig,
+) -> (BSpline, RefineReport) {
+    let anchor: Vec<Point3<f64>> = spline.control_points().to_vec();
+    let mut current = spline.clone();
+    let mut report = RefineReport::default();
+
+    // Rigid: translation only.
+    let cost = build_cost(
+        &current,
+        &anchor,
+        camera,
+        views,
+        config,
+        &config.rigid,
+        Mode::Rigid,
+    );
+    report.chamfer_before_px = cost.chamfer_px(current.control_points());
+    let sol = minimize(&cost, vec![0.0; 3], config.rigid.max_iters);
+    let t = Vector3::new(sol.x[0], sol.x[1], sol.x[2]);
+    for c in current.control_points_mut() {
+        *c += t;
+    }
+    report.stages.push(StageReport {
+        stage: "rigid",
+        samples: config.rigid.samples,
+        iterations: sol.iterations,
+        evaluations: sol.evaluations,
+        cost_start: sol.initial_cost,
+        cost_end: sol.cost,
+    });
+
+    for (name, stage) in [("coarse", &config.coarse), ("fine", &config.fine)] {
+        let cost = build_cost(&current, &anchor, camera, views, config, stage, Mode::Free);
+        let x0: Vec<f64> = current
+            .control_points()
+            .iter()
+            .flat_map(|c| [c.x, c.y, c.z])
+            .collect();
+        let sol = minimize(&cost, x0, stage.max_iters);
+        for (c, x) in current
+            .control_points_mut()
+            .iter_mut()
+            .zip(sol.x.chunks_exact(3))
+        {
+            *c = Point3::new(x[0], x[1], x[2]);
+        }
+        report.stages.push(StageReport {
+            stage: name,
+            samples: stage.samples,
+            iterations: sol.iterations,
+            evaluations: sol.evaluations,
+            cost_start: sol.initial_cost,
+            cost_end: sol.cost,
+        });
+    }
+    let cost = build_cost(
+        &current,
+        &anchor,
+        camera,
+        views,
+        config,
+        &config.rigid,
+        Mode::Rigid,
+    );
+    report.chamfer_after_px = cost.chamfer_px(current.control_points());
+    (current, report)
+}

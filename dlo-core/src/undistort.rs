@@ -1,0 +1,564 @@
+//! Cached undistortion of whole images (thesis section 3.3, step 3).
+//!
+//! The pipeline works on rectified images (pinhole model, Eq. 4.3), while the hand camera
+//! delivers raw, lens-distorted ones. Rectifying an image means, for every pixel of the
+//! rectified output (same size and same K, zero distortion), looking up where that pixel lies in
+//! the raw image and resampling there. That lookup only depends on the intrinsics, so — as the
+//! thesis notes — it is computed once and reused for every frame: [`UndistortMap::new`] stores,
+//! per output pixel, the raw source coordinate as an `f32` pair.
+//!
+//! The source coordinate of a rectified pixel is Eq. 3.1 evaluated directly
+//! ([`Camera::distort_pixel`]); no Newton iteration is needed to build the map. Resampling is
+//! bilinear with pixel centres at integer coordinates (DESIGN.md "Conventions"). A neighbour
+//! whose bilinear weight is zero is not read, so with zero distortion the map is exactly the
+//! identity, down to the last row and column.
+//!
+//! ```
+//! use dlo_core::camera::{Camera, Distortion};
+//! use dlo_core::grid::Mask;
+//! use dlo_core::undistort::UndistortMap;
+//!
+//! let d = Distortion::from_array([-0.28, 0.07, 1e-4, -2e-4, 0.0]);
+//! let cam = Camera::new(64, 48, 52.0, 52.0, 32.0, 24.0, d).unwrap();
+//! let map = UndistortMap::new(&cam); // once per camera
+//! let raw = Mask::filled(64, 48, true);
+//! let rectified = map.remap_mask(&raw).unwrap(); // per frame
+//! assert_eq!((rectified.width(), rectified.height()), (64, 48));
+//! // a wrong-sized image is an error, not a panic
+//! assert!(map.remap_mask(&Mask::filled(32, 24, true)).is_err());
+//! ```
+
+use crate::camera::Camera;
+use crate::grid::{Grid, Mask};
+use nalgebra::Point2;
+
+/// Source coordinates this close to an integer (pixels) are snapped onto it, so that rounding
+/// in `K · K⁻¹` does not turn an exact pixel centre into a blend with a neighbour.
+const SNAP_PX: f64 = 1e-9;
+
+/// Why a remap was refused. Nothing is written to the output when an error is returned.
+#[derive(Debug, Clone, thiserror::Error, PartialEq)]
+pub enum RemapError {
+    /// The image's size differs from the map's (the camera it was built for).
+    #[error(
+        "image is {got:?} (width, height) but the undistortion map was built for {expected:?}: \
+         build the map from this image's camera"
+    )]
+    SizeMismatch {
+        /// The map's `(width, height)`.
+        expected: (usize, usize),
+        /// The image's `(width, height)`.
+        got: (usize, usize),
+    },
+    /// An interleaved RGB buffer does not hold `width · height · 3` bytes.
+    #[error(
+        "RGB buffer `{buffer}` has {got} bytes but the map needs {expected} \
+         (width · height · 3, interleaved 8-bit): pass an image of the map's size"
+    )]
+    BufferLength {
+        /// Which buffer: `"src"` or `"out"`.
+        buffer: &'static str,
+        /// `width · height · 3`.
+        expected: usize,
+        /// The buffer's length.
+        got: usize,
+    },
+}
+
+/// Per output (rectified) pixel, the raw source pixel coordinate; see the module docs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct UndistortMap {
+    width: usize,
+    height: usize,
+    /// Row-major `[u, v]` raw coordinates, one per output pixel.
+    source: Vec<[f32; 2]>,
+}
+
+/// One bilinear neighbour: its row-major index (valid only when `inside`) and weight.
+#[derive(Clone, Copy)]
+struct Tap {
+    index: usize,
+    weight: f32,
+    inside: bool,
+}
+
+/// The four bilinear neighbours of source coordinate `s` in a `width` × `height` image, or
+/// `None` for a non-finite coordinate. Taps of zero weight must be ignored by the caller.
+#[inline]
+fn taps(s: [f32; 2], width: usize, height: usize) -> Option<[Tap; 4]> {
+    let [sx, sy] = s;
+    if !(sx.is_finite() && sy.is_finite()) {
+        return None;
+    }
+    let (x0f, y0f) = (sx.floor(), sy.floor());
+    let (ax, ay) = (sx - x0f, sy - y0f);
+    // Saturating casts: anything huge is simply outside.
+    let (x0, y0) = (x0f as i64, y0f as i64);
+    let tap = |dx: i64, dy: i64, weight: f32| {
+        let (x, y) = (x0.saturating_add(dx), y0.saturating_add(dy));
+        let inside = x >= 0 && y >= 0 && (x as u64) < width as u64 && (y as u64) < height as u64;
+        Tap {
+            index: if inside {
+                y as usize * width + x as usize
+            } else {
+                0
+            },
+            weight,
+            inside,
+        }
+    };
+    Some([
+        tap(0, 0, (1.0 - ax) * (1.0 - ay)),
+        tap(1, 0, ax * (1.0 - ay)),
+        tap(0, 1, (1.0 - ax) * ay),
+        tap(1, 1, ax * ay),
+    ])
+}
+
+/// `x`, snapped to the nearest integer when within [`SNAP_PX`] of it.
+fn snap(x: f64) -> f64 {
+    let r = x.round();
+    if (x - r).abs() < SNAP_PX {
+        r
+    } else {
+        x
+    }
+}
+
+impl UndistortMap {
+    /// Builds the map for `camera`: output size = camera size, output K = camera K.
+    pub fn new(camera: &Camera) -> Self {
+        let (width, height) = (camera.width(), camera.height());
+        let identity = camera.distortion().is_zero();
+        let mut source = Vec::with_capacity(width * height);
+        for v in 0..height {
+            for u in 0..width {
+                if identity {
+                    source.push([u as f32, v as f32]);
+                } else {
+                    let raw = camera.distort_pixel(Point2::new(u as f64, v as f64));
+                    source.push([snap(raw.x) as f32, snap(raw.y) as f32]);
+                }
+            }
+        }
+        Self {
+            width,
+            height,
+            source,
+        }
+    }
+
+    /// Width of the input and output images.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Height of the input and output images.
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// The raw source coordinate `[u, v]` of output pixel `(u, v)`, or `None` outside the image.
+    pub fn source(&self, u: usize, v: usize) -> Option<[f32; 2]> {
+        (u < self.width && v < self.height).then(|| self.source[v * self.width + u])
+    }
+
+    fn check_grid<T>(&self, src: &Grid<T>) -> Result<(), RemapError> {
+        let got = (src.width(), src.height());
+        if got == (self.width, self.height) {
+            Ok(())
+        } else {
+            Err(RemapError::SizeMismatch {
+                expected: (self.width, self.height),
+                got,
+            })
+        }
+    }
+
+    /// Bilinear resampling of a float image (e.g. depth) into the rectified image. Where a
+    /// source neighbour with non-zero weight is outside the source image or non-finite, the
+    /// output is `fill` (no blending of valid depth with invalid depth).
+    pub fn remap_f32(&self, src: &Grid<f32>, fill: f32) -> Result<Grid<f32>, RemapError> {
+        self.check_grid(src)?;
+        let data = src.data();
+        let (w, h) = (self.width, self.height);
+        Ok(Grid::from_fn(w, h, |u, v| {
+            let Some(taps) = taps(self.source[v * w + u], w, h) else {
+                return fill;
+            };
+            let mut acc = 0.0f32;
+            for t in taps {
+                if t.weight > 0.0 {
+                    if !t.inside {
+                        return fill;
+                    }
+                    let value = data[t.index];
+                    if !value.is_finite() {
+                        return fill;
+                    }
+                    acc += t.weight * value;
+                }
+            }
+            acc
+        }))
+    }
+
+    /// Resampling of a mask: bilinear on 0/1, then foreground where the result is `>= 0.5`.
+    /// Neighbours outside the source image count as background.
+    pub fn remap_mask(&self, src: &Mask) -> Result<Mask, RemapError> {
+        self.check_grid(src)?;
+        let data = src.data();
+        let (w, h) = (self.width, self.height);
+        Ok(Grid::from_fn(w, h, |u, v| {
+            let Some(taps) = taps(self.source[v * w + u], w, h) else {
+                return false;
+            };
+            let mut acc = 0.0f32;
+            for t in taps {
+                if t.weight > 0.0 && t.inside && data[t.index] {
+                    acc += t.weight;
+                }
+            }
+            acc >= 0.5
+        }))
+    }
+
+    /// Bilinear resampling of an interleaved 8-bit RGB image (`width · height · 3` bytes, row
+    /// major) into `out` (same length), rounding to nearest. Neighbours outside the source
+    /// image count as black (0).
+    pub fn remap_rgb(&self, src: &[u8], out: &mut [u8]) -> Result<(), RemapError> {
+        let expected = self.width * self.height * 3;
+        if src.len() != expected {
+            return Err(RemapError::BufferLength {
+                buffer: "src",
+                expected,
+                got: src.len(),
+            });
+        }
+        if out.len() != expected {
+            return Err(RemapError::BufferLength {
+                buffer: "out",
+                expected,
+                got: out.len(),
+            });
+        }
+        let (w, h) = (self.width, self.height);
+        for (s, px) in self.source.iter().zip(out.chunks_exact_mut(3)) {
+            let mut acc = [0.0f32; 3];
+            if let Some(taps) = taps(*s, w, h) {
+                for t in taps {
+                    if t.weight > 0.0 && t.inside {
+                        let i = 3 * t.index;
+                        for (a, &c) in acc.iter_mut().zip(&src[i..i + 3]) {
+                            *a += t.weight * f32::from(c);
+                        }
+                    }
+                }
+            }
+            for (o, a) in px.iter_mut().zip(acc) {
+                // `as` saturates to 0..=255.
+                *o = a.round() as u8;
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Distortion;
+    use nalgebra::Point3;
+    use proptest::prelude::*;
+
+    fn wide(width: usize, height: usize) -> Camera {
+        let d = Distortion::from_array([-0.28, 0.07, 1e-4, -2e-4, 0.0]);
+        let f = 520.0 * width as f64 / 640.0;
+        Camera::new(
+            width,
+            height,
+            f,
+            f,
+            (width / 2) as f64,
+            (height / 2) as f64,
+            d,
+        )
+        .unwrap()
+    }
+
+    fn pattern_mask(w: usize, h: usize) -> Mask {
+        Grid::from_fn(w, h, |u, v| {
+            (u * 7 + v * 13) % 5 < 2 || u == w - 1 || v == h - 1
+        })
+    }
+
+    #[test]
+    fn zero_distortion_is_exact_identity() {
+        let cam = wide(64, 48).rectified();
+        let map = UndistortMap::new(&cam);
+        let mask = pattern_mask(64, 48);
+        assert_eq!(map.remap_mask(&mask).unwrap(), mask);
+        let mut depth = Grid::from_fn(64, 48, |u, v| 0.37 * u as f32 + 1.1 * v as f32 + 0.01);
+        depth.set(5, 7, f32::NAN);
+        let out = map.remap_f32(&depth, -1.0).unwrap();
+        for v in 0..48 {
+            for u in 0..64 {
+                let expected = if (u, v) == (5, 7) {
+                    -1.0
+                } else {
+                    *depth.at(u, v)
+                };
+                assert_eq!(*out.at(u, v), expected, "({u}, {v})");
+            }
+        }
+        let rgb: Vec<u8> = (0..64 * 48 * 3).map(|i| (i * 31 % 256) as u8).collect();
+        let mut out = vec![0u8; rgb.len()];
+        map.remap_rgb(&rgb, &mut out).unwrap();
+        assert_eq!(out, rgb);
+    }
+
+    #[test]
+    fn map_stores_the_distorted_position() {
+        let cam = wide(640, 480);
+        let map = UndistortMap::new(&cam);
+        assert_eq!((map.width(), map.height()), (640, 480));
+        for (u, v) in [(0, 0), (639, 479), (320, 240), (100, 400)] {
+            let s = map.source(u, v).unwrap();
+            let raw = cam.distort_pixel(Point2::new(u as f64, v as f64));
+            assert!((s[0] as f64 - raw.x).abs() < 1e-4 && (s[1] as f64 - raw.y).abs() < 1e-4);
+        }
+        // barrel distortion pulls the rectified corner inwards in the raw image
+        let s = map.source(0, 0).unwrap();
+        assert!(s[0] > 20.0 && s[1] > 15.0, "{s:?}");
+        assert_eq!(map.source(640, 0), None);
+    }
+
+    #[test]
+    fn bilinear_reproduces_an_affine_ramp() {
+        // Bilinear interpolation is exact on affine functions, so the output is the ramp at the
+        // stored source coordinate wherever all needed neighbours are inside.
+        let ramp = |x: f32, y: f32| 0.5 * x - 0.25 * y + 3.0;
+        for cam in [
+            wide(160, 120),
+            // pincushion: the corners of the rectified image fall outside the raw one
+            Camera::new(
+                160,
+                120,
+                130.0,
+                130.0,
+                80.0,
+                60.0,
+                Distortion::from_array([0.3, 0.0, 0.0, 0.0, 0.0]),
+            )
+            .unwrap(),
+        ] {
+            let map = UndistortMap::new(&cam);
+            let src = Grid::from_fn(160, 120, |u, v| ramp(u as f32, v as f32));
+            let out = map.remap_f32(&src, f32::NAN).unwrap();
+            let mut filled = 0;
+            for v in 0..120 {
+                for u in 0..160 {
+                    let [sx, sy] = map.source(u, v).unwrap();
+                    let inside = sx >= 0.0 && sy >= 0.0 && sx <= 159.0 && sy <= 119.0;
+                    let o = *out.at(u, v);
+                    if inside {
+                        assert!((o - ramp(sx, sy)).abs() < 1e-3, "({u},{v}): {o}");
+                    } else {
+                        assert!(o.is_nan(), "({u},{v}) source {sx},{sy} gave {o}");
+                        filled += 1;
+                    }
+                }
+            }
+            if cam.distortion().k1 > 0.0 {
+                assert!(
+                    filled > 100,
+                    "pincushion corners should be filled: {filled}"
+                );
+            } else {
+                assert_eq!(filled, 0, "barrel: every rectified pixel is seen");
+            }
+        }
+    }
+
+    #[test]
+    fn non_finite_neighbour_gives_fill() {
+        let cam = wide(160, 120);
+        let map = UndistortMap::new(&cam);
+        let mut src = Grid::filled(160, 120, 2.0f32);
+        src.set(30, 20, f32::INFINITY);
+        let out = map.remap_f32(&src, 0.0).unwrap();
+        let hit = cam.undistort_pixel(Point2::new(30.0, 20.0));
+        let (hu, hv) = (hit.x.round() as usize, hit.y.round() as usize);
+        assert_eq!(*out.at(hu, hv), 0.0, "next to the bad raw pixel");
+        let mut fills = 0;
+        for v in 0..120 {
+            for u in 0..160 {
+                let o = *out.at(u, v);
+                let far = (u as f64 - hit.x).abs() > 3.0 || (v as f64 - hit.y).abs() > 3.0;
+                if far {
+                    assert!((o - 2.0).abs() < 1e-5, "({u},{v}) = {o}");
+                } else if o == 0.0 {
+                    fills += 1;
+                }
+            }
+        }
+        assert!((1..=9).contains(&fills), "{fills}");
+    }
+
+    #[test]
+    fn straight_world_line_is_straight_after_remap() {
+        let cam = wide(640, 480);
+        // World line z = 1, y = -0.35 + 0.05 x (normalised coordinates), near the top edge,
+        // where barrel distortion bows it strongly in the raw image.
+        let line_y = |x: f64| -0.35 + 0.05 * x;
+        let mut raw = Mask::filled(640, 480, false);
+        let steps = 18_000;
+        for i in 0..=steps {
+            let x = -0.9 + 1.8 * i as f64 / steps as f64;
+            let p = cam.project(&Point3::new(x, line_y(x), 1.0)).unwrap();
+            let u = p.x.round();
+            for dv in -2..=2 {
+                let row = p.y.round() + dv as f64;
+                if (row - p.y).abs() <= 1.5 && raw.contains(u as i64, row as i64) {
+                    raw.set(u as usize, row as usize, true);
+                }
+            }
+        }
+        let centroids = |m: &Mask| -> Vec<(f64, f64)> {
+            (0..m.width())
+                .filter_map(|u| {
+                    let rows: Vec<f64> = (0..m.height())
+                        .filter(|&v| *m.at(u, v))
+                        .map(|v| v as f64)
+                        .collect();
+                    (!rows.is_empty())
+                        .then(|| (u as f64, rows.iter().sum::<f64>() / rows.len() as f64))
+                })
+                .collect()
+        };
+        // The raw curve is far from its chord: the test can fail.
+        let rc = centroids(&raw);
+        let (a, b) = (rc[0], rc[rc.len() - 1]);
+        let bow = rc
+            .iter()
+            .map(|&(u, v)| (v - (a.1 + (b.1 - a.1) * (u - a.0) / (b.0 - a.0))).abs())
+            .fold(0.0, f64::max);
+        assert!(bow > 10.0, "raw line should be curved, bow {bow}");
+
+        let rect = UndistortMap::new(&cam).remap_mask(&raw).unwrap();
+        let cc = centroids(&rect);
+        assert!(
+            cc.len() >= 600,
+            "line should cross the image: {} columns",
+            cc.len()
+        );
+        for (u, v) in cc {
+            let ideal = cam.cy() + cam.fy() * line_y((u - cam.cx()) / cam.fx());
+            assert!((v - ideal).abs() < 1.0, "column {u}: {v} vs {ideal}");
+        }
+    }
+
+    #[test]
+    fn rgb_bilinear_and_rounding() {
+        let cam = wide(80, 60);
+        let map = UndistortMap::new(&cam);
+        let chan = |x: f32, y: f32, c: usize| 2.0 * x + y + 10.0 * c as f32;
+        let mut src = vec![0u8; 80 * 60 * 3];
+        for v in 0..60 {
+            for u in 0..80 {
+                for c in 0..3 {
+                    src[3 * (v * 80 + u) + c] = chan(u as f32, v as f32, c) as u8;
+                }
+            }
+        }
+        let mut out = vec![0u8; src.len()];
+        map.remap_rgb(&src, &mut out).unwrap();
+        for v in 0..60 {
+            for u in 0..80 {
+                let [sx, sy] = map.source(u, v).unwrap();
+                for c in 0..3 {
+                    let expected = chan(sx, sy, c);
+                    let got = out[3 * (v * 80 + u) + c] as f32;
+                    assert!((got - expected).abs() <= 0.5 + 1e-3, "({u},{v},{c})");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn size_mismatch_is_an_error() {
+        let map = UndistortMap::new(&wide(64, 48));
+        let err = RemapError::SizeMismatch {
+            expected: (64, 48),
+            got: (48, 64),
+        };
+        assert_eq!(
+            map.remap_mask(&Mask::filled(48, 64, false)),
+            Err(err.clone())
+        );
+        assert_eq!(map.remap_f32(&Grid::filled(48, 64, 0.0), 0.0), Err(err));
+        let mut out = vec![0u8; 64 * 48 * 3];
+        assert_eq!(
+            map.remap_rgb(&[0u8; 10], &mut out),
+            Err(RemapError::BufferLength {
+                buffer: "src",
+                expected: 64 * 48 * 3,
+                got: 10
+            })
+        );
+        let src = out.clone();
+        assert_eq!(
+            map.remap_rgb(&src, &mut out[1..]),
+            Err(RemapError::BufferLength {
+                buffer: "out",
+                expected: 64 * 48 * 3,
+                got: 64 * 48 * 3 - 1
+            })
+        );
+        assert!(err_message_names_sizes());
+    }
+
+    fn err_message_names_sizes() -> bool {
+        let msg = RemapError::SizeMismatch {
+            expected: (64, 48),
+            got: (48, 64),
+        }
+        .to_string();
+        msg.contains("(64, 48)") && msg.contains("(48, 64)")
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        #[test]
+        fn any_undistorted_camera_gives_identity(
+            w in 1usize..40, h in 1usize..30,
+            fx in 10.0f64..1000.0, fy in 10.0f64..1000.0,
+            cx in -50.0f64..90.0, cy in -50.0f64..80.0,
+            seed in any::<u64>(),
+        ) {
+            let cam = Camera::new(w, h, fx, fy, cx, cy, Distortion::NONE).unwrap();
+            let map = UndistortMap::new(&cam);
+            let mask = Grid::from_fn(w, h, |u, v| {
+                (seed.rotate_left((u * 3 + v * 7) as u32 % 64) & 1) == 1
+            });
+            prop_assert_eq!(map.remap_mask(&mask).unwrap(), mask);
+        }
+
+        #[test]
+        fn tiny_distortion_is_near_identity(
+            k1 in -1e-7f64..1e-7, seed in any::<u64>(),
+        ) {
+            // Not the zero-distortion shortcut: sources a hair off the pixel centres (and off
+            // the borders) still give the mask back unchanged.
+            let d = Distortion::from_array([k1, 0.0, 0.0, 0.0, 0.0]);
+            let cam = Camera::new(32, 24, 30.0, 30.0, 16.0, 12.0, d).unwrap();
+            let map = UndistortMap::new(&cam);
+            let mask = Grid::from_fn(32, 24, |u, v| {
+                (seed.rotate_left((u * 5 + v * 11) as u32 % 64) & 1) == 1
+            });
+            let out = map.remap_mask(&mask).unwrap();
+            prop_assert_eq!(out, mask);
+        }
+    }
+}

@@ -1,0 +1,17 @@
+#![warn(missing_docs)]
+//! A simulated HSR tabletop scene (thesis 5.2) for running and measuring the pipeline without a
+//! robot: a DLO lying on an Ikea Lack table, the wide-angle hand camera on `hand_palm_link`, the
+//! look-and-move views of an episode, and per view the exact mask and depth as ground truth plus
+//! the relative disparity Depth Anything V2 would give for frame 0.
+//!
+//! Everything is reproducible from a seed (ChaCha8, whose stream is fixed across versions).
+
+pub mod render;
+pub mod rig;
+pub mod scene;
+pub mod synth;
+
+pub use render::{render_view, RenderedView};
+pub use rig::{hand_camera, palm_from_camera, Rig};
+pub use scene::{generate_dlo, Dlo, DloSpec, Table};
+pub use synth::{write_synthetic_capture, SynthOptions, SynthSummary};

@@ -1,0 +1,164 @@
+//! The HSR hand camera and the look-and-move views of an episode.
+//!
+//! The hand camera is modelled as a 640 × 480 wide-angle pinhole camera with barrel distortion,
+//! mounted on `hand_palm_link` looking along the palm z axis (the approach direction). The two
+//! initialisation views follow thesis 4.1.1: a frontal view of the table, then a predefined view
+//! raised and tilted down. Every further view is one step of the control law (thesis 4.3) towards
+//! the hover pose above a grasp point.
+
+use dlo_core::camera::{Camera, Distortion};
+use dlo_core::grasp::{control_step, downward_orientation};
+use dlo_core::pose::{CameraOptical, Palm, Pose, World};
+use nalgebra::{Matrix3, Point3, Rotation3, UnitQuaternion, Vector3};
+
+/// The simulated hand camera: 640 × 480, f = 460 px (≈ 70° horizontal field of view), barrel
+/// distortion typical of a wide-angle board lens.
+pub fn hand_camera() -> Camera {
+    // Constants are valid; construction cannot fail.
+    #[allow(clippy::unwrap_used)]
+    Camera::new(
+        640,
+        480,
+        460.0,
+        460.0,
+        321.5,
+        238.5,
+        Distortion {
+            k1: -0.28,
+            k2: 0.08,
+            p1: 0.0004,
+            p2: -0.0003,
+            k3: -0.01,
+        },
+    )
+    .unwrap()
+}
+
+/// Where the camera sits on the palm: 3 cm off the palm centre along palm y, axes aligned with
+/// the palm's (optical z = palm z, the approach axis).
+pub fn palm_from_camera() -> Pose<Palm, CameraOptical> {
+    Pose::from_parts(Vector3::new(0.0, 0.03, 0.0), UnitQuaternion::identity())
+}
+
+/// An optical-frame orientation looking from `eye` at `target` with the image's x axis horizontal.
+pub fn look_at(eye: &Point3<f64>, target: &Point3<f64>) -> UnitQuaternion<f64> {
+    let z = (target - eye).normalize();
+    let mut x = z.cross(&Vector3::z());
+    if x.norm() < 1e-9 {
+        x = Vector3::y();
+    }
+    let x = x.normalize();
+    let y = z.cross(&x);
+    UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(Matrix3::from_columns(
+        &[x, y, z],
+    )))
+}
+
+/// The robot's camera rig: palm poses ↔ camera poses.
+#[derive(Debug, Clone, Copy)]
+pub struct Rig {
+    /// Camera mounting.
+    pub palm_from_camera: Pose<Palm, CameraOptical>,
+}
+
+impl Default for Rig {
+    fn default() -> Self {
+        Self {
+            palm_from_camera: palm_from_camera(),
+        }
+    }
+}
+
+impl Rig {
+    /// The camera pose for a palm pose.
+    pub fn camera(&self, world_from_palm: &Pose<World, Palm>) -> Pose<World, CameraOptical> {
+        world_from_palm * &self.palm_from_camera
+    }
+
+    /// The palm pose whose camera looks from `eye` at `target`.
+    pub fn palm_looking(&self, eye: Point3<f64>, target: Point3<f64>) -> Pose<World, Palm> {
+        let world_from_camera: Pose<World, CameraOptical> =
+            Pose::from_parts(eye.coords, look_at(&eye, &target));
+        world_from_camera * self.palm_from_camera.inverse()
+    }
+
+    /// Frame 0's palm pose: in front of the table, looking at its centre (thesis Fig. 4.3a).
+    pub fn initial_palm(&self, table_centre: Point3<f64>) -> Pose<World, Palm> {
+        self.palm_looking(
+            table_centre + Vector3::new(-0.42, 0.0, 0.42),
+            table_centre + Vector3::new(0.02, 0.0, 0.0),
+        )
+    }
+
+    /// Frame 1's palm pose: the predefined offset, raised and tilted further down (Fig. 4.3b).
+    pub fn second_palm(&self, table_centre: Point3<f64>) -> Pose<World, Palm> {
+        self.palm_looking(
+            table_centre + Vector3::new(-0.32, 0.06, 0.56),
+            table_centre + Vector3::new(0.0, 0.0, 0.0),
+        )
+    }
+}
+
+/// The hover palm pose above `grasp_point` with the fingertips `offset_m` above it (no yaw).
+pub fn hover_palm(grasp_point: &Point3<f64>, offset_m: f64) -> Pose<World, Palm> {
+    Pose::from_parts(
+        grasp_point.coords + Vector3::new(0.0, 0.0, offset_m),
+        downward_orientation(),
+    )
+}
+
+/// `cycles` control-law steps of fraction `gamma` from `start` towards `target`.
+pub fn approach(
+    start: &Pose<World, Palm>,
+    target: &Pose<World, Palm>,
+    gamma: f64,
+    cycles: usize,
+) -> Vec<Pose<World, Palm>> {
+    let mut poses = Vec::with_capacity(cycles);
+    let mut current = *start;
+    for _ in 0..cycles {
+        current = control_step(&current, target, gamma);
+        poses.push(current);
+    }
+    poses
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    #[test]
+    fn look_at_points_the_optical_axis_and_keeps_x_level() {
+        let eye = Point3::new(0.0, 0.0, 1.0);
+        let target = Point3::new(1.0, 0.5, 0.2);
+        let q = look_at(&eye, &target);
+        assert_relative_eq!(
+            q * Vector3::z(),
+            (target - eye).normalize(),
+            epsilon = 1e-12
+        );
+        assert!((q * Vector3::x()).z.abs() < 1e-12);
+        // Image y points downwards in the world.
+        assert!((q * Vector3::y()).z < 0.0);
+    }
+
+    #[test]
+    fn rig_round_trips_and_views_see_the_table_centre() {
+        let rig = Rig::default();
+        let centre = Point3::new(0.6, 0.0, 0.45);
+        let cam = hand_camera();
+        for palm in [rig.initial_palm(centre), rig.second_palm(centre)] {
+            let c = rig.camera(&palm);
+            let p = c.inverse().transform_point(&centre);
+            let uv = cam.project(&p).unwrap();
+            assert!(
+                (uv.x - 321.5).abs() < 40.0 && (uv.y - 238.5).abs() < 40.0,
+                "{uv:?}"
+            );
+        }
+        let eye = Point3::new(0.2, 0.1, 0.9);
+        let palm = rig.palm_looking(eye, centre);
+        assert_relative_eq!(rig.camera(&palm).translation(), eye.coords, epsilon = 1e-12);
+    }
+}
