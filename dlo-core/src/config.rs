@@ -69,6 +69,8 @@ pub struct SkeletonConfig {
     pub excision_scale: f64,
     /// Lower bound of the excision radius (px).
     pub min_excision_px: f64,
+    /// Extend each skeleton end through the mask to its boundary (Zhang–Suen stops short).
+    pub extend_ends: bool,
 }
 
 /// How the unknown affine of the relative depth is applied.
@@ -89,6 +91,9 @@ pub struct DepthConfig {
     pub affine: AffineModel,
     /// At most this many masked frame-0 pixels enter the Chamfer cost (evenly subsampled).
     pub max_points: usize,
+    /// Move back-projected points from the DLO's surface to its centreline by the radius the
+    /// mask width gives (the thesis back-projects the surface).
+    pub centreline_offset: bool,
 }
 
 /// Budget of one refinement stage (thesis 4.4: rigid → coarse → fine).
@@ -310,6 +315,8 @@ mod tests {
         assert_eq!(c.grasp.point, GraspPoint::ParameterMidpoint);
         assert_eq!(c.grasp.fingertip_offset_m, 0.083);
         assert_eq!(c.depth.affine, AffineModel::Depth);
+        assert!(!c.depth.centreline_offset);
+        assert!(!c.skeleton.extend_ends);
     }
 
     #[test]

@@ -277,18 +277,32 @@ pub fn depth_at(relative: &Grid<f32>, affine: &DepthAffine, u: usize, v: usize) 
 
 /// Back-projects ordered rectified pixels with the corrected depth into the world (Eq. 4.1);
 /// pixels without a valid depth are skipped.
+///
+/// The depth of a mask pixel is that of the DLO's *surface*, about one radius in front of its
+/// centreline. With `inside_distance` (the mask's distance to background, px) each point is moved
+/// back along its ray by the radius that the local mask width gives, `R = Z·(d − ½)/f`, so the
+/// points lie on the centreline (the thesis back-projects the surface).
 pub fn back_project_branch(
     camera: &Camera,
     relative: &Grid<f32>,
     affine: &DepthAffine,
     world_from_camera: &Pose<World, CameraOptical>,
     pixels: &[(usize, usize)],
+    inside_distance: Option<&Grid<f32>>,
 ) -> Vec<Point3<f64>> {
     pixels
         .iter()
         .filter_map(|&(u, v)| {
             let z = depth_at(relative, affine, u, v)?;
-            let p_cam = camera.back_project_pinhole(Point2::new(u as f64, v as f64), z);
+            let ray = camera.ray_pinhole(Point2::new(u as f64, v as f64));
+            let mut p_cam = Point3::from(ray * z);
+            if let Some(inside) = inside_distance {
+                let d = f64::from(*inside.at(u, v));
+                if d.is_finite() && d > 0.5 {
+                    let radius = z * (d - 0.5) / camera.fx();
+                    p_cam += ray.normalize() * radius;
+                }
+            }
             Some(world_from_camera.transform_point(&p_cam))
         })
         .collect()

@@ -17,7 +17,7 @@ use crate::grid::{Grid, Mask};
 use crate::init::{back_project_branch, estimate_affine, AffineError, AffineEstimate, DepthKind};
 use crate::pose::{CameraOptical, Pose, World};
 use crate::refine::{refine, RefineReport, RefineView};
-use crate::skeleton::{longest_branch, Branch, SkeletonParams};
+use crate::skeleton::{extend_ends, longest_branch, Branch, SkeletonParams};
 use crate::thinning::zhang_suen;
 use crate::undistort::UndistortMap;
 
@@ -173,6 +173,9 @@ pub struct Reconstruction {
     pub timings: Vec<StageTiming>,
 }
 
+/// Skeleton pixels walked back from an end for its direction.
+const END_LOOKBACK_PX: usize = 8;
+
 /// At most this many skeleton pixels per view enter the coverage term.
 const MAX_COVERAGE_PIXELS: usize = 150;
 
@@ -235,7 +238,10 @@ impl Reconstructor {
         };
         let empty = |_| ReconstructError::EmptyMask { frame: index };
         let mask_distance = distance_to_foreground(&mask).map_err(empty)?;
-        let skeleton = zhang_suen(&mask);
+        let mut skeleton = zhang_suen(&mask);
+        if self.config.skeleton.extend_ends {
+            skeleton = extend_ends(&skeleton, &mask, END_LOOKBACK_PX);
+        }
         let skeleton_distance = distance_to_foreground(&skeleton).map_err(empty)?;
         let pixels: Vec<(usize, usize)> = skeleton.foreground().collect();
         let stride = pixels.len().div_ceil(MAX_COVERAGE_PIXELS).max(1);
@@ -314,6 +320,7 @@ impl Reconstructor {
             &affine.affine,
             &view0.world_from_camera,
             &branch.pixels,
+            self.config.depth.centreline_offset.then_some(&inside),
         );
         let fit = fit_smoothing(
             &points,

@@ -164,6 +164,63 @@ fn is_junction(code: u8) -> bool {
     g >= 3 || (g == 2 && essential(code) >= 3)
 }
 
+/// Extends every skeleton end through the mask to the mask's boundary.
+///
+/// Zhang–Suen stops short of a band's ends by about one to three half-widths (it erodes the end
+/// cap as well as the sides), so a spline fitted to or refined against the raw skeleton loses
+/// that much length at each end (part of the shrinkage of thesis 5.7). From each endpoint (one
+/// neighbour group) this walks back up to `lookback_px` skeleton pixels for the local direction,
+/// then marches on along it, in half-pixel steps, for as long as the mask is set (at most
+/// `4 × lookback_px`), adding the pixels it crosses.
+pub fn extend_ends(skeleton: &Mask, mask: &Mask, lookback_px: usize) -> Mask {
+    let mut out = skeleton.clone();
+    let ends: Vec<(usize, usize)> = skeleton
+        .foreground()
+        .filter(|&(u, v)| groups(neighbour_code(skeleton, u, v)) == 1)
+        .collect();
+    for (eu, ev) in ends {
+        // Walk back along the skeleton.
+        let (mut cu, mut cv) = (eu as i64, ev as i64);
+        let (mut pu, mut pv) = (i64::MIN, i64::MIN);
+        let mut steps = 0;
+        while steps < lookback_px {
+            let next = RING
+                .iter()
+                .map(|(du, dv)| (cu + du, cv + dv))
+                .filter(|&(nu, nv)| {
+                    (nu, nv) != (pu, pv)
+                        && skeleton.contains(nu, nv)
+                        && *skeleton.at(nu as usize, nv as usize)
+                        && (nu - eu as i64).pow(2) + (nv - ev as i64).pow(2)
+                            > (cu - eu as i64).pow(2) + (cv - ev as i64).pow(2)
+                })
+                .max_by_key(|&(nu, nv)| (nu - eu as i64).pow(2) + (nv - ev as i64).pow(2));
+            let Some((nu, nv)) = next else { break };
+            (pu, pv) = (cu, cv);
+            (cu, cv) = (nu, nv);
+            steps += 1;
+        }
+        if steps < 2 {
+            continue;
+        }
+        let (du, dv) = ((eu as i64 - cu) as f64, (ev as i64 - cv) as f64);
+        let norm = (du * du + dv * dv).sqrt();
+        let (du, dv) = (du / norm, dv / norm);
+        for k in 1..=(8 * lookback_px) {
+            let t = 0.5 * k as f64;
+            let (x, y) = (
+                (eu as f64 + du * t).round() as i64,
+                (ev as f64 + dv * t).round() as i64,
+            );
+            if !mask.contains(x, y) || !*mask.at(x as usize, y as usize) {
+                break;
+            }
+            out.set(x as usize, y as usize, true);
+        }
+    }
+    out
+}
+
 /// Junction pixels of a skeleton, in row-major order.
 ///
 /// The thesis' rule (≥ 3 skeleton neighbours) also fires on staircase steps, so this counts
@@ -831,5 +888,27 @@ mod tests {
             }
             prop_assert!(b.length_px() >= r * (t1 - t0) - 6.0 * half_width - 4.0);
         }
+    }
+
+    #[test]
+    fn extend_ends_reaches_the_end_of_a_thick_bar() {
+        // A 9-px-thick horizontal bar from u = 10 to u = 69.
+        let mask = Grid::from_fn(80, 30, |u, v| {
+            (10..70).contains(&u) && (11..20).contains(&v)
+        });
+        let skel = crate::thinning::zhang_suen(&mask);
+        let (lo, hi) = skel
+            .foreground()
+            .fold((usize::MAX, 0), |(lo, hi), (u, _)| (lo.min(u), hi.max(u)));
+        assert!(lo > 10 && hi < 69, "thinning keeps the ends: {lo}..{hi}");
+        let ext = extend_ends(&skel, &mask, 10);
+        let (lo2, hi2) = ext
+            .foreground()
+            .fold((usize::MAX, 0), |(lo, hi), (u, _)| (lo.min(u), hi.max(u)));
+        assert_eq!((lo2, hi2), (10, 69));
+        // Nothing outside the mask, nothing of the skeleton lost, still one thin line.
+        assert!(ext.foreground().all(|(u, v)| *mask.at(u, v)));
+        assert!(skel.foreground().all(|(u, v)| *ext.at(u, v)));
+        assert!(ext.count() <= skel.count() + (lo - lo2) + (hi2 - hi) + 2);
     }
 }

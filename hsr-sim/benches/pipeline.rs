@@ -1,0 +1,203 @@
+//! Criterion benchmarks of the per-frame and per-episode work of the reconstruction, on inputs
+//! made in memory by the simulator exactly as `hsr_sim::synth::write_synthetic_capture` makes a
+//! capture (seed 1, cable, four cycles, γ = 0.25, frame-0 disparity `d = a/Z + b`), without any
+//! file or PNG decoding:
+//!
+//! - `mask/*`: EDTs and Zhang–Suen thinning of frame 0's rectified 640 × 480 mask, and the whole
+//!   `Reconstructor::prepare` (remap + thinning + EDTs) of the raw frame;
+//! - `refine_cycle/*`: one refinement cycle against six views, from the spline of the previous
+//!   cycle, per configuration;
+//! - `reconstruct/*`: the whole six-frame `pipeline::reconstruct`, per configuration.
+//!
+//! Run with `cargo bench -p hsr-sim --bench pipeline`.
+
+// A benchmark's setup failing is a defect of the benchmark; panicking with a message is the
+// right report, so the workspace's unwrap/expect lints do not apply here.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::hint::black_box;
+use std::time::{Duration, Instant};
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use dlo_core::camera::Camera;
+use dlo_core::config::Config;
+use dlo_core::edt::{distance_to_background, distance_to_foreground};
+use dlo_core::init::DepthKind;
+use dlo_core::pipeline::{reconstruct, Clock, Frame, PreparedView, Reconstructor, RelativeDepth};
+use dlo_core::thinning::zhang_suen;
+use hsr_sim::render::Renderer;
+use hsr_sim::rig::{approach, hand_camera, hover_palm, Rig};
+use hsr_sim::scene::{generate_dlo, DloSpec, Table};
+use hsr_sim::synth::{reference_spline, SynthOptions};
+use nalgebra::Point3;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// A monotonic clock for `reconstruct`.
+struct InstantClock(Instant);
+
+impl Clock for InstantClock {
+    fn now_ns(&self) -> u64 {
+        u64::try_from(self.0.elapsed().as_nanos()).unwrap_or(u64::MAX)
+    }
+}
+
+/// One synthetic episode, in memory.
+struct Episode {
+    camera: Camera,
+    frames: Vec<Frame>,
+    depth: RelativeDepth,
+}
+
+/// The frames and frame-0 disparity `write_synthetic_capture` would write for the default
+/// options (seed 1, cable, 4 cycles, γ = 0.25, disparity).
+fn episode() -> Episode {
+    let options = SynthOptions::default();
+    assert_eq!(options.depth_kind, DepthKind::Disparity);
+    let table = Table::default();
+    let dlo = generate_dlo(&options.dlo, &table, options.seed);
+    let reference = reference_spline(&dlo).expect("reference fit");
+    let camera = hand_camera();
+    let rig = Rig::default();
+    let centre = Point3::new(table.centre.x, table.centre.y, table.height_m);
+    let palm0 = rig.initial_palm(centre);
+    let palm1 = rig.second_palm(centre);
+    let target = hover_palm(&reference.point(reference.arc_length_midpoint()), 0.083);
+    let mut palms = vec![palm0, palm1];
+    palms.extend(approach(&palm1, &target, options.gamma, options.cycles));
+
+    let renderer = Renderer::new(&camera);
+    let views: Vec<_> = palms
+        .iter()
+        .map(|palm| {
+            let pose = rig.camera(palm);
+            (pose, renderer.render(&pose, &dlo, &table))
+        })
+        .collect();
+
+    let mut rng = ChaCha8Rng::seed_from_u64(options.seed ^ 0x5EED_DEF7);
+    let a: f64 = rng.random_range(0.5..3.0);
+    let b: f64 = rng.random_range(0.0..0.5);
+    let values = views[0].1.depth.map(|&z| {
+        let z = f64::from(z);
+        let d = if z.is_finite() && z > 0.0 {
+            a / z + b
+        } else {
+            b
+        };
+        d as f32
+    });
+    let frames = views
+        .into_iter()
+        .map(|(world_from_camera, view)| Frame {
+            mask: view.mask,
+            world_from_camera,
+        })
+        .collect();
+    Episode {
+        camera,
+        frames,
+        depth: RelativeDepth {
+            frame: 0,
+            kind: options.depth_kind,
+            values,
+        },
+    }
+}
+
+fn configs() -> [(&'static str, Config); 2] {
+    [
+        ("thesis", Config::thesis()),
+        ("default", Config::default_config()),
+    ]
+}
+
+fn bench_mask(c: &mut Criterion) {
+    let ep = episode();
+    let reconstructor = Reconstructor::new(ep.camera.clone(), Config::default_config());
+    let view0 = reconstructor.prepare(0, &ep.frames[0]).expect("prepare");
+    let mask = &view0.mask;
+    assert_eq!((mask.width(), mask.height()), (640, 480));
+
+    let mut group = c.benchmark_group("mask");
+    group
+        .sample_size(30)
+        .warm_up_time(Duration::from_millis(500))
+        .measurement_time(Duration::from_secs(3));
+    group.bench_function("edt_to_foreground", |bch| {
+        bch.iter(|| distance_to_foreground(black_box(mask)).expect("non-empty"));
+    });
+    group.bench_function("edt_to_background", |bch| {
+        bch.iter(|| distance_to_background(black_box(mask)));
+    });
+    group.bench_function("zhang_suen", |bch| {
+        bch.iter(|| zhang_suen(black_box(mask)));
+    });
+    group.bench_function("prepare", |bch| {
+        bch.iter(|| {
+            reconstructor
+                .prepare(0, black_box(&ep.frames[0]))
+                .expect("prepare")
+        });
+    });
+    group.finish();
+}
+
+fn bench_refine_cycle(c: &mut Criterion) {
+    let ep = episode();
+    let mut group = c.benchmark_group("refine_cycle");
+    group
+        .sample_size(10)
+        .warm_up_time(Duration::from_millis(500))
+        .measurement_time(Duration::from_secs(5));
+    for (name, config) in configs() {
+        let reconstructor = Reconstructor::new(ep.camera.clone(), config);
+        let views: Vec<PreparedView> = ep
+            .frames
+            .iter()
+            .enumerate()
+            .map(|(i, f)| reconstructor.prepare(i, f).expect("prepare"))
+            .collect();
+        assert_eq!(views.len(), 6);
+        let init = reconstructor
+            .initialise(&views[0], &views[1], &ep.depth)
+            .expect("initialise");
+        // The cycles with views ..=2, ..=3, ..=4 give the spline the six-view cycle starts from.
+        let mut spline = init.spline;
+        for i in 2..5 {
+            spline = reconstructor.refine(&spline, &views[..=i]).0;
+        }
+        group.bench_function(name, |bch| {
+            bch.iter(|| reconstructor.refine(black_box(&spline), black_box(&views[..6])));
+        });
+    }
+    group.finish();
+}
+
+fn bench_reconstruct(c: &mut Criterion) {
+    let ep = episode();
+    let clock = InstantClock(Instant::now());
+    let mut group = c.benchmark_group("reconstruct");
+    group
+        .sample_size(10)
+        .warm_up_time(Duration::from_millis(500))
+        .measurement_time(Duration::from_secs(10));
+    for (name, config) in configs() {
+        group.bench_function(name, |bch| {
+            bch.iter(|| {
+                reconstruct(
+                    ep.camera.clone(),
+                    black_box(&ep.frames),
+                    black_box(&ep.depth),
+                    config.clone(),
+                    &clock,
+                )
+                .expect("reconstruct")
+            });
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_mask, bench_refine_cycle, bench_reconstruct);
+criterion_main!(benches);
