@@ -71,3 +71,50 @@ fn default_reaches_2_mm_median_and_90_percent_coverage_on_clean_scenes() {
         }
     }
 }
+
+#[test]
+fn default_stays_robust_to_mask_noise_where_thesis_loses_the_dlo() {
+    // Ragged boundaries, a gap and a false-positive blob in every view; exact poses (pose errors
+    // are reported separately in the issue notes: with the views' short baselines a 0.1° error
+    // already moves the depth by millimetres).
+    let noise = hsr_sim::NoiseSpec {
+        position_sigma_m: 0.0,
+        rotation_sigma_rad: 0.0,
+        ..hsr_sim::NoiseSpec::moderate()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    println!("scene | config | median mm | coverage % | length ratio");
+    for seed in 1..=3 {
+        let options = SynthOptions {
+            seed,
+            noise: Some(noise),
+            ..SynthOptions::default()
+        };
+        let thesis = run_scene(dir.path(), &options, Config::thesis());
+        let default = run_scene(dir.path(), &options, Config::default_config());
+        for (name, m) in [("thesis", &thesis), ("default", &default)] {
+            println!(
+                "{seed} | {name} | {:.2} | {:.1} | {:.3}",
+                m.error.median * 1e3,
+                m.coverage * 100.0,
+                m.length_ratio
+            );
+        }
+        assert!(
+            default.error.median <= 0.003,
+            "scene {seed}: {:?}",
+            default.error
+        );
+        assert!(
+            (0.9..=1.1).contains(&default.length_ratio),
+            "scene {seed}: {}",
+            default.length_ratio
+        );
+        assert!(
+            default.coverage >= 0.75,
+            "scene {seed}: {}",
+            default.coverage
+        );
+        assert!(default.coverage > thesis.coverage, "scene {seed}");
+    }
+}

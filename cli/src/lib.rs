@@ -66,6 +66,9 @@ pub enum Command {
         /// What frame 0's relative map holds: `disparity` or `depth`.
         #[arg(long, default_value = "disparity")]
         depth_kind: String,
+        /// Disturb masks (ragged edges, a gap, a blob per view) and poses (1 mm, 0.1°).
+        #[arg(long)]
+        noisy: bool,
     },
     /// Synthesise scenes, reconstruct each with `thesis` and `default`, print both side by side.
     Demo {
@@ -113,7 +116,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             seed,
             dlo,
             depth_kind,
-        } => synth::run(&out, seed, &dlo, &depth_kind),
+            noisy,
+        } => synth::run(&out, seed, &dlo, &depth_kind, noisy),
         Command::Demo { out, scenes } => demo::run(&out, scenes),
     }
 }

@@ -4,10 +4,10 @@ use std::path::Path;
 
 use anyhow::bail;
 use dlo_core::init::DepthKind;
-use hsr_sim::{write_synthetic_capture, DloSpec, SynthOptions};
+use hsr_sim::{write_synthetic_capture, DloSpec, NoiseSpec, SynthOptions};
 
 /// Parses the options and writes the capture.
-pub fn run(out: &Path, seed: u64, dlo: &str, depth_kind: &str) -> anyhow::Result<()> {
+pub fn run(out: &Path, seed: u64, dlo: &str, depth_kind: &str, noisy: bool) -> anyhow::Result<()> {
     let dlo = match dlo {
         "cable" => DloSpec::cable(),
         "tube" => DloSpec::tube(),
@@ -24,6 +24,7 @@ pub fn run(out: &Path, seed: u64, dlo: &str, depth_kind: &str) -> anyhow::Result
             seed,
             dlo,
             depth_kind,
+            noise: noisy.then(NoiseSpec::moderate),
             ..SynthOptions::default()
         },
     )?;

@@ -71,6 +71,13 @@ pub struct SkeletonConfig {
     pub min_excision_px: f64,
     /// Extend each skeleton end through the mask to its boundary (Zhang–Suen stops short).
     pub extend_ends: bool,
+    /// 3×3 majority filter on the mask before thinning (boundary speckle, pinholes).
+    pub majority_filter: bool,
+    /// Remove end-to-junction spurs shorter than this before junction excision (px; 0 = off).
+    pub prune_spurs_px: usize,
+    /// Join branch pieces across gaps up to this long into one centreline (px; 0 = only the
+    /// longest branch, as the thesis).
+    pub join_gap_px: f64,
 }
 
 /// How the unknown affine of the relative depth is applied.
@@ -234,6 +241,11 @@ impl Config {
             self.depth.max_points >= 10,
             "depth.max_points",
             "at least 10",
+        )?;
+        check(
+            non_negative(s.join_gap_px),
+            "skeleton.join_gap_px",
+            "a finite value >= 0 (px)",
         )?;
         let r = &self.refine;
         check(

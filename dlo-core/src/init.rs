@@ -80,6 +80,9 @@ pub struct AffineEstimate {
     pub iterations: u64,
 }
 
+/// Points of the coarse grid search (the solver then uses all).
+const GRID_POINTS: usize = 250;
+
 /// Cost (px) of a point that lands behind camera 1 or at an invalid depth.
 const INVALID_COST_PX: f64 = 200.0;
 
@@ -208,7 +211,25 @@ pub fn estimate_affine(
         dt1,
     };
 
-    // Coarse grid over the median depth (0.08–4 m) and the relative slope.
+    // Coarse grid over the median depth (0.08–4 m) and the relative slope, on a subsample.
+    let coarse = AffineCost {
+        kind,
+        rays_in_1: cost
+            .rays_in_1
+            .iter()
+            .step_by(cost.r.len().div_ceil(GRID_POINTS))
+            .copied()
+            .collect(),
+        r: cost
+            .r
+            .iter()
+            .step_by(cost.r.len().div_ceil(GRID_POINTS))
+            .copied()
+            .collect(),
+        t_10: cost.t_10,
+        camera,
+        dt1,
+    };
     let mut seeds: Vec<(f64, [f64; 2])> = Vec::new();
     let mut scratch = [0.0; 2];
     const DEPTH_STEPS: usize = 48;
@@ -221,7 +242,7 @@ pub fn estimate_affine(
         for k in -6..=6 {
             let s = k as f64 * 0.15;
             let x = [ln_m, s];
-            let c = cost.evaluate(&x, &mut scratch);
+            let c = coarse.evaluate(&x, &mut scratch);
             if c.is_finite() {
                 seeds.push((c, x));
             }
@@ -230,8 +251,8 @@ pub fn estimate_affine(
     seeds.sort_by(|a, b| a.0.total_cmp(&b.0));
     let best = seeds
         .iter()
-        .take(4)
-        .map(|(_, x)| minimize(&cost, x.to_vec(), 100))
+        .take(3)
+        .map(|(_, x)| minimize(&cost, x.to_vec(), 60))
         .min_by(|a, b| a.cost.total_cmp(&b.cost))
         .ok_or(AffineError::NoValidAffine)?;
     if best.cost.is_nan() || best.cost >= INVALID_COST_PX {

@@ -27,6 +27,7 @@
 
 pub mod bspline;
 pub mod camera;
+pub mod centreline;
 pub mod config;
 pub mod edt;
 pub mod fit;

@@ -9,6 +9,7 @@ use nalgebra::Point3;
 
 use crate::bspline::BSpline;
 use crate::camera::Camera;
+use crate::centreline::{chain_branches, majority_filter, prune_spurs};
 use crate::config::{AffineModel, Config};
 use crate::edt::{distance_to_background, distance_to_foreground};
 use crate::fit::{fit_smoothing, FitError, FitParams};
@@ -17,7 +18,7 @@ use crate::grid::{Grid, Mask};
 use crate::init::{back_project_branch, estimate_affine, AffineError, AffineEstimate, DepthKind};
 use crate::pose::{CameraOptical, Pose, World};
 use crate::refine::{refine, RefineReport, RefineView};
-use crate::skeleton::{extend_ends, longest_branch, Branch, SkeletonParams};
+use crate::skeleton::{branches, extend_ends, longest_branch, Branch, SkeletonParams};
 use crate::thinning::zhang_suen;
 use crate::undistort::UndistortMap;
 
@@ -113,8 +114,6 @@ pub struct PreparedView {
     pub skeleton: Mask,
     /// Distance to the skeleton (px).
     pub skeleton_distance: Grid<f32>,
-    /// Distance to the mask (px).
-    pub mask_distance: Grid<f32>,
     /// Skeleton pixels, evenly subsampled, for the coverage term.
     pub skeleton_pixels: Vec<(f64, f64)>,
 }
@@ -173,11 +172,14 @@ pub struct Reconstruction {
     pub timings: Vec<StageTiming>,
 }
 
+/// Largest change of direction (rad) across a joined gap.
+const MAX_JOIN_TURN_RAD: f64 = 0.9;
+
 /// Skeleton pixels walked back from an end for its direction.
 const END_LOOKBACK_PX: usize = 8;
 
 /// At most this many skeleton pixels per view enter the coverage term.
-const MAX_COVERAGE_PIXELS: usize = 150;
+const MAX_COVERAGE_PIXELS: usize = 80;
 
 /// The method, set up for one camera and configuration.
 #[derive(Debug, Clone)]
@@ -237,9 +239,20 @@ impl Reconstructor {
                 })?
         };
         let empty = |_| ReconstructError::EmptyMask { frame: index };
-        let mask_distance = distance_to_foreground(&mask).map_err(empty)?;
+        let sk = &self.config.skeleton;
+        let mask = if sk.majority_filter {
+            majority_filter(&mask)
+        } else {
+            mask
+        };
+        if mask.count() == 0 {
+            return Err(ReconstructError::EmptyMask { frame: index });
+        }
         let mut skeleton = zhang_suen(&mask);
-        if self.config.skeleton.extend_ends {
+        if sk.prune_spurs_px > 0 {
+            skeleton = prune_spurs(&skeleton, sk.prune_spurs_px);
+        }
+        if sk.extend_ends {
             skeleton = extend_ends(&skeleton, &mask, END_LOOKBACK_PX);
         }
         let skeleton_distance = distance_to_foreground(&skeleton).map_err(empty)?;
@@ -256,7 +269,6 @@ impl Reconstructor {
             mask,
             skeleton,
             skeleton_distance,
-            mask_distance,
             skeleton_pixels,
         })
     }
@@ -288,6 +300,9 @@ impl Reconstructor {
                 }
             })?
         };
+        // Only frame 1's distance to its mask is needed (the affine's Chamfer target).
+        let mask_distance = distance_to_foreground(&view1.mask)
+            .map_err(|_| ReconstructError::EmptyMask { frame: view1.frame })?;
         let kind = match self.config.depth.affine {
             AffineModel::Depth => DepthKind::Depth,
             AffineModel::Capture => depth.kind,
@@ -297,7 +312,7 @@ impl Reconstructor {
             &relative,
             &view0.mask,
             &view0.world_from_camera,
-            &view1.mask_distance,
+            &mask_distance,
             &view1.world_from_camera,
             kind,
             self.config.depth.max_points,
@@ -309,11 +324,19 @@ impl Reconstructor {
             min_excision_px: sk.min_excision_px,
         };
         let inside = distance_to_background(&view0.mask);
-        let branch = longest_branch(&view0.skeleton, &inside, &params).ok_or(
-            ReconstructError::NoBranch {
-                min_px: sk.min_branch_px,
-            },
-        )?;
+        let no_branch = ReconstructError::NoBranch {
+            min_px: sk.min_branch_px,
+        };
+        let branch = if sk.join_gap_px > 0.0 {
+            chain_branches(
+                branches(&view0.skeleton, &inside, &params),
+                sk.join_gap_px,
+                MAX_JOIN_TURN_RAD,
+            )
+        } else {
+            longest_branch(&view0.skeleton, &inside, &params)
+        }
+        .ok_or(no_branch)?;
         let points = back_project_branch(
             &self.rectified,
             &relative,

@@ -394,7 +394,7 @@ fn build_cost<'a>(
     RefineCost {
         camera,
         views: terms,
-        coverage_stride: ns.div_ceil(60).max(1),
+        coverage_stride: ns.div_ceil(40).max(1),
         length0: polyline_length(&anchor_points),
         anchor: anchor.to_vec(),
         mode,

@@ -120,7 +120,7 @@ impl Branch {
 
 /// The 8-neighbourhood as `(du, dv)`, clockwise from north: `N, NE, E, SE, S, SW, W, NW`
 /// (bit `k` of a neighbourhood code is `RING[k]`).
-const RING: [(i64, i64); 8] = [
+pub(crate) const RING: [(i64, i64); 8] = [
     (0, -1),
     (1, -1),
     (1, 0),
@@ -132,7 +132,7 @@ const RING: [(i64, i64); 8] = [
 ];
 
 /// Bit `k` set when the neighbour `RING[k]` of `(u, v)` is set; outside the image is unset.
-fn neighbour_code(mask: &Mask, u: usize, v: usize) -> u8 {
+pub(crate) fn neighbour_code(mask: &Mask, u: usize, v: usize) -> u8 {
     let mut code = 0u8;
     for (k, (du, dv)) in RING.iter().enumerate() {
         let (nu, nv) = (u as i64 + du, v as i64 + dv);
@@ -144,7 +144,7 @@ fn neighbour_code(mask: &Mask, u: usize, v: usize) -> u8 {
 }
 
 /// Runs of set pixels around the 8-ring (0→1 transitions; 0 for an empty or full ring).
-fn groups(code: u8) -> u32 {
+pub(crate) fn groups(code: u8) -> u32 {
     (!code & code.rotate_right(1)).count_ones()
 }
 
@@ -159,7 +159,7 @@ fn essential(code: u8) -> u32 {
 }
 
 /// Whether a skeleton pixel with neighbourhood `code` is a junction (see the module docs).
-fn is_junction(code: u8) -> bool {
+pub(crate) fn is_junction(code: u8) -> bool {
     let g = groups(code);
     g >= 3 || (g == 2 && essential(code) >= 3)
 }

@@ -73,6 +73,10 @@ impl<O: Objective> Cached<'_, O> {
     }
 }
 
+/// Iterations stop when the cost changes by less than this between iterations; our costs are in
+/// pixels (order 0.1–10), so this is far below anything that moves a sample.
+pub const COST_TOLERANCE: f64 = 1e-7;
+
 /// Minimises `objective` from `x0` with at most `max_iters` L-BFGS iterations (memory 7).
 /// Never fails: when the solver stops on an error the best point seen is returned.
 pub fn minimize<O: Objective>(objective: &O, x0: Vec<f64>, max_iters: u64) -> Solution {
@@ -93,7 +97,7 @@ pub fn minimize<O: Objective>(objective: &O, x0: Vec<f64>, max_iters: u64) -> So
     if max_iters > 0 && n > 0 {
         let solver = LBFGS::new(MoreThuenteLineSearch::new(), 7)
             .with_tolerance_grad(1e-9)
-            .and_then(|s| s.with_tolerance_cost(1e-10));
+            .and_then(|s| s.with_tolerance_cost(COST_TOLERANCE));
         if let Ok(solver) = solver {
             let run = Executor::new(&problem, solver)
                 .configure(|state| state.param(x0).max_iters(max_iters))

@@ -19,19 +19,11 @@ use std::hint::black_box;
 use std::time::{Duration, Instant};
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use dlo_core::camera::Camera;
 use dlo_core::config::Config;
 use dlo_core::edt::{distance_to_background, distance_to_foreground};
-use dlo_core::init::DepthKind;
-use dlo_core::pipeline::{reconstruct, Clock, Frame, PreparedView, Reconstructor, RelativeDepth};
+use dlo_core::pipeline::{reconstruct, Clock, PreparedView, Reconstructor};
 use dlo_core::thinning::zhang_suen;
-use hsr_sim::render::Renderer;
-use hsr_sim::rig::{approach, hand_camera, hover_palm, Rig};
-use hsr_sim::scene::{generate_dlo, DloSpec, Table};
-use hsr_sim::synth::{reference_spline, SynthOptions};
-use nalgebra::Point3;
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
+use hsr_sim::{synthesize, SynthOptions, Synthetic};
 
 /// A monotonic clock for `reconstruct`.
 struct InstantClock(Instant);
@@ -42,67 +34,9 @@ impl Clock for InstantClock {
     }
 }
 
-/// One synthetic episode, in memory.
-struct Episode {
-    camera: Camera,
-    frames: Vec<Frame>,
-    depth: RelativeDepth,
-}
-
-/// The frames and frame-0 disparity `write_synthetic_capture` would write for the default
-/// options (seed 1, cable, 4 cycles, γ = 0.25, disparity).
-fn episode() -> Episode {
-    let options = SynthOptions::default();
-    assert_eq!(options.depth_kind, DepthKind::Disparity);
-    let table = Table::default();
-    let dlo = generate_dlo(&options.dlo, &table, options.seed);
-    let reference = reference_spline(&dlo).expect("reference fit");
-    let camera = hand_camera();
-    let rig = Rig::default();
-    let centre = Point3::new(table.centre.x, table.centre.y, table.height_m);
-    let palm0 = rig.initial_palm(centre);
-    let palm1 = rig.second_palm(centre);
-    let target = hover_palm(&reference.point(reference.arc_length_midpoint()), 0.083);
-    let mut palms = vec![palm0, palm1];
-    palms.extend(approach(&palm1, &target, options.gamma, options.cycles));
-
-    let renderer = Renderer::new(&camera);
-    let views: Vec<_> = palms
-        .iter()
-        .map(|palm| {
-            let pose = rig.camera(palm);
-            (pose, renderer.render(&pose, &dlo, &table))
-        })
-        .collect();
-
-    let mut rng = ChaCha8Rng::seed_from_u64(options.seed ^ 0x5EED_DEF7);
-    let a: f64 = rng.random_range(0.5..3.0);
-    let b: f64 = rng.random_range(0.0..0.5);
-    let values = views[0].1.depth.map(|&z| {
-        let z = f64::from(z);
-        let d = if z.is_finite() && z > 0.0 {
-            a / z + b
-        } else {
-            b
-        };
-        d as f32
-    });
-    let frames = views
-        .into_iter()
-        .map(|(world_from_camera, view)| Frame {
-            mask: view.mask,
-            world_from_camera,
-        })
-        .collect();
-    Episode {
-        camera,
-        frames,
-        depth: RelativeDepth {
-            frame: 0,
-            kind: options.depth_kind,
-            values,
-        },
-    }
+/// The frames and frame-0 disparity `write_synthetic_capture` writes for its default options.
+fn episode() -> Synthetic {
+    synthesize(&SynthOptions::default()).expect("synthetic episode")
 }
 
 fn configs() -> [(&'static str, Config); 2] {
@@ -181,7 +115,7 @@ fn bench_reconstruct(c: &mut Criterion) {
     group
         .sample_size(10)
         .warm_up_time(Duration::from_millis(500))
-        .measurement_time(Duration::from_secs(10));
+        .measurement_time(Duration::from_secs(13));
     for (name, config) in configs() {
         group.bench_function(name, |bch| {
             bch.iter(|| {

@@ -6,12 +6,14 @@
 //!
 //! Everything is reproducible from a seed (ChaCha8, whose stream is fixed across versions).
 
+pub mod perception;
 pub mod render;
 pub mod rig;
 pub mod scene;
 pub mod synth;
 
+pub use perception::{disturb_mask, disturb_pose, NoiseSpec};
 pub use render::{render_view, RenderedView};
 pub use rig::{hand_camera, palm_from_camera, Rig};
 pub use scene::{generate_dlo, Dlo, DloSpec, Table};
-pub use synth::{write_synthetic_capture, SynthOptions, SynthSummary};
+pub use synth::{synthesize, write_synthetic_capture, SynthOptions, SynthSummary, Synthetic};

@@ -11,12 +11,15 @@ use std::path::Path;
 
 use dlo_capture::{CaptureError, CaptureWriter, FrameRecord, SplineFile};
 use dlo_core::bspline::BSpline;
+use dlo_core::camera::Camera;
 use dlo_core::fit::{fit_smoothing, FitParams};
 use dlo_core::init::DepthKind;
+use dlo_core::pipeline::{Frame, RelativeDepth};
 use nalgebra::Point3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use crate::perception::{disturb_mask, disturb_pose, NoiseSpec};
 use crate::render::Renderer;
 use crate::rig::{approach, hand_camera, hover_palm, Rig};
 use crate::scene::{generate_dlo, Dlo, DloSpec, Table};
@@ -34,6 +37,8 @@ pub struct SynthOptions {
     pub gamma: f64,
     /// What frame 0's relative map holds.
     pub depth_kind: DepthKind,
+    /// Perception and pose errors (None: exact masks and poses).
+    pub noise: Option<NoiseSpec>,
 }
 
 impl Default for SynthOptions {
@@ -44,6 +49,7 @@ impl Default for SynthOptions {
             cycles: 4,
             gamma: 0.25,
             depth_kind: DepthKind::Disparity,
+            noise: None,
         }
     }
 }
@@ -87,11 +93,26 @@ pub enum SynthError {
     Fit(#[from] dlo_core::fit::FitError),
 }
 
-/// Writes a synthetic capture folder to `dir` (DESIGN.md format) and `dir/reference.json`.
-pub fn write_synthetic_capture(
-    dir: &Path,
-    options: &SynthOptions,
-) -> Result<SynthSummary, SynthError> {
+/// A synthetic episode in memory: what the robot reports (masks, poses, frame 0's relative map)
+/// and the ground truth.
+#[derive(Debug, Clone)]
+pub struct Synthetic {
+    /// The raw hand camera.
+    pub camera: Camera,
+    /// The reported frames (disturbed when the options ask for noise).
+    pub frames: Vec<Frame>,
+    /// Frame 0's relative map.
+    pub depth: RelativeDepth,
+    /// The ground-truth spline.
+    pub reference: BSpline,
+    /// The DLO.
+    pub dlo: Dlo,
+    /// The true affine of the relative map, (a, b).
+    pub affine: (f64, f64),
+}
+
+/// Synthesises an episode in memory (see the module docs).
+pub fn synthesize(options: &SynthOptions) -> Result<Synthetic, dlo_core::fit::FitError> {
     let table = Table::default();
     let dlo = generate_dlo(&options.dlo, &table, options.seed);
     let reference = reference_spline(&dlo)?;
@@ -117,7 +138,7 @@ pub fn write_synthetic_capture(
     let mut rng = ChaCha8Rng::seed_from_u64(options.seed ^ 0x5EED_DEF7);
     let a: f64 = rng.random_range(0.5..3.0);
     let b: f64 = rng.random_range(0.0..0.5);
-    let relative = views[0].1.depth.map(|&z| {
+    let values = views[0].1.depth.map(|&z| {
         let z = f64::from(z);
         let value = match options.depth_kind {
             DepthKind::Disparity if z.is_finite() && z > 0.0 => a / z + b,
@@ -128,12 +149,54 @@ pub fn write_synthetic_capture(
         value as f32
     });
 
-    let records: Vec<FrameRecord<'_>> = views
+    // What perception and odometry report: the exact masks and poses, or disturbed ones (the
+    // first pose is the reference of the odometry and stays exact).
+    let mut pose_rng = ChaCha8Rng::seed_from_u64(options.seed ^ 0x0D0_3E7A);
+    let frames = views
+        .into_iter()
+        .enumerate()
+        .map(|(i, (pose, view))| match &options.noise {
+            None => Frame {
+                mask: view.mask,
+                world_from_camera: pose,
+            },
+            Some(spec) => Frame {
+                mask: disturb_mask(&view.mask, spec, options.seed.wrapping_mul(1000) + i as u64),
+                world_from_camera: if i == 0 {
+                    pose
+                } else {
+                    disturb_pose(&pose, spec, &mut pose_rng)
+                },
+            },
+        })
+        .collect();
+    Ok(Synthetic {
+        camera,
+        frames,
+        depth: RelativeDepth {
+            frame: 0,
+            kind: options.depth_kind,
+            values,
+        },
+        reference,
+        dlo,
+        affine: (a, b),
+    })
+}
+
+/// Writes a synthetic capture folder to `dir` (DESIGN.md format) and `dir/reference.json`.
+pub fn write_synthetic_capture(
+    dir: &Path,
+    options: &SynthOptions,
+) -> Result<SynthSummary, SynthError> {
+    let syn = synthesize(options)?;
+    let records: Vec<FrameRecord<'_>> = syn
+        .frames
         .iter()
-        .map(|(pose, view)| FrameRecord {
-            mask: &view.mask,
+        .map(|f| FrameRecord {
+            mask: &f.mask,
             rgb: None,
-            world_from_camera: *pose,
+            world_from_camera: f.world_from_camera,
         })
         .collect();
     std::fs::create_dir_all(dir).map_err(|e| CaptureError::Io {
@@ -141,27 +204,29 @@ pub fn write_synthetic_capture(
         source: e,
     })?;
     CaptureWriter::new(dir).write(
-        &camera,
+        &syn.camera,
         &records,
-        Some((0, &relative, options.depth_kind)),
+        Some((0, &syn.depth.values, options.depth_kind)),
         Some("white bent string."),
     )?;
+    let (a, b) = syn.affine;
     SplineFile::new(
-        &reference,
+        &syn.reference,
         None,
         serde_json::json!({
             "source": "hsr-sim ground truth",
             "seed": options.seed,
             "depth_affine": {"a": a, "b": b, "kind": format!("{:?}", options.depth_kind)},
-            "length_m": dlo.length_m(),
-            "diameter_m": dlo.diameter_m,
+            "length_m": syn.dlo.length_m(),
+            "diameter_m": syn.dlo.diameter_m,
+            "noise": options.noise.map(|n| format!("{n:?}")),
         }),
     )
     .write(&dir.join("reference.json"))?;
     Ok(SynthSummary {
-        frames: views.len(),
-        mask_pixels: views.iter().map(|(_, v)| v.mask.count()).collect(),
-        reference_length_m: reference.arc_length(),
-        reference,
+        frames: syn.frames.len(),
+        mask_pixels: syn.frames.iter().map(|f| f.mask.count()).collect(),
+        reference_length_m: syn.reference.arc_length(),
+        reference: syn.reference,
     })
 }

@@ -1,0 +1,225 @@
+//! Known-answer tests of the depth-affine initialisation and of the refinement on a scene built
+//! here: a known 3D curve seen by rectified pinhole cameras, masks drawn from its projection.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers panic on failure by design
+
+use dlo_core::bspline::BSpline;
+use dlo_core::camera::{Camera, Distortion};
+use dlo_core::config::Config;
+use dlo_core::edt::distance_to_foreground;
+use dlo_core::grid::{Grid, Mask};
+use dlo_core::init::{estimate_affine, DepthKind};
+use dlo_core::metrics::evaluate;
+use dlo_core::pose::{CameraOptical, Pose, World};
+use dlo_core::refine::{refine, RefineView};
+use dlo_core::thinning::zhang_suen;
+use nalgebra::{Matrix3, Point2, Point3, Rotation3, UnitQuaternion, Vector3};
+
+fn camera() -> Camera {
+    Camera::new(640, 480, 460.0, 460.0, 320.0, 240.0, Distortion::NONE).unwrap()
+}
+
+fn look_at(eye: Point3<f64>, target: Point3<f64>) -> Pose<World, CameraOptical> {
+    let z = (target - eye).normalize();
+    let x = z.cross(&Vector3::z()).normalize();
+    let y = z.cross(&x);
+    let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z]));
+    Pose::from_parts(eye.coords, UnitQuaternion::from_rotation_matrix(&r))
+}
+
+/// An S-shaped curve lying on a table at z = 0.45.
+fn truth() -> Vec<Point3<f64>> {
+    (0..=700)
+        .map(|i| {
+            let t = i as f64 / 700.0;
+            Point3::new(
+                0.45 + 0.3 * t,
+                0.12 * (std::f64::consts::TAU * t).sin(),
+                0.45,
+            )
+        })
+        .collect()
+}
+
+/// A mask of the curve's projection as a band of half-width `r_px`, and its depth map.
+fn render(
+    cam: &Camera,
+    pose: &Pose<World, CameraOptical>,
+    pts: &[Point3<f64>],
+    r_px: i64,
+) -> (Mask, Grid<f32>) {
+    let mut mask = Grid::filled(640, 480, false);
+    let mut depth = Grid::filled(640, 480, f32::NAN);
+    let inv = pose.inverse();
+    for p in pts {
+        let c = inv.transform_point(p);
+        let Some(uv) = cam.project_pinhole(&c) else {
+            continue;
+        };
+        for dv in -r_px..=r_px {
+            for du in -r_px..=r_px {
+                let (u, v) = (uv.x.round() as i64 + du, uv.y.round() as i64 + dv);
+                if du * du + dv * dv <= r_px * r_px && mask.contains(u, v) {
+                    mask.set(u as usize, v as usize, true);
+                    // Depth of the curve point seen along that pixel's ray: close enough for a band
+                    // a few px wide.
+                    depth.set(u as usize, v as usize, c.z as f32);
+                }
+            }
+        }
+    }
+    (mask, depth)
+}
+
+#[test]
+fn disparity_affine_is_recovered_from_two_views() {
+    let cam = camera();
+    let pts = truth();
+    let pose0 = look_at(Point3::new(0.2, 0.0, 0.85), Point3::new(0.6, 0.0, 0.45));
+    let pose1 = look_at(Point3::new(0.3, 0.08, 1.0), Point3::new(0.6, 0.0, 0.45));
+    let (mask0, depth0) = render(&cam, &pose0, &pts, 3);
+    let (mask1, _) = render(&cam, &pose1, &pts, 3);
+    // Disparity with an unknown affine: d = 2 / Z + 0.3.
+    let rel = depth0.map(|&z| {
+        if z.is_finite() {
+            2.0 / z + 0.3
+        } else {
+            f32::NAN
+        }
+    });
+    let dt1 = distance_to_foreground(&mask1).unwrap();
+    let est = estimate_affine(
+        &cam,
+        &rel,
+        &mask0,
+        &pose0,
+        &dt1,
+        &pose1,
+        DepthKind::Disparity,
+        1500,
+    )
+    .unwrap();
+    assert!(est.chamfer_px < 1.0, "{est:?}");
+    // The corrected depths match the truth within 1.5 %.
+    let mut worst: f64 = 0.0;
+    for (u, v) in mask0.foreground().step_by(7) {
+        let z_true = f64::from(*depth0.at(u, v));
+        let z = est.affine.depth(f64::from(*rel.at(u, v))).unwrap();
+        worst = worst.max((z - z_true).abs() / z_true);
+    }
+    assert!(worst < 0.015, "worst relative depth error {worst}");
+
+    // Treating that disparity as depth (the thesis' model) cannot reach the same depths.
+    let est_d = estimate_affine(
+        &cam,
+        &rel,
+        &mask0,
+        &pose0,
+        &dt1,
+        &pose1,
+        DepthKind::Depth,
+        1500,
+    )
+    .unwrap();
+    let mut worst_d: f64 = 0.0;
+    for (u, v) in mask0.foreground().step_by(7) {
+        let z_true = f64::from(*depth0.at(u, v));
+        if let Some(z) = est_d.affine.depth(f64::from(*rel.at(u, v))) {
+            worst_d = worst_d.max((z - z_true).abs() / z_true);
+        }
+    }
+    assert!(
+        worst_d > worst,
+        "depth model {worst_d} vs disparity model {worst}"
+    );
+}
+
+/// A view's pose, skeleton distance map and subsampled skeleton pixels.
+type View = (Pose<World, CameraOptical>, Grid<f32>, Vec<(f64, f64)>);
+
+#[test]
+fn refinement_pulls_a_displaced_spline_onto_the_skeletons() {
+    let cam = camera();
+    let pts = truth();
+    let eyes = [
+        Point3::new(0.2, 0.0, 0.85),
+        Point3::new(0.3, 0.1, 1.0),
+        Point3::new(0.45, -0.15, 0.9),
+        Point3::new(0.55, 0.1, 0.95),
+    ];
+    let views: Vec<View> = eyes
+        .iter()
+        .map(|&eye| {
+            let pose = look_at(eye, Point3::new(0.6, 0.0, 0.45));
+            let (mask, _) = render(&cam, &pose, &pts, 3);
+            let skel = zhang_suen(&mask);
+            let px = skel
+                .foreground()
+                .step_by(5)
+                .map(|(u, v)| (u as f64, v as f64))
+                .collect();
+            (pose, distance_to_foreground(&skel).unwrap(), px)
+        })
+        .collect();
+    let reference = dlo_core::fit::fit_smoothing(
+        &pts,
+        &dlo_core::fit::FitParams {
+            n_control_points: 40,
+            smoothing: 0.0,
+        },
+    )
+    .unwrap()
+    .spline;
+    // Start 8 mm off, with a wobble.
+    let start_ctrl: Vec<Point3<f64>> = (0..20)
+        .map(|i| {
+            let t = i as f64 / 19.0;
+            let p = Point3::new(
+                0.45 + 0.3 * t,
+                0.12 * (std::f64::consts::TAU * t).sin(),
+                0.45,
+            );
+            p + Vector3::new(0.004, -0.005, 0.004 + 0.002 * (7.0 * t).sin())
+        })
+        .collect();
+    let start = BSpline::clamped_uniform(start_ctrl).unwrap();
+    let before = evaluate(&start, &reference, None);
+    let rv: Vec<RefineView<'_>> = views
+        .iter()
+        .map(|(pose, dt, px)| RefineView {
+            camera_from_world: pose.inverse(),
+            skeleton_distance: dt,
+            skeleton_pixels: px,
+        })
+        .collect();
+    for config in [Config::thesis(), Config::default_config()] {
+        let (refined, report) = refine(&start, &cam, &rv, &config.refine);
+        let after = evaluate(&refined, &reference, None);
+        assert!(
+            report.chamfer_after_px < report.chamfer_before_px / 3.0,
+            "{report:?}"
+        );
+        assert!(
+            after.error.median < before.error.median / 3.0 && after.error.median < 0.002,
+            "{}: {:.2} mm -> {:.2} mm",
+            config.name,
+            before.error.median * 1e3,
+            after.error.median * 1e3
+        );
+        assert_eq!(report.stages.len(), 3);
+        // Projections of the refined spline lie on the skeletons.
+        let (pose, dt, _) = &views[3];
+        let inv = pose.inverse();
+        for u in refined.resample_n(50) {
+            let c = inv.transform_point(&refined.point(u));
+            let uv: Point2<f64> = cam.project_pinhole(&c).unwrap();
+            let s = dlo_core::sampling::sample_bilinear(dt, uv.x, uv.y);
+            assert!(
+                s.value < 3.0,
+                "{}: sample {u} is {} px off",
+                config.name,
+                s.value
+            );
+        }
+    }
+}
