@@ -70,12 +70,12 @@ pub enum Command {
         #[arg(long)]
         noisy: bool,
     },
-    /// Synthesise scenes, reconstruct each with `thesis` and `default`, print both side by side.
+    /// Synthesise scenes (exact and noisy), reconstruct each with `thesis` and `default`, print both side by side.
     Demo {
         /// Working folder for the captures, splines and reports.
         #[arg(long, default_value = "out/demo")]
         out: PathBuf,
-        /// Number of scenes (seeds 1..=N).
+        /// Number of scenes per condition (seeds 1..=N).
         #[arg(long, default_value_t = 6)]
         scenes: u64,
     },
