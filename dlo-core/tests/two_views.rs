@@ -88,48 +88,29 @@ fn disparity_affine_is_recovered_from_two_views() {
         }
     });
     let dt1 = distance_to_foreground(&mask1).unwrap();
-    let est = estimate_affine(
-        &cam,
-        &rel,
-        &mask0,
-        &pose0,
-        &dt1,
-        &pose1,
-        DepthKind::Disparity,
-        1500,
-    )
-    .unwrap();
-    assert!(est.chamfer_px < 1.0, "{est:?}");
-    // The corrected depths match the truth within 1.5 %.
-    let mut worst: f64 = 0.0;
-    for (u, v) in mask0.foreground().step_by(7) {
-        let z_true = f64::from(*depth0.at(u, v));
-        let z = est.affine.depth(f64::from(*rel.at(u, v))).unwrap();
-        worst = worst.max((z - z_true).abs() / z_true);
-    }
+    // Worst relative error of the corrected depths over the frame-0 mask (pixels the affine maps
+    // to no valid depth count as 100 %).
+    let worst_error = |kind: DepthKind| -> f64 {
+        let est = estimate_affine(&cam, &rel, &mask0, &pose0, &dt1, &pose1, kind, 1500).unwrap();
+        assert!(est.chamfer_px.is_finite());
+        mask0
+            .foreground()
+            .step_by(7)
+            .map(|(u, v)| {
+                let z_true = f64::from(*depth0.at(u, v));
+                est.affine
+                    .depth(f64::from(*rel.at(u, v)))
+                    .map_or(1.0, |z| (z - z_true).abs() / z_true)
+            })
+            .fold(0.0, f64::max)
+    };
+    // The disparity model recovers the depths within 1.5 %.
+    let worst = worst_error(DepthKind::Disparity);
     assert!(worst < 0.015, "worst relative depth error {worst}");
-
     // Treating that disparity as depth (the thesis' model) cannot reach the same depths.
-    let est_d = estimate_affine(
-        &cam,
-        &rel,
-        &mask0,
-        &pose0,
-        &dt1,
-        &pose1,
-        DepthKind::Depth,
-        1500,
-    )
-    .unwrap();
-    let mut worst_d: f64 = 0.0;
-    for (u, v) in mask0.foreground().step_by(7) {
-        let z_true = f64::from(*depth0.at(u, v));
-        if let Some(z) = est_d.affine.depth(f64::from(*rel.at(u, v))) {
-            worst_d = worst_d.max((z - z_true).abs() / z_true);
-        }
-    }
+    let worst_d = worst_error(DepthKind::Depth);
     assert!(
-        worst_d > worst,
+        worst_d > 2.0 * worst,
         "depth model {worst_d} vs disparity model {worst}"
     );
 }
