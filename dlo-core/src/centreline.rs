@@ -16,21 +16,26 @@
 use crate::grid::{Grid, Mask};
 use crate::skeleton::{groups, is_junction, neighbour_code, Branch, RING};
 
-/// 3×3 majority filter: a pixel is set when at least 5 of the 9 pixels of its window are.
+/// 3×3 majority filter: a pixel is set when at least 5 of the 9 pixels of its window are
+/// (pixels outside the image count as unset). Separable: column sums of 3, then row sums of 3.
 pub fn majority_filter(mask: &Mask) -> Mask {
     let (w, h) = (mask.width(), mask.height());
-    Grid::from_fn(w, h, |u, v| {
-        let mut n = 0;
-        for dv in -1i64..=1 {
-            for du in -1i64..=1 {
-                let (x, y) = (u as i64 + du, v as i64 + dv);
-                if mask.contains(x, y) && *mask.at(x as usize, y as usize) {
-                    n += 1;
-                }
-            }
+    let data = mask.data();
+    let mut columns = vec![0u8; w * h];
+    for v in 0..h {
+        let rows = v.saturating_sub(1)..(v + 2).min(h);
+        for (u, c) in columns[v * w..(v + 1) * w].iter_mut().enumerate() {
+            *c = rows.clone().map(|r| u8::from(data[r * w + u])).sum();
         }
-        n >= 5
-    })
+    }
+    let mut out = Vec::with_capacity(w * h);
+    for row in columns.chunks_exact(w.max(1)) {
+        for u in 0..w {
+            let n: u8 = row[u.saturating_sub(1)..(u + 2).min(w)].iter().sum();
+            out.push(n >= 5);
+        }
+    }
+    Grid::from_vec(w, h, out).unwrap_or_else(|| mask.clone())
 }
 
 /// Removes, twice over, every skeleton path from an end to a junction shorter than `max_px`.
@@ -189,6 +194,21 @@ mod tests {
         assert!(!*f.at(5, 2));
         assert!(*f.at(20, 9));
         assert!((1..39).all(|u| (8..12).all(|v| *f.at(u, v))));
+    }
+
+    #[test]
+    fn majority_filter_matches_the_window_count() {
+        let m = Grid::from_fn(23, 17, |u, v| (u * 7 + v * 13 + u * v) % 5 < 2);
+        let f = majority_filter(&m);
+        for v in 0..17i64 {
+            for u in 0..23i64 {
+                let n = (-1..=1)
+                    .flat_map(|dv| (-1..=1).map(move |du| (u + du, v + dv)))
+                    .filter(|&(x, y)| m.contains(x, y) && *m.at(x as usize, y as usize))
+                    .count();
+                assert_eq!(*f.at(u as usize, v as usize), n >= 5, "({u}, {v})");
+            }
+        }
     }
 
     #[test]

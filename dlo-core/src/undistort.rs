@@ -72,23 +72,39 @@ pub struct UndistortMap {
     height: usize,
     /// Row-major `[u, v]` raw coordinates, one per output pixel.
     source: Vec<[f32; 2]>,
+    /// The bilinear neighbours of each source coordinate, computed once with the map so that a
+    /// remap only reads and blends (8 bytes a tap, 32 a pixel).
+    taps: Vec<[Tap; 4]>,
 }
 
-/// One bilinear neighbour: its row-major index (valid only when `inside`) and weight.
-#[derive(Clone, Copy)]
+/// One bilinear neighbour: its row-major index ([`OUTSIDE`] when it lies outside the source
+/// image) and weight.
+#[derive(Debug, Clone, Copy, PartialEq)]
 struct Tap {
-    index: usize,
+    index: u32,
     weight: f32,
-    inside: bool,
 }
 
-/// The four bilinear neighbours of source coordinate `s` in a `width` × `height` image, or
-/// `None` for a non-finite coordinate. Taps of zero weight must be ignored by the caller.
-#[inline]
-fn taps(s: [f32; 2], width: usize, height: usize) -> Option<[Tap; 4]> {
+/// Index of a neighbour outside the source image.
+const OUTSIDE: u32 = u32::MAX;
+
+impl Tap {
+    #[inline]
+    fn inside(&self) -> bool {
+        self.index != OUTSIDE
+    }
+}
+
+/// The four bilinear neighbours of source coordinate `s` in a `width` × `height` image. A
+/// non-finite coordinate gives four outside taps of weight 1 (so every remap treats the pixel as
+/// having no source). Taps of zero weight must be ignored by the caller.
+fn taps(s: [f32; 2], width: usize, height: usize) -> [Tap; 4] {
     let [sx, sy] = s;
     if !(sx.is_finite() && sy.is_finite()) {
-        return None;
+        return [Tap {
+            index: OUTSIDE,
+            weight: 1.0,
+        }; 4];
     }
     let (x0f, y0f) = (sx.floor(), sy.floor());
     let (ax, ay) = (sx - x0f, sy - y0f);
@@ -99,20 +115,19 @@ fn taps(s: [f32; 2], width: usize, height: usize) -> Option<[Tap; 4]> {
         let inside = x >= 0 && y >= 0 && (x as u64) < width as u64 && (y as u64) < height as u64;
         Tap {
             index: if inside {
-                y as usize * width + x as usize
+                u32::try_from(y as usize * width + x as usize).unwrap_or(OUTSIDE)
             } else {
-                0
+                OUTSIDE
             },
             weight,
-            inside,
         }
     };
-    Some([
+    [
         tap(0, 0, (1.0 - ax) * (1.0 - ay)),
         tap(1, 0, ax * (1.0 - ay)),
         tap(0, 1, (1.0 - ax) * ay),
         tap(1, 1, ax * ay),
-    ])
+    ]
 }
 
 /// `x`, snapped to the nearest integer when within [`SNAP_PX`] of it.
@@ -141,10 +156,12 @@ impl UndistortMap {
                 }
             }
         }
+        let taps = source.iter().map(|&s| taps(s, width, height)).collect();
         Self {
             width,
             height,
             source,
+            taps,
         }
     }
 
@@ -183,16 +200,13 @@ impl UndistortMap {
         let data = src.data();
         let (w, h) = (self.width, self.height);
         Ok(Grid::from_fn(w, h, |u, v| {
-            let Some(taps) = taps(self.source[v * w + u], w, h) else {
-                return fill;
-            };
             let mut acc = 0.0f32;
-            for t in taps {
+            for t in self.taps[v * w + u] {
                 if t.weight > 0.0 {
-                    if !t.inside {
+                    if !t.inside() {
                         return fill;
                     }
-                    let value = data[t.index];
+                    let value = data[t.index as usize];
                     if !value.is_finite() {
                         return fill;
                     }
@@ -210,12 +224,9 @@ impl UndistortMap {
         let data = src.data();
         let (w, h) = (self.width, self.height);
         Ok(Grid::from_fn(w, h, |u, v| {
-            let Some(taps) = taps(self.source[v * w + u], w, h) else {
-                return false;
-            };
             let mut acc = 0.0f32;
-            for t in taps {
-                if t.weight > 0.0 && t.inside && data[t.index] {
+            for t in self.taps[v * w + u] {
+                if t.weight > 0.0 && t.inside() && data[t.index as usize] {
                     acc += t.weight;
                 }
             }
@@ -242,16 +253,13 @@ impl UndistortMap {
                 got: out.len(),
             });
         }
-        let (w, h) = (self.width, self.height);
-        for (s, px) in self.source.iter().zip(out.chunks_exact_mut(3)) {
+        for (pixel_taps, px) in self.taps.iter().zip(out.chunks_exact_mut(3)) {
             let mut acc = [0.0f32; 3];
-            if let Some(taps) = taps(*s, w, h) {
-                for t in taps {
-                    if t.weight > 0.0 && t.inside {
-                        let i = 3 * t.index;
-                        for (a, &c) in acc.iter_mut().zip(&src[i..i + 3]) {
-                            *a += t.weight * f32::from(c);
-                        }
+            for t in pixel_taps {
+                if t.weight > 0.0 && t.inside() {
+                    let i = 3 * t.index as usize;
+                    for (a, &c) in acc.iter_mut().zip(&src[i..i + 3]) {
+                        *a += t.weight * f32::from(c);
                     }
                 }
             }
