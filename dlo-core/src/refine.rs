@@ -97,6 +97,8 @@ struct Scratch {
     ctrl: Vec<Point3<f64>>,
     grad_ctrl: Vec<Vector3<f64>>,
     projected: Vec<Option<(Vector2<f64>, Matrix2x3<f64>)>>,
+    /// (index of the first sample, start, direction, squared length) of each coverage segment.
+    segments: Vec<(usize, Vector2<f64>, Vector2<f64>, f64)>,
 }
 
 struct RefineCost<'a> {
@@ -237,18 +239,21 @@ impl Objective for RefineCost<'_> {
                         .project_pinhole_with_jacobian(&pc)
                         .map(|(uv, jac)| (uv.coords, jac * view.rot))
                 }));
+                // The polyline's segments between projected samples, once per view.
+                s.segments.clear();
+                for k in 0..s.projected.len().saturating_sub(1) {
+                    if let (Some((a, _)), Some((b, _))) = (&s.projected[k], &s.projected[k + 1]) {
+                        let ab = b - a;
+                        s.segments.push((k, *a, ab, ab.norm_squared()));
+                    }
+                }
                 let coef = cfg.lambda_coverage * view.weight / view.skeleton.len() as f64;
                 for &(qu, qv) in view.skeleton {
                     let q = Vector2::new(qu, qv);
                     // Nearest point on the polyline.
                     let mut best: Option<(f64, usize, f64, Vector2<f64>)> = None;
-                    for k in 0..s.projected.len().saturating_sub(1) {
-                        let (Some((a, _)), Some((b, _))) = (&s.projected[k], &s.projected[k + 1])
-                        else {
-                            continue;
-                        };
-                        let ab = b - a;
-                        let len2 = ab.norm_squared();
+                    let mut best_d2 = f64::INFINITY;
+                    for &(k, a, ab, len2) in &s.segments {
                         let t = if len2 > 0.0 {
                             ((q - a).dot(&ab) / len2).clamp(0.0, 1.0)
                         } else {
@@ -256,7 +261,8 @@ impl Objective for RefineCost<'_> {
                         };
                         let c = a + ab * t;
                         let d2 = (q - c).norm_squared();
-                        if best.is_none_or(|bst| d2 < bst.0) {
+                        if d2 < best_d2 {
+                            best_d2 = d2;
                             best = Some((d2, k, t, c));
                         }
                     }
@@ -405,6 +411,7 @@ fn build_cost<'a>(
             ctrl: Vec::with_capacity(anchor.len()),
             grad_ctrl: Vec::with_capacity(anchor.len()),
             projected: Vec::with_capacity(64),
+            segments: Vec::with_capacity(64),
         }),
         bases,
     }
