@@ -319,7 +319,7 @@ fn encode_png(
 }
 
 impl CaptureWriter {
-    /// A writer into `dir` (created with `rgb/`, `mask/`, `depth/` as needed).
+    /// A writer into `dir` (`mask/`, and `rgb/`, `depth/` when there is something to put there).
     pub fn new(dir: &Path) -> Self {
         Self {
             dir: dir.to_path_buf(),
@@ -335,9 +335,13 @@ impl CaptureWriter {
         depth: Option<(usize, &Grid<f32>, DepthKind)>,
         prompt: Option<&str>,
     ) -> Result<(), CaptureError> {
-        for sub in ["mask", "rgb", "depth"] {
-            let p = self.dir.join(sub);
-            std::fs::create_dir_all(&p).map_err(|e| CaptureError::io(&p, e))?;
+        let has_rgb = frames.iter().any(|f| f.rgb.is_some());
+        let subs = [("mask", true), ("rgb", has_rgb), ("depth", depth.is_some())];
+        for (sub, needed) in subs {
+            if needed {
+                let p = self.dir.join(sub);
+                std::fs::create_dir_all(&p).map_err(|e| CaptureError::io(&p, e))?;
+            }
         }
         let d = camera.distortion();
         let cam = CameraJson {
