@@ -6,12 +6,15 @@
 //!
 //! Everything is reproducible from a seed (ChaCha8, whose stream is fixed across versions).
 
+pub mod appearance;
+pub mod layout;
 pub mod perception;
 pub mod render;
 pub mod rig;
 pub mod scene;
 pub mod synth;
 
+pub use layout::{Attachment, AttachmentKind, DloKind, Layout, Scene, SceneSpec, Texture};
 pub use perception::{disturb_mask, disturb_pose, NoiseSpec};
 pub use render::{render_view, RenderedView};
 pub use rig::{hand_camera, palm_from_camera, Rig};

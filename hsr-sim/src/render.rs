@@ -10,6 +10,7 @@ use dlo_core::grid::{Grid, Mask};
 use dlo_core::pose::{CameraOptical, Pose, World};
 use nalgebra::{Point2, Point3, Vector3};
 
+use crate::layout::Scene;
 use crate::scene::{Dlo, Table};
 
 /// What one view sees.
@@ -127,6 +128,211 @@ impl Renderer {
     }
 }
 
+/// What a pixel's ray hits first.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Surface {
+    /// Nothing (the ray goes up or misses every plane).
+    Nothing,
+    /// The floor (z = 0).
+    Floor,
+    /// The table top.
+    Table,
+    /// Strand `k` of the scene.
+    Strand(u8),
+    /// Attachment `k` of the scene.
+    Attachment(u8),
+}
+
+/// The first hit of one pixel's ray.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PixelHit {
+    /// What was hit.
+    pub surface: Surface,
+    /// Distance along the unit ray (m); infinite for [`Surface::Nothing`].
+    pub range_m: f32,
+    /// Outward unit surface normal at the hit, world frame.
+    pub normal: [f32; 3],
+    /// Where on a strand (metres of arc length from its first end), or 0.
+    pub arc_m: f32,
+}
+
+/// One view of a whole [`Scene`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneView {
+    /// Exact mask of the DLO's strands (all of them) in the raw image.
+    pub mask: Mask,
+    /// Exact mask of the rigid attachments where they are in front.
+    pub attachment_mask: Mask,
+    /// Metric depth along the optical axis (m) of the first surface; NaN where nothing is hit.
+    pub depth: Grid<f32>,
+    /// The first hit of every pixel.
+    pub hits: Grid<PixelHit>,
+    /// The rendered colour image (RGB, 8 bit), raw image.
+    pub rgb: Grid<[u8; 3]>,
+}
+
+struct Sphere {
+    centre: Point3<f64>,
+    radius: f64,
+    surface: Surface,
+    arc_m: f32,
+}
+
+impl Renderer {
+    /// The unit ray of raw pixel `(u, v)`, camera frame.
+    pub fn ray(&self, u: usize, v: usize) -> Vector3<f64> {
+        self.rays[v * self.camera.width() + u]
+    }
+
+    /// Renders the whole `scene` from `world_from_camera`: strands, attachments, table, floor.
+    pub fn render_scene(
+        &self,
+        world_from_camera: &Pose<World, CameraOptical>,
+        scene: &Scene,
+    ) -> SceneView {
+        let (w, h) = (self.camera.width(), self.camera.height());
+        let origin = world_from_camera.translation();
+        let rot = world_from_camera.rotation();
+        let table = &scene.table;
+        let mut hits: Vec<PixelHit> = self
+            .rays
+            .iter()
+            .map(|ray| {
+                let d = rot * ray;
+                let hit = |plane_z: f64| -> Option<(f64, Vector3<f64>)> {
+                    let t = (plane_z - origin.z) / d.z;
+                    (d.z.abs() > 1e-12 && t > 0.0).then(|| (t, origin + d * t))
+                };
+                let up = [0.0, 0.0, 1.0];
+                if let Some((t, p)) = hit(table.height_m) {
+                    if table.contains(p.x, p.y) {
+                        return PixelHit {
+                            surface: Surface::Table,
+                            range_m: t as f32,
+                            normal: up,
+                            arc_m: 0.0,
+                        };
+                    }
+                }
+                match hit(0.0) {
+                    Some((t, _)) => PixelHit {
+                        surface: Surface::Floor,
+                        range_m: t as f32,
+                        normal: up,
+                        arc_m: 0.0,
+                    },
+                    None => PixelHit {
+                        surface: Surface::Nothing,
+                        range_m: f32::INFINITY,
+                        normal: up,
+                        arc_m: 0.0,
+                    },
+                }
+            })
+            .collect();
+        let mut spheres = Vec::new();
+        for (k, strand) in scene.strands.iter().enumerate() {
+            let surface = Surface::Strand(k as u8);
+            for (i, p) in strand.centreline.iter().enumerate() {
+                spheres.push(Sphere {
+                    centre: *p,
+                    radius: strand.radius_m(),
+                    surface,
+                    arc_m: (i as f64 * crate::scene::STEP_M) as f32,
+                });
+            }
+        }
+        for (k, a) in scene.attachments.iter().enumerate() {
+            let n = ((a.b - a.a).norm() / 0.0005).ceil().max(1.0) as usize;
+            for i in 0..=n {
+                spheres.push(Sphere {
+                    centre: a.a + (a.b - a.a) * (i as f64 / n as f64),
+                    radius: a.radius_m,
+                    surface: Surface::Attachment(k as u8),
+                    arc_m: 0.0,
+                });
+            }
+        }
+        let camera_from_world = world_from_camera.inverse();
+        for s in &spheres {
+            let c = camera_from_world.transform_point(&s.centre);
+            let r = s.radius;
+            if c.z <= r + 0.005 {
+                continue;
+            }
+            let Some(uv) = self.camera.project(&c) else {
+                continue;
+            };
+            let r_px = self.camera.fx().max(self.camera.fy()) * r / (c.z - r) * 1.3 + 2.0;
+            let (u0, u1) = ((uv.x - r_px).floor(), (uv.x + r_px).ceil());
+            let (v0, v1) = ((uv.y - r_px).floor(), (uv.y + r_px).ceil());
+            if u1 < 0.0 || v1 < 0.0 || u0 > (w - 1) as f64 || v0 > (h - 1) as f64 {
+                continue;
+            }
+            let (u0, u1) = (u0.max(0.0) as usize, u1.min((w - 1) as f64) as usize);
+            let (v0, v1) = (v0.max(0.0) as usize, v1.min((h - 1) as f64) as usize);
+            let cc = c.coords;
+            let c2 = cc.norm_squared();
+            let r2 = r * r;
+            for v in v0..=v1 {
+                for u in u0..=u1 {
+                    let i = v * w + u;
+                    let e = self.rays[i];
+                    let along = cc.dot(&e);
+                    let d2 = c2 - along * along;
+                    if d2 < r2 {
+                        let t = along - (r2 - d2).sqrt();
+                        if (t as f32) < hits[i].range_m {
+                            let n_cam = (e * t - cc) / r;
+                            let n = rot * n_cam;
+                            hits[i] = PixelHit {
+                                surface: s.surface,
+                                range_m: t as f32,
+                                normal: [n.x as f32, n.y as f32, n.z as f32],
+                                arc_m: s.arc_m,
+                            };
+                        }
+                    }
+                }
+            }
+        }
+        let hits = Grid::from_vec(w, h, hits).unwrap_or_else(|| {
+            Grid::filled(
+                w,
+                h,
+                PixelHit {
+                    surface: Surface::Nothing,
+                    range_m: f32::INFINITY,
+                    normal: [0.0, 0.0, 1.0],
+                    arc_m: 0.0,
+                },
+            )
+        });
+        let mask = Grid::from_fn(w, h, |u, v| {
+            matches!(hits.at(u, v).surface, Surface::Strand(_))
+        });
+        let attachment_mask = Grid::from_fn(w, h, |u, v| {
+            matches!(hits.at(u, v).surface, Surface::Attachment(_))
+        });
+        let depth = Grid::from_fn(w, h, |u, v| {
+            let hit = hits.at(u, v);
+            if hit.range_m.is_finite() {
+                hit.range_m * self.rays[v * w + u].z as f32
+            } else {
+                f32::NAN
+            }
+        });
+        let rgb = crate::appearance::shade(self, world_from_camera, scene, &hits);
+        SceneView {
+            mask,
+            attachment_mask,
+            depth,
+            hits,
+            rgb,
+        }
+    }
+}
+
 /// Renders one view (builds the rays; use a [`Renderer`] for many views).
 pub fn render_view(
     camera: &Camera,
@@ -218,6 +424,59 @@ mod tests {
             let ray = cam.ray_pinhole(cam.undistort_pixel(Point2::new(u as f64, v as f64)));
             let p = pose.transform_point(&Point3::from(ray * zt));
             assert!(p.z > 0.45 - 1e-4 && p.z < 0.45 + 0.0076, "{p:?}");
+        }
+    }
+
+    #[test]
+    fn scene_mask_agrees_with_every_strand_and_depth_with_the_hits() {
+        use crate::layout::{DloKind, Layout, Scene, SceneSpec, Texture};
+        let scene = Scene::generate(SceneSpec {
+            kind: DloKind::DoubleTube,
+            texture: Texture::Wood,
+            layout: Layout::Crossing,
+            seed: 4,
+        });
+        let cam = hand_camera();
+        let rig = Rig::default();
+        let pose = rig.camera(&rig.second_palm(Point3::new(0.6, 0.0, 0.45)));
+        let renderer = Renderer::new(&cam);
+        let view = renderer.render_scene(&pose, &scene);
+        assert!(view.attachment_mask.count() > 100);
+        for (k, strand) in scene.strands.iter().enumerate() {
+            let mut seen = 0;
+            for (i, p) in strand.centreline.iter().enumerate().step_by(7) {
+                let arc = (i as f64 * crate::scene::STEP_M) as f32;
+                let Some(uv) = project_world(&cam, &pose, p) else {
+                    continue;
+                };
+                let (u, v) = (uv.x.round() as i64, uv.y.round() as i64);
+                if !view.mask.contains(u, v) {
+                    continue;
+                }
+                let hit = view.hits.at(u as usize, v as usize);
+                // The centreline is covered by its own strand, or by what lies on top of it.
+                if hit.surface == Surface::Strand(k as u8) && (hit.arc_m - arc).abs() < 0.01 {
+                    seen += 1;
+                    assert!(*view.mask.at(u as usize, v as usize));
+                    // The hit is on the strand's surface, a radius from the centreline point.
+                    let cp = pose.inverse().transform_point(p);
+                    let range = cp.coords.norm() as f32;
+                    assert!((hit.range_m - range).abs() <= strand.radius_m() as f32 + 2e-3);
+                }
+            }
+            assert!(seen > 20, "strand {k}: {seen}");
+        }
+        // Depth is the hit range along the optical axis, and the strands are in front of the table.
+        for v in (0..480).step_by(17) {
+            for u in (0..640).step_by(13) {
+                let hit = view.hits.at(u, v);
+                let z = *view.depth.at(u, v);
+                assert!((z - hit.range_m * renderer.ray(u, v).z as f32).abs() < 1e-6);
+                assert_eq!(
+                    *view.mask.at(u, v),
+                    matches!(hit.surface, Surface::Strand(_))
+                );
+            }
         }
     }
 }
