@@ -1,0 +1,496 @@
+//! The closed loop: the real pipeline driving the simulated robot through one episode (thesis
+//! 5.3, "Protocol").
+//!
+//! 1. At the initial pose in front of the table, capture frame 0 (and its relative depth); move to
+//!    the predefined second pose and capture frame 1; initialise the spline from both.
+//! 2. Four look-and-move cycles: the control law moves the palm the fraction γ of the way to the
+//!    hover pose above the current grasp point, a new frame is captured, and the spline is refined
+//!    against all frames so far.
+//! 3. The final grasp is planned and executed; the gripper model decides whether the DLO is caught.
+//!
+//! Everything the method sees comes through the emulated perception and the robot's reported
+//! poses; the truth is only used to render and to judge. The episode is deterministic for the
+//! scene, the settings and the configuration. A failure anywhere — no detection, an initialisation
+//! that cannot be made, a command out of reach — ends the episode with no further motion and the
+//! reason recorded, as on the robot.
+
+use dlo_core::bspline::BSpline;
+use dlo_core::camera::Camera;
+use dlo_core::grasp::{control_step, hover_pose, Grasp};
+use dlo_core::grid::{Grid, Mask};
+use dlo_core::init::DepthKind;
+use dlo_core::metrics::{evaluate, Metrics};
+use dlo_core::pipeline::{Clock, Frame, PreparedView, Reconstructor, RelativeDepth, StageTiming};
+use dlo_core::pose::{CameraOptical, Palm, Pose, World};
+use nalgebra::Point3;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::emulate::{disparity, segment, PerceptionSpec};
+use crate::gripper::{GraspOutcome, Gripper};
+use crate::layout::Scene;
+use crate::render::Renderer;
+use crate::rig::{hand_camera, Rig};
+use crate::robot::{RobotSpec, SimRobot};
+use crate::synth::reference_spline;
+
+/// Which perception errors to emulate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Perception {
+    /// The exact masks and an exact affine of inverse depth.
+    Exact,
+    /// The defaults of the scene's DLO and texture ([`PerceptionSpec::for_condition`]).
+    Modelled,
+    /// These errors.
+    Custom(PerceptionSpec),
+}
+
+/// How to run an episode.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodeSettings {
+    /// Perception errors.
+    pub perception: Perception,
+    /// The robot's errors and reach.
+    pub robot: RobotSpec,
+    /// The gripper.
+    pub gripper: Gripper,
+    /// Keep every view's RGB image and true mask (for exporting the episode).
+    pub keep_images: bool,
+}
+
+impl Default for EpisodeSettings {
+    /// Modelled perception, the HSR's drift, the default gripper, no images kept.
+    fn default() -> Self {
+        Self {
+            perception: Perception::Modelled,
+            robot: RobotSpec::hsr(),
+            gripper: Gripper::default(),
+            keep_images: false,
+        }
+    }
+}
+
+/// One captured view.
+#[derive(Debug, Clone)]
+pub struct EpisodeView {
+    /// What the method got: the emulated mask and the reported camera pose.
+    pub frame: Frame,
+    /// The true camera pose.
+    pub true_world_from_camera: Pose<World, CameraOptical>,
+    /// The rendered colour image (when kept).
+    pub rgb: Option<Grid<[u8; 3]>>,
+    /// The exact DLO mask (when kept).
+    pub true_mask: Option<Mask>,
+}
+
+/// How an episode ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum EpisodeEnd {
+    /// The grasp was executed; the gripper model's verdict.
+    Grasped(GraspOutcome),
+    /// The episode stopped before the grasp, in a safe state.
+    Stopped {
+        /// Where: `initialise`, `move[2]`, `grasp`, ...
+        stage: String,
+        /// Why.
+        reason: String,
+    },
+}
+
+/// A finished episode.
+#[derive(Debug, Clone)]
+pub struct Episode {
+    /// The raw hand camera.
+    pub camera: Camera,
+    /// The views, in capture order.
+    pub views: Vec<EpisodeView>,
+    /// Frame 0's relative depth.
+    pub depth: RelativeDepth,
+    /// The true affine of the relative depth, (a, b).
+    pub affine: (f64, f64),
+    /// The ground truth, one spline per strand (the main strand first).
+    pub references: Vec<BSpline>,
+    /// The spline after each stage: the initial one, then one per cycle.
+    pub splines: Vec<BSpline>,
+    /// The planned grasp.
+    pub grasp: Option<Grasp>,
+    /// The true palm pose at closure.
+    pub true_grasp_palm: Option<Pose<World, Palm>>,
+    /// How it ended.
+    pub end: EpisodeEnd,
+    /// The final spline against the strand it matches best (see [`Episode::metrics`]).
+    pub metrics: Option<Metrics>,
+    /// Which strand `metrics` is against.
+    pub matched_strand: usize,
+    /// Per-stage timings of the method (`prepare[i]`, `initialise`, `refine[i]`, `grasp`) and of
+    /// the simulation (`render[i]`, `perceive[i]`).
+    pub timings: Vec<StageTiming>,
+}
+
+impl Episode {
+    /// Whether the DLO was grasped.
+    pub fn success(&self) -> bool {
+        matches!(&self.end, EpisodeEnd::Grasped(o) if o.success())
+    }
+
+    /// The final spline, if the episode got that far.
+    pub fn spline(&self) -> Option<&BSpline> {
+        self.splines.last()
+    }
+
+    /// A one-word outcome for reports: `success`, the grasp failure, or `stopped`.
+    pub fn outcome_name(&self) -> &'static str {
+        match &self.end {
+            EpisodeEnd::Grasped(o) => o.failure.map_or("success", |f| f.name()),
+            EpisodeEnd::Stopped { .. } => "stopped",
+        }
+    }
+
+    /// Nanoseconds of the method's stages (what the robot's PC computes).
+    pub fn compute_ns(&self) -> u64 {
+        self.timings
+            .iter()
+            .filter(|t| !t.stage.starts_with("render") && !t.stage.starts_with("perceive"))
+            .map(|t| t.ns)
+            .sum()
+    }
+}
+
+/// The parts shared by many episodes: the camera, its rays, the rig.
+#[derive(Debug, Clone)]
+pub struct Simulator {
+    renderer: Renderer,
+    rig: Rig,
+}
+
+impl Default for Simulator {
+    fn default() -> Self {
+        Self::new(hand_camera())
+    }
+}
+
+impl Simulator {
+    /// A simulator for `camera` (the raw hand camera).
+    pub fn new(camera: Camera) -> Self {
+        Self {
+            renderer: Renderer::new(&camera),
+            rig: Rig::default(),
+        }
+    }
+
+    /// The raw camera.
+    pub fn camera(&self) -> &Camera {
+        self.renderer.camera()
+    }
+
+    /// The renderer.
+    pub fn renderer(&self) -> &Renderer {
+        &self.renderer
+    }
+
+    /// The rig.
+    pub fn rig(&self) -> &Rig {
+        &self.rig
+    }
+
+    /// Runs one episode of `scene` with `method` (set up for [`Simulator::camera`]).
+    pub fn run_episode(
+        &self,
+        scene: &Scene,
+        method: &Reconstructor,
+        settings: &EpisodeSettings,
+        clock: &dyn Clock,
+    ) -> Episode {
+        Run::new(self, scene, method, settings, clock).go()
+    }
+}
+
+/// Seeds of the episode's random streams, from the scene's seed and spec.
+fn stream_seed(scene: &Scene, stream: u64) -> u64 {
+    let s = scene.spec;
+    s.seed
+        .wrapping_mul(0x2545_F491_4F6C_DD1D)
+        .wrapping_add(
+            ((s.kind as u64) << 24) | ((s.texture as u64) << 16) | ((s.layout as u64) << 8),
+        )
+        .wrapping_add(stream.wrapping_mul(0x9E37_79B9))
+}
+
+struct Run<'a> {
+    sim: &'a Simulator,
+    scene: &'a Scene,
+    method: &'a Reconstructor,
+    settings: &'a EpisodeSettings,
+    clock: &'a dyn Clock,
+    perception: PerceptionSpec,
+    robot: SimRobot,
+    perception_rng: ChaCha8Rng,
+    views: Vec<EpisodeView>,
+    prepared: Vec<PreparedView>,
+    timings: Vec<StageTiming>,
+}
+
+impl<'a> Run<'a> {
+    fn new(
+        sim: &'a Simulator,
+        scene: &'a Scene,
+        method: &'a Reconstructor,
+        settings: &'a EpisodeSettings,
+        clock: &'a dyn Clock,
+    ) -> Self {
+        let centre = Point3::new(
+            scene.table.centre.x,
+            scene.table.centre.y,
+            scene.table.height_m,
+        );
+        let start = sim.rig.initial_palm(centre);
+        let perception = match settings.perception {
+            Perception::Exact => PerceptionSpec::exact(),
+            Perception::Modelled => {
+                PerceptionSpec::for_condition(scene.spec.kind, scene.spec.texture)
+            }
+            Perception::Custom(spec) => spec,
+        };
+        Self {
+            sim,
+            scene,
+            method,
+            settings,
+            clock,
+            perception,
+            robot: SimRobot::new(settings.robot, start, stream_seed(scene, 1)),
+            perception_rng: ChaCha8Rng::seed_from_u64(stream_seed(scene, 2)),
+            views: Vec::new(),
+            prepared: Vec::new(),
+            timings: Vec::new(),
+        }
+    }
+
+    fn timed<T>(&mut self, stage: String, f: impl FnOnce(&mut Self) -> T) -> T {
+        let t = self.clock.now_ns();
+        let out = f(self);
+        let ns = self.clock.now_ns().saturating_sub(t);
+        self.timings.push(StageTiming { stage, ns });
+        out
+    }
+
+    /// Captures a view at the robot's current pose; returns frame 0's relative depth when asked.
+    fn capture(&mut self, with_depth: bool) -> Option<(Grid<f32>, (f64, f64))> {
+        let i = self.views.len();
+        let true_camera = self.sim.rig.camera(&self.robot.true_palm());
+        let view = self.timed(format!("render[{i}]"), |r| {
+            r.sim.renderer.render_scene(&true_camera, r.scene)
+        });
+        let (mask, depth) = self.timed(format!("perceive[{i}]"), |r| {
+            let mask = segment(&view, r.scene, &r.perception, &mut r.perception_rng);
+            let depth = with_depth.then(|| disparity(&view, &r.perception, &mut r.perception_rng));
+            (mask, depth)
+        });
+        let reported = self.sim.rig.camera(&self.robot.report_palm());
+        let keep = self.settings.keep_images;
+        self.views.push(EpisodeView {
+            frame: Frame {
+                mask,
+                world_from_camera: reported,
+            },
+            true_world_from_camera: true_camera,
+            rgb: keep.then(|| view.rgb.clone()),
+            true_mask: keep.then(|| view.mask.clone()),
+        });
+        depth
+    }
+
+    fn prepare_last(&mut self) -> Result<(), String> {
+        let i = self.views.len() - 1;
+        let prepared = self.timed(format!("prepare[{i}]"), |r| {
+            r.method.prepare(i, &r.views[i].frame)
+        });
+        match prepared {
+            Ok(p) => {
+                self.prepared.push(p);
+                Ok(())
+            }
+            Err(e) => Err(e.to_string()),
+        }
+    }
+
+    fn go(mut self) -> Episode {
+        let mut splines = Vec::new();
+        let references: Vec<BSpline> = self
+            .scene
+            .strands
+            .iter()
+            .filter_map(|s| reference_spline(s).ok())
+            .collect();
+        let (values, affine) = self
+            .capture(true)
+            .unwrap_or_else(|| (Grid::filled(1, 1, 0.0), (0.0, 0.0)));
+        let depth = RelativeDepth {
+            frame: 0,
+            kind: DepthKind::Disparity,
+            values,
+        };
+        let end = self.episode(&depth, &mut splines);
+        let (grasp, true_grasp_palm, end) = match end {
+            Ok((grasp, palm, outcome)) => (Some(grasp), Some(palm), EpisodeEnd::Grasped(outcome)),
+            Err(stopped) => (None, None, stopped),
+        };
+        let (metrics, matched_strand) = match splines.last() {
+            Some(spline) => {
+                let gp = grasp.as_ref().map(|g| g.position);
+                references
+                    .iter()
+                    .enumerate()
+                    .map(|(k, r)| (evaluate(spline, r, gp), k))
+                    .min_by(|a, b| a.0.error.median.total_cmp(&b.0.error.median))
+                    .map_or((None, 0), |(m, k)| (Some(m), k))
+            }
+            None => (None, 0),
+        };
+        Episode {
+            camera: self.sim.camera().clone(),
+            views: self.views,
+            depth,
+            affine,
+            references,
+            splines,
+            grasp,
+            true_grasp_palm,
+            end,
+            metrics,
+            matched_strand,
+            timings: self.timings,
+        }
+    }
+
+    #[allow(clippy::type_complexity)]
+    fn episode(
+        &mut self,
+        depth: &RelativeDepth,
+        splines: &mut Vec<BSpline>,
+    ) -> Result<(Grasp, Pose<World, Palm>, GraspOutcome), EpisodeEnd> {
+        let stop = |stage: &str, reason: String| EpisodeEnd::Stopped {
+            stage: stage.to_string(),
+            reason,
+        };
+        let centre = Point3::new(
+            self.scene.table.centre.x,
+            self.scene.table.centre.y,
+            self.scene.table.height_m,
+        );
+        self.prepare_last().map_err(|e| stop("prepare[0]", e))?;
+        self.robot
+            .move_to(&self.sim.rig.second_palm(centre))
+            .map_err(|e| stop("move[1]", e.to_string()))?;
+        self.capture(false);
+        self.prepare_last().map_err(|e| stop("prepare[1]", e))?;
+        let init = self.timed("initialise".into(), |r| {
+            r.method.initialise(&r.prepared[0], &r.prepared[1], depth)
+        });
+        let mut spline = init.map_err(|e| stop("initialise", e.to_string()))?.spline;
+        splines.push(spline.clone());
+        let config = self.method.config().clone();
+        for cycle in 0..config.control.cycles {
+            let i = self.views.len();
+            let target = hover_pose(&spline, &config.grasp);
+            let current = self.robot.report_palm();
+            let command = control_step(&current, &target, config.control.gamma);
+            self.robot
+                .move_to(&command)
+                .map_err(|e| stop(&format!("move[{i}]"), e.to_string()))?;
+            self.capture(false);
+            // A view without a usable mask is skipped: the cycle refines against the others.
+            if self.prepare_last().is_ok() {
+                let (refined, _) = self.timed(format!("refine[{i}]"), |r| {
+                    r.method.refine(&spline, &r.prepared)
+                });
+                spline = refined;
+            }
+            splines.push(spline.clone());
+            let _ = cycle;
+        }
+        let grasp = self.timed("grasp".into(), |r| r.method.grasp(&spline));
+        self.robot
+            .move_to(&grasp.world_from_palm)
+            .map_err(|e| stop("grasp", e.to_string()))?;
+        let palm = self.robot.true_palm();
+        let outcome = self.settings.gripper.close(&palm, self.scene);
+        Ok((grasp, palm, outcome))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::layout::{DloKind, Layout, SceneSpec, Texture};
+    use dlo_core::config::Config;
+
+    struct Ticks(std::cell::Cell<u64>);
+    impl Clock for Ticks {
+        fn now_ns(&self) -> u64 {
+            let t = self.0.get() + 1000;
+            self.0.set(t);
+            t
+        }
+    }
+
+    #[test]
+    fn an_exact_episode_grasps_and_is_deterministic() {
+        let sim = Simulator::default();
+        let method = Reconstructor::new(sim.camera().clone(), Config::default_config());
+        let scene = Scene::generate(SceneSpec {
+            kind: DloKind::Cable,
+            texture: Texture::Black,
+            layout: Layout::SCurve,
+            seed: 1,
+        });
+        let settings = EpisodeSettings {
+            perception: Perception::Exact,
+            robot: RobotSpec::exact(),
+            ..EpisodeSettings::default()
+        };
+        let a = sim.run_episode(&scene, &method, &settings, &Ticks(Default::default()));
+        assert!(a.success(), "{:?}", a.end);
+        assert_eq!(a.views.len(), 6);
+        assert_eq!(a.splines.len(), 5);
+        let m = a.metrics.as_ref().unwrap();
+        assert!(m.error.median < 0.003, "{m:?}");
+        let b = sim.run_episode(&scene, &method, &settings, &Ticks(Default::default()));
+        assert_eq!(a.spline(), b.spline());
+        assert_eq!(a.end, b.end);
+        // The views converge on the grasp: the last camera is higher above the table than the
+        // fingertip offset and looks down.
+        let last = a.views[5].true_world_from_camera;
+        assert!(last.translation().z > 0.45 + 0.083);
+    }
+
+    #[test]
+    fn an_empty_first_view_stops_safely() {
+        let sim = Simulator::default();
+        let method = Reconstructor::new(sim.camera().clone(), Config::thesis());
+        let scene = Scene::generate(SceneSpec {
+            kind: DloKind::Tube,
+            texture: Texture::Tablecloth,
+            layout: Layout::Arc,
+            seed: 1,
+        });
+        let settings = EpisodeSettings {
+            perception: Perception::Custom(PerceptionSpec {
+                miss_prob: 1.0,
+                ..PerceptionSpec::exact()
+            }),
+            ..EpisodeSettings::default()
+        };
+        let e = sim.run_episode(&scene, &method, &settings, &Ticks(Default::default()));
+        assert!(!e.success());
+        assert!(e.grasp.is_none() && e.true_grasp_palm.is_none());
+        match &e.end {
+            EpisodeEnd::Stopped { stage, reason } => {
+                assert_eq!(stage, "prepare[0]");
+                assert!(reason.contains("no DLO pixel"), "{reason}");
+            }
+            other => panic!("{other:?}"),
+        }
+        assert_eq!(e.views.len(), 1, "no further view after the stop");
+    }
+}
