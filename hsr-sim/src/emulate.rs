@@ -9,7 +9,9 @@
 //!   dropped, a Poisson number per metre of strand, each `gap_mm` long;
 //! - **missed ends**: each end of each strand is lost over a random length up to `missed_end_mm`
 //!   with probability `missed_end_prob` (the segmenter stops short of thin ends);
-//! - **boundary noise**: boundary pixels flip with probability `boundary_flip` (ragged edges);
+//! - **boundary noise**: the mask boundary moves in and out by a smooth random field of amplitude
+//!   `boundary_px` (value noise on a 12-px lattice), as a segmenter's edges wobble — not
+//!   independent pixel flips, which no segmentation network produces;
 //! - **false positives**: a Poisson number of blobs (discs of `blob_px` radius) near the DLO,
 //!   where the background has DLO-like patches (the patterned cloth);
 //! - **attachments** (drip chamber, roller clamps) joined to the mask with probability
@@ -29,6 +31,7 @@
 //! tablecloth, where the thesis could not run it (here it is run: the masks are mostly
 //! gaps and blobs, and a view is missed entirely one time in four).
 
+use dlo_core::edt::{distance_to_background, distance_to_foreground};
 use dlo_core::grid::{Grid, Mask};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -39,8 +42,8 @@ use crate::render::{SceneView, Surface};
 /// How the emulated segmenter and depth model err.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PerceptionSpec {
-    /// Probability that a mask boundary pixel flips.
-    pub boundary_flip: f64,
+    /// Amplitude of the smooth in-and-out motion of the mask boundary, px.
+    pub boundary_px: f64,
     /// Expected gaps per metre of strand.
     pub gaps_per_m: f64,
     /// Gap length range along the strand, mm.
@@ -67,7 +70,7 @@ impl PerceptionSpec {
     /// The exact ground truth: no error at all.
     pub fn exact() -> Self {
         Self {
-            boundary_flip: 0.0,
+            boundary_px: 0.0,
             gaps_per_m: 0.0,
             gap_mm: (0.0, 0.0),
             missed_end_prob: 0.0,
@@ -84,7 +87,7 @@ impl PerceptionSpec {
     /// The defaults for a DLO on a texture (see the module docs).
     pub fn for_condition(kind: DloKind, texture: Texture) -> Self {
         let base = Self {
-            boundary_flip: 0.25,
+            boundary_px: 1.0,
             gaps_per_m: 0.0,
             gap_mm: (8.0, 25.0),
             missed_end_prob: 0.2,
@@ -131,7 +134,7 @@ impl PerceptionSpec {
                 ..base
             },
             (_, Texture::Tablecloth) => Self {
-                boundary_flip: 0.35,
+                boundary_px: 1.5,
                 gaps_per_m: 6.0,
                 gap_mm: (20.0, 80.0),
                 missed_end_prob: 0.8,
@@ -145,6 +148,9 @@ impl PerceptionSpec {
         }
     }
 }
+
+/// Lattice spacing of the boundary's noise field, px.
+const CELL_PX: usize = 12;
 
 fn poisson(rng: &mut ChaCha8Rng, mean: f64) -> usize {
     // Knuth's method: fine for the small means used here.
@@ -232,22 +238,39 @@ pub fn segment(
             _ => false,
         }
     });
-    // Ragged boundary, from a per-view stream independent of the image content's size.
-    let mut flip_rng = ChaCha8Rng::seed_from_u64(flip_seed);
-    if spec.boundary_flip > 0.0 {
-        let before = out.clone();
+    // Wobbly boundary: keep a pixel where its signed distance to the boundary plus a smooth
+    // random field is positive.
+    if spec.boundary_px > 0.0 && out.count() > 0 {
+        let mut field_rng = ChaCha8Rng::seed_from_u64(flip_seed);
+        let inside = distance_to_background(&out);
+        let outside = distance_to_foreground(&out).unwrap_or_else(|_| Grid::filled(w, h, f32::INFINITY));
+        let (cw, ch) = (w / CELL_PX + 2, h / CELL_PX + 2);
+        let lattice: Vec<f64> = (0..cw * ch)
+            .map(|_| field_rng.random_range(-1.0..=1.0))
+            .collect();
+        let field = |u: usize, v: usize| {
+            let (x, y) = (u as f64 / CELL_PX as f64, v as f64 / CELL_PX as f64);
+            let (i, j) = (x.floor() as usize, y.floor() as usize);
+            let smooth = |t: f64| t * t * (3.0 - 2.0 * t);
+            let (fx, fy) = (smooth(x - i as f64), smooth(y - j as f64));
+            let at = |a: usize, b: usize| lattice[(b.min(ch - 1)) * cw + a.min(cw - 1)];
+            let top = at(i, j) * (1.0 - fx) + at(i + 1, j) * fx;
+            let bottom = at(i, j + 1) * (1.0 - fx) + at(i + 1, j + 1) * fx;
+            top * (1.0 - fy) + bottom * fy
+        };
+        let reach = spec.boundary_px.ceil() as f32 + 1.0;
         for v in 0..h {
             for u in 0..w {
-                let here = *before.at(u, v);
-                let boundary = [(0i64, -1i64), (1, 0), (0, 1), (-1, 0)]
-                    .iter()
-                    .any(|(du, dv)| {
-                        let (x, y) = (u as i64 + du, v as i64 + dv);
-                        before.contains(x, y) && *before.at(x as usize, y as usize) != here
-                    });
-                if boundary && flip_rng.random_bool(spec.boundary_flip.clamp(0.0, 1.0)) {
-                    out.set(u, v, !here);
+                let (di, do_) = (*inside.at(u, v), *outside.at(u, v));
+                if di > reach || do_ > reach {
+                    continue;
                 }
+                let sd = if *out.at(u, v) {
+                    f64::from(di) - 0.5
+                } else {
+                    0.5 - f64::from(do_)
+                };
+                out.set(u, v, sd + spec.boundary_px * field(u, v) > 0.0);
             }
         }
     }

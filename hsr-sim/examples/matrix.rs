@@ -1,0 +1,52 @@
+//! Runs the scenario matrix once per configuration, single-threaded, and prints one line per episode.
+//! (`dlograsp bench` is the tool; this is the quick look used while tuning the simulator.)
+use dlo_core::config::Config;
+use dlo_core::pipeline::{Clock, Reconstructor};
+use hsr_sim::{EpisodeSettings, Perception, RobotSpec, Scene, SceneSpec, Simulator};
+
+struct Mono(std::time::Instant);
+impl Clock for Mono {
+    fn now_ns(&self) -> u64 {
+        self.0.elapsed().as_nanos() as u64
+    }
+}
+
+fn main() {
+    let filter = std::env::args().nth(1).unwrap_or_default();
+    let sim = Simulator::default();
+    let clock = Mono(std::time::Instant::now());
+    let mut settings = EpisodeSettings::default();
+    if std::env::var("EXACT_PERCEPTION").is_ok() {
+        settings.perception = Perception::Exact;
+    }
+    if std::env::var("EXACT_ROBOT").is_ok() {
+        settings.robot = RobotSpec::exact();
+    }
+    let mut configs = vec![Config::thesis(), Config::default_config()];
+    if let Ok(path) = std::env::var("CONFIG") {
+        let text = std::fs::read_to_string(&path).unwrap_or_default();
+        configs = vec![Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{path}: {e}"))];
+    }
+    for config in configs {
+        let method = Reconstructor::new(sim.camera().clone(), config.clone());
+        let mut ok = 0;
+        let mut n = 0;
+        for spec in SceneSpec::matrix(1) {
+            if !spec.id().contains(&filter) {
+                continue;
+            }
+            let scene = Scene::generate(spec);
+            let e = sim.run_episode(&scene, &method, &settings, &clock);
+            n += 1;
+            ok += usize::from(e.success());
+            let (med, cov, len, gz) = e.metrics.as_ref().map_or((f64::NAN, f64::NAN, f64::NAN, f64::NAN), |m| {
+                (m.error.median * 1e3, m.coverage * 100.0, m.length_ratio, m.grasp.map_or(f64::NAN, |g| g.vector.z * 1e3))
+            });
+            println!(
+                "{:8} {:32} {:16} med {:6.2} mm cov {:5.1} % len {:5.2} gz {:6.2} mm {:.0} ms",
+                config.name, spec.id(), e.outcome_name(), med, cov, len, gz, e.compute_ns() as f64 / 1e6
+            );
+        }
+        println!("{}: {ok}/{n}", config.name);
+    }
+}
