@@ -123,6 +123,21 @@ impl<To: Frame, From: Frame> Pose<To, From> {
         ))
     }
 
+    /// The same pose with its rotation renormalised to a fixed point of normalisation, so that
+    /// writing it as xyzw and reading it back with [`Pose::from_translation_xyzw`] gives it bit for
+    /// bit (a replayed capture then reproduces a live run exactly).
+    pub fn canonical(&self) -> Self {
+        let mut q = self.rotation();
+        for _ in 0..8 {
+            let next = UnitQuaternion::new_normalize(q.into_inner());
+            if next == q {
+                break;
+            }
+            q = next;
+        }
+        Self::from_parts(self.translation(), q)
+    }
+
     /// From a translation and a quaternion in ROS order `[x, y, z, w]`. A quaternion whose norm
     /// is within 1e-3 of 1 is normalised; otherwise [`PoseError::NotUnitQuaternion`]. Non-finite
     /// components give [`PoseError::NonFinite`] (translation checked first).

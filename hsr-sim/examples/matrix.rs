@@ -39,12 +39,27 @@ fn main() {
             let e = sim.run_episode(&scene, &method, &settings, &clock);
             n += 1;
             ok += usize::from(e.success());
-            let (med, cov, len, gz) = e.metrics.as_ref().map_or((f64::NAN, f64::NAN, f64::NAN, f64::NAN), |m| {
-                (m.error.median * 1e3, m.coverage * 100.0, m.length_ratio, m.grasp.map_or(f64::NAN, |g| g.vector.z * 1e3))
-            });
+            let (med, cov, len, gz) =
+                e.metrics
+                    .as_ref()
+                    .map_or((f64::NAN, f64::NAN, f64::NAN, f64::NAN), |m| {
+                        (
+                            m.error.median * 1e3,
+                            m.coverage * 100.0,
+                            m.length_ratio,
+                            m.grasp.map_or(f64::NAN, |g| g.vector.z * 1e3),
+                        )
+                    });
             println!(
                 "{:8} {:32} {:16} med {:6.2} mm cov {:5.1} % len {:5.2} gz {:6.2} mm {:.0} ms",
-                config.name, spec.id(), e.outcome_name(), med, cov, len, gz, e.compute_ns() as f64 / 1e6
+                config.name,
+                spec.id(),
+                e.outcome_name(),
+                med,
+                cov,
+                len,
+                gz,
+                e.compute_ns() as f64 / 1e6
             );
         }
         println!("{}: {ok}/{n}", config.name);

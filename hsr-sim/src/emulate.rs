@@ -243,7 +243,8 @@ pub fn segment(
     if spec.boundary_px > 0.0 && out.count() > 0 {
         let mut field_rng = ChaCha8Rng::seed_from_u64(flip_seed);
         let inside = distance_to_background(&out);
-        let outside = distance_to_foreground(&out).unwrap_or_else(|_| Grid::filled(w, h, f32::INFINITY));
+        let outside =
+            distance_to_foreground(&out).unwrap_or_else(|_| Grid::filled(w, h, f32::INFINITY));
         let (cw, ch) = (w / CELL_PX + 2, h / CELL_PX + 2);
         let lattice: Vec<f64> = (0..cw * ch)
             .map(|_| field_rng.random_range(-1.0..=1.0))

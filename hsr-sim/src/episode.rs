@@ -286,7 +286,7 @@ impl<'a> Run<'a> {
             let depth = with_depth.then(|| disparity(&view, &r.perception, &mut r.perception_rng));
             (mask, depth)
         });
-        let reported = self.sim.rig.camera(&self.robot.report_palm());
+        let reported = self.sim.rig.camera(&self.robot.report_palm()).canonical();
         let keep = self.settings.keep_images;
         self.views.push(EpisodeView {
             frame: Frame {

@@ -9,6 +9,7 @@
 pub mod appearance;
 pub mod emulate;
 pub mod episode;
+pub mod export;
 pub mod gripper;
 pub mod layout;
 pub mod perception;
@@ -20,6 +21,7 @@ pub mod synth;
 
 pub use emulate::PerceptionSpec;
 pub use episode::{Episode, EpisodeEnd, EpisodeSettings, EpisodeView, Perception, Simulator};
+pub use export::write_episode;
 pub use gripper::{GraspFailure, GraspOutcome, Gripper};
 pub use layout::{Attachment, AttachmentKind, DloKind, Layout, Scene, SceneSpec, Texture};
 pub use perception::{disturb_mask, disturb_pose, NoiseSpec};
