@@ -6,11 +6,15 @@ use std::path::PathBuf;
 
 use clap::{Parser, Subcommand};
 
+pub mod bench;
+pub mod bench_report;
 pub mod config_arg;
 pub mod demo;
 pub mod evaluate;
+pub mod plots;
 pub mod reconstruct;
 pub mod report;
+pub mod simulate;
 pub mod synth;
 
 /// Command line.
@@ -70,6 +74,59 @@ pub enum Command {
         #[arg(long)]
         noisy: bool,
     },
+    /// Run the thesis' 54-scene matrix as closed-loop simulated episodes and write a report.
+    Bench {
+        /// Configurations to compare (`thesis`, `default` or a TOML file); repeat the flag.
+        #[arg(long = "config", default_values_t = ["thesis".to_string(), "default".to_string()])]
+        configs: Vec<String>,
+        /// Report folder.
+        #[arg(long, default_value = "out/bench")]
+        out: PathBuf,
+        /// Scene seed of the matrix.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// `modelled` (per DLO and texture) or `exact` masks.
+        #[arg(long, default_value = "modelled")]
+        perception: String,
+        /// `hsr` (odometry drift and arm error) or `exact` poses.
+        #[arg(long, default_value = "hsr")]
+        robot: String,
+        /// Only scenes whose id contains this (e.g. `cable-black`).
+        #[arg(long)]
+        only: Option<String>,
+        /// Also write every episode as a capture folder under OUT/episodes/.
+        #[arg(long)]
+        export: bool,
+    },
+    /// Run one closed-loop simulated episode and write it as a capture folder with its ground truth.
+    Simulate {
+        /// Output capture folder.
+        out: PathBuf,
+        /// `cable`, `tube` or `double-tube`.
+        #[arg(long, default_value = "cable")]
+        dlo: String,
+        /// `black`, `wood` or `tablecloth`.
+        #[arg(long, default_value = "black")]
+        texture: String,
+        /// `arc`, `s-curve`, `wave`, `coil`, `spiral` or `crossing`.
+        #[arg(long, default_value = "s-curve")]
+        layout: String,
+        /// Scene seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// `thesis`, `default` or a TOML file.
+        #[arg(long, default_value = "default")]
+        config: String,
+        /// `modelled` or `exact` masks.
+        #[arg(long, default_value = "modelled")]
+        perception: String,
+        /// `hsr` or `exact` poses.
+        #[arg(long, default_value = "hsr")]
+        robot: String,
+    },
     /// Synthesise scenes (exact and noisy), reconstruct each with `thesis` and `default`, print both side by side.
     Demo {
         /// Working folder for the captures, splines and reports.
@@ -119,5 +176,78 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             noisy,
         } => synth::run(&out, seed, &dlo, &depth_kind, noisy),
         Command::Demo { out, scenes } => demo::run(&out, scenes),
+        Command::Bench {
+            configs,
+            out,
+            seed,
+            jobs,
+            perception,
+            robot,
+            only,
+            export,
+        } => {
+            let configs = configs
+                .iter()
+                .map(|c| config_arg::resolve(c))
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            let jobs = jobs.unwrap_or_else(|| {
+                std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
+            });
+            let opts = bench::BenchOptions {
+                configs,
+                out: out.clone(),
+                seed,
+                jobs,
+                settings: hsr_sim::EpisodeSettings {
+                    perception: bench::perception_arg(&perception)?,
+                    robot: bench::robot_arg(&robot)?,
+                    ..hsr_sim::EpisodeSettings::default()
+                },
+                only,
+                export,
+                progress: true,
+            };
+            let records = bench::run(&opts)?;
+            for h in bench_report::headlines(&records) {
+                println!(
+                    "{:8} success {}/{}  median error {:.1} mm  median |z| {:.1} mm  coverage {:.1} %  length ratio {:.3}",
+                    h.config,
+                    h.successes,
+                    h.episodes,
+                    h.median_error_mm,
+                    h.median_abs_z_mm,
+                    h.median_coverage * 100.0,
+                    h.median_length_ratio
+                );
+            }
+            println!("thesis   (real HSR) {}", bench_report::THESIS_FIGURES);
+            println!("report: {}", out.join("summary.md").display());
+            Ok(())
+        }
+        Command::Simulate {
+            out,
+            dlo,
+            texture,
+            layout,
+            seed,
+            config,
+            perception,
+            robot,
+        } => {
+            let line = simulate::run(
+                &out,
+                &simulate::SimulateArgs {
+                    dlo,
+                    texture,
+                    layout,
+                    seed,
+                    config: config_arg::resolve(&config)?,
+                    perception: bench::perception_arg(&perception)?,
+                    robot: bench::robot_arg(&robot)?,
+                },
+            )?;
+            println!("{line}");
+            Ok(())
+        }
     }
 }

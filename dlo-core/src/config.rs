@@ -131,6 +131,13 @@ pub struct RefineConfig {
     pub coverage_scale_px: f64,
     /// Scale (px) of the bounded loss of the projection term; 0 = plain mean (thesis).
     pub robust_scale_px: f64,
+    /// Correct the earlier views' poses against the spline (planar x, y, yaw; the newest view is
+    /// the anchor) and refine again — see `align`. Off in the thesis.
+    pub align_views: bool,
+    /// σ of the view correction's translation prior, m.
+    pub align_sigma_m: f64,
+    /// σ of the view correction's yaw prior, degrees.
+    pub align_sigma_deg: f64,
     /// Translation-only stage.
     pub rigid: StageConfig,
     /// All control points, sparse samples.
@@ -157,6 +164,10 @@ pub struct GraspConfig {
     pub point: GraspPoint,
     /// Fingertip offset along the palm z axis (thesis: 0.083 m).
     pub fingertip_offset_m: f64,
+    /// How far below the estimated centreline the fingertips are sent at closure (m; thesis: 0).
+    /// Aiming a little low centres the tolerance window, which spans from the arm's compliance
+    /// below the table top to the DLO's top.
+    pub tip_below_centre_m: f64,
 }
 
 /// Control law (thesis 4.3, 5.3).
@@ -283,6 +294,16 @@ impl Config {
             "refine.robust_scale_px",
             "a finite value >= 0 (px)",
         )?;
+        check(
+            r.align_sigma_m.is_finite() && r.align_sigma_m > 0.0,
+            "refine.align_sigma_m",
+            "a finite value > 0 (m)",
+        )?;
+        check(
+            r.align_sigma_deg.is_finite() && r.align_sigma_deg > 0.0,
+            "refine.align_sigma_deg",
+            "a finite value > 0 (degrees)",
+        )?;
         for (stage, key_s) in [
             (&r.rigid, "refine.rigid.samples"),
             (&r.coarse, "refine.coarse.samples"),
@@ -294,6 +315,12 @@ impl Config {
             non_negative(self.grasp.fingertip_offset_m),
             "grasp.fingertip_offset_m",
             "a finite value >= 0 (m)",
+        )?;
+        check(
+            self.grasp.tip_below_centre_m.is_finite()
+                && self.grasp.tip_below_centre_m.abs() <= 0.02,
+            "grasp.tip_below_centre_m",
+            "a finite value within ±0.02 (m)",
         )?;
         let c = &self.control;
         check(

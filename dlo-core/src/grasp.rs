@@ -55,7 +55,12 @@ pub fn plan_grasp(spline: &BSpline, config: &GraspConfig) -> Grasp {
     let yaw_rad = tangent.y.atan2(tangent.x);
     let q_yaw = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw_rad);
     let world_from_palm = Pose::from_parts(
-        position.coords + Vector3::new(0.0, 0.0, config.fingertip_offset_m),
+        position.coords
+            + Vector3::new(
+                0.0,
+                0.0,
+                config.fingertip_offset_m - config.tip_below_centre_m,
+            ),
         q_yaw * downward_orientation(),
     );
     Grasp {
@@ -96,6 +101,7 @@ mod tests {
             &GraspConfig {
                 point: GraspPoint::ArcLengthMidpoint,
                 fingertip_offset_m: 0.083,
+                tip_below_centre_m: 0.0,
             },
         );
         assert_relative_eq!(g.yaw_rad, std::f64::consts::FRAC_PI_4, epsilon = 1e-9);
@@ -116,6 +122,25 @@ mod tests {
             .world_from_palm
             .transform_point(&Point3::new(0.0, 0.0, 0.083));
         assert_relative_eq!(tips.coords, mid, epsilon = 1e-9);
+        // Aiming 2.5 mm low lowers the palm and the fingertips by that much, nothing else.
+        let low = plan_grasp(
+            &s,
+            &GraspConfig {
+                point: GraspPoint::ArcLengthMidpoint,
+                fingertip_offset_m: 0.083,
+                tip_below_centre_m: 0.0025,
+            },
+        );
+        let tips_low = low
+            .world_from_palm
+            .transform_point(&Point3::new(0.0, 0.0, 0.083));
+        assert_relative_eq!(
+            tips_low.coords,
+            mid - Vector3::new(0.0, 0.0, 0.0025),
+            epsilon = 1e-9
+        );
+        assert_eq!(low.position, g.position);
+        assert_eq!(low.world_from_palm.rotation(), g.world_from_palm.rotation());
     }
 
     #[test]

@@ -25,6 +25,7 @@
 //! assert!((s.arc_length() - 0.4).abs() < 1e-9);
 //! ```
 
+pub mod align;
 pub mod bspline;
 pub mod camera;
 pub mod centreline;

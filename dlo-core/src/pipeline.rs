@@ -7,6 +7,7 @@
 
 use nalgebra::Point3;
 
+use crate::align::{align_view, AlignPrior};
 use crate::bspline::BSpline;
 use crate::camera::Camera;
 use crate::centreline::{chain_branches, majority_filter, prune_spurs};
@@ -361,9 +362,11 @@ impl Reconstructor {
         })
     }
 
-    /// One refinement against all `views` so far (thesis 4.4).
+    /// One refinement against all `views` so far (thesis 4.4). With `refine.align_views`, the
+    /// earlier views' poses are then corrected against the refined spline (the newest view is the
+    /// anchor, see [`crate::align`]) and the spline is refined once more with them.
     pub fn refine(&self, spline: &BSpline, views: &[PreparedView]) -> (BSpline, RefineReport) {
-        let refine_views: Vec<RefineView<'_>> = views
+        let mut refine_views: Vec<RefineView<'_>> = views
             .iter()
             .map(|v| RefineView {
                 camera_from_world: v.world_from_camera.inverse(),
@@ -371,7 +374,31 @@ impl Reconstructor {
                 skeleton_pixels: &v.skeleton_pixels,
             })
             .collect();
-        refine(spline, &self.rectified, &refine_views, &self.config.refine)
+        let cfg = &self.config.refine;
+        let (first, mut report) = refine(spline, &self.rectified, &refine_views, cfg);
+        if !cfg.align_views || views.len() < 2 {
+            return (first, report);
+        }
+        let prior = AlignPrior {
+            sigma_m: cfg.align_sigma_m,
+            sigma_rad: cfg.align_sigma_deg.to_radians(),
+            robust_scale_px: cfg.robust_scale_px,
+        };
+        let last = refine_views.len() - 1;
+        for view in &mut refine_views[..last] {
+            let correction = align_view(
+                &first,
+                &self.rectified,
+                &view.camera_from_world,
+                view.skeleton_distance,
+                &prior,
+            );
+            view.camera_from_world = correction.apply(&view.camera_from_world);
+        }
+        let (second, again) = refine(&first, &self.rectified, &refine_views, cfg);
+        report.stages.extend(again.stages);
+        report.chamfer_after_px = again.chamfer_after_px;
+        (second, report)
     }
 
     /// The final grasp of `spline` (thesis 4.5).

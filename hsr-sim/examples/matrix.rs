@@ -38,6 +38,40 @@ fn main() {
             let scene = Scene::generate(spec);
             let e = sim.run_episode(&scene, &method, &settings, &clock);
             n += 1;
+            if std::env::var("STAGES").is_ok() {
+                let r = &e.references[e.matched_strand];
+                let per: Vec<String> = e
+                    .splines
+                    .iter()
+                    .map(|sp| {
+                        let m = dlo_core::metrics::evaluate(sp, r, None);
+                        let dz: f64 = sp
+                            .resample_n(50)
+                            .iter()
+                            .map(|&u| {
+                                let p = sp.point(u);
+                                p.z - r.closest_point(&p).point.z
+                            })
+                            .sum::<f64>()
+                            / 50.0;
+                        format!("{:.1}/{:+.1}", m.error.median * 1e3, dz * 1e3)
+                    })
+                    .collect();
+                let drift: Vec<String> = e
+                    .views
+                    .iter()
+                    .map(|v| {
+                        let d = v.frame.world_from_camera.translation()
+                            - v.true_world_from_camera.translation();
+                        format!("{:.1}", d.norm() * 1e3)
+                    })
+                    .collect();
+                println!(
+                    "    stages med/dz {}   pose err mm {}",
+                    per.join(" "),
+                    drift.join(" ")
+                );
+            }
             ok += usize::from(e.success());
             let (med, cov, len, gz) =
                 e.metrics

@@ -12,7 +12,7 @@
 //! - **Arm error.** Each reported pose also has a small independent error (joint encoders and
 //!   kinematic calibration): `arm_sigma_m` per axis, `arm_sigma_rad` per axis.
 //!
-//! [`RobotSpec::hsr`] uses 2 % of the travelled distance and 1°/m for the drift, and 1 mm / 0.1°
+//! [`RobotSpec::hsr`] uses 1 % of the travelled distance and 0.5°/m for the drift, and 1 mm / 0.1°
 //! for the arm; [`RobotSpec::exact`] reports the true poses.
 //!
 //! # Reach
@@ -46,8 +46,8 @@ impl RobotSpec {
     /// The HSR as modelled here (see the module docs).
     pub fn hsr() -> Self {
         Self {
-            drift_translation_per_m: 0.02,
-            drift_yaw_per_m: 1f64.to_radians(),
+            drift_translation_per_m: 0.01,
+            drift_yaw_per_m: 0.5f64.to_radians(),
             arm_sigma_m: 0.001,
             arm_sigma_rad: 0.1f64.to_radians(),
             ..Self::exact()

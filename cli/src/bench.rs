@@ -1,0 +1,238 @@
+//! `dlograsp bench`: the thesis' experiment (5.3–5.6) in the simulator — every scene of the
+//! 3 DLOs × 3 textures × 6 configurations matrix run as a closed-loop episode, for one or more
+//! method configurations, on all cores, with a report folder (see [`crate::bench_report`]).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+use anyhow::Context;
+use dlo_core::config::Config;
+use dlo_core::pipeline::Reconstructor;
+use hsr_sim::{
+    write_episode, Episode, EpisodeEnd, EpisodeSettings, Perception, RobotSpec, Scene, SceneSpec,
+    Simulator,
+};
+use serde::Serialize;
+
+use crate::reconstruct::MonotonicClock;
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct BenchOptions {
+    /// The configurations to compare.
+    pub configs: Vec<Config>,
+    /// The report folder.
+    pub out: PathBuf,
+    /// Scene seed of the matrix.
+    pub seed: u64,
+    /// Worker threads.
+    pub jobs: usize,
+    /// Perception and robot errors.
+    pub settings: EpisodeSettings,
+    /// Only scenes whose id contains this.
+    pub only: Option<String>,
+    /// Write every episode as a capture folder under `OUT/episodes/`.
+    pub export: bool,
+    /// Draw a progress bar on stderr.
+    pub progress: bool,
+}
+
+/// One episode's figures, as the report and `episodes.csv` carry them.
+#[derive(Debug, Clone, Serialize)]
+pub struct EpisodeRecord {
+    /// Configuration name.
+    pub config: String,
+    /// Scene id.
+    pub scene: String,
+    /// DLO name.
+    pub dlo: String,
+    /// Texture name.
+    pub texture: String,
+    /// Starting configuration.
+    pub layout: String,
+    /// Scene seed.
+    pub seed: u64,
+    /// `success`, the grasp failure, or `stopped`.
+    pub outcome: String,
+    /// Whether the DLO was grasped.
+    pub success: bool,
+    /// Where and why the episode stopped early.
+    pub stopped: Option<String>,
+    /// Reconstruction error statistics (mm): min, Q25, median, Q75, max.
+    pub error_mm: Option<[f64; 5]>,
+    /// Coverage of the matched reference.
+    pub coverage: Option<f64>,
+    /// Length ratio estimate / matched reference.
+    pub length_ratio: Option<f64>,
+    /// Grasp-point error (mm): x, y, z, norm (reference − estimate).
+    pub grasp_error_mm: Option<[f64; 4]>,
+    /// Fingertip height above the table at closure (mm).
+    pub tip_height_mm: Option<f64>,
+    /// Which strand the estimate matched.
+    pub matched_strand: usize,
+    /// The method's compute time over the episode (ms).
+    pub compute_ms: f64,
+    /// Milliseconds per stage kind (`prepare`, `initialise`, `refine`, `grasp`, `render`, `perceive`),
+    /// summed over the episode.
+    pub stage_ms: BTreeMap<String, f64>,
+}
+
+impl EpisodeRecord {
+    /// The record of `episode` of `spec` under `config`.
+    pub fn of(config: &str, spec: &SceneSpec, episode: &Episode) -> Self {
+        let m = episode.metrics.as_ref();
+        let mut stage_ms = BTreeMap::new();
+        for t in &episode.timings {
+            let kind = t.stage.split('[').next().unwrap_or(&t.stage).to_string();
+            *stage_ms.entry(kind).or_insert(0.0) += t.ns as f64 / 1e6;
+        }
+        Self {
+            config: config.to_string(),
+            scene: spec.id(),
+            dlo: spec.kind.name().into(),
+            texture: spec.texture.name().into(),
+            layout: spec.layout.name().into(),
+            seed: spec.seed,
+            outcome: episode.outcome_name().into(),
+            success: episode.success(),
+            stopped: match &episode.end {
+                EpisodeEnd::Stopped { stage, reason } => Some(format!("{stage}: {reason}")),
+                EpisodeEnd::Grasped(_) => None,
+            },
+            error_mm: m.map(|m| {
+                let e = &m.error;
+                [e.min, e.q25, e.median, e.q75, e.max].map(|v| v * 1e3)
+            }),
+            coverage: m.map(|m| m.coverage),
+            length_ratio: m.map(|m| m.length_ratio),
+            grasp_error_mm: m
+                .and_then(|m| m.grasp)
+                .map(|g| [g.vector.x, g.vector.y, g.vector.z, g.norm].map(|v| v * 1e3)),
+            tip_height_mm: match &episode.end {
+                EpisodeEnd::Grasped(o) => Some(o.tip_height_m * 1e3),
+                EpisodeEnd::Stopped { .. } => None,
+            },
+            matched_strand: episode.matched_strand,
+            compute_ms: episode.compute_ns() as f64 / 1e6,
+            stage_ms,
+        }
+    }
+}
+
+/// Parses `--perception`.
+pub fn perception_arg(name: &str) -> anyhow::Result<Perception> {
+    match name {
+        "modelled" => Ok(Perception::Modelled),
+        "exact" => Ok(Perception::Exact),
+        other => anyhow::bail!("--perception {other}: expected `modelled` or `exact`"),
+    }
+}
+
+/// Parses `--robot`.
+pub fn robot_arg(name: &str) -> anyhow::Result<RobotSpec> {
+    match name {
+        "hsr" => Ok(RobotSpec::hsr()),
+        "exact" => Ok(RobotSpec::exact()),
+        other => anyhow::bail!("--robot {other}: expected `hsr` or `exact`"),
+    }
+}
+
+/// Runs the matrix and writes the report; returns the records in (config, scene) order.
+pub fn run(opts: &BenchOptions) -> anyhow::Result<Vec<EpisodeRecord>> {
+    anyhow::ensure!(!opts.configs.is_empty(), "--config: give at least one");
+    let scenes: Vec<SceneSpec> = SceneSpec::matrix(opts.seed)
+        .into_iter()
+        .filter(|s| {
+            opts.only
+                .as_ref()
+                .is_none_or(|f| s.id().contains(f.as_str()))
+        })
+        .collect();
+    anyhow::ensure!(
+        !scenes.is_empty(),
+        "--only {}: no scene id contains it (ids look like cable-black-coil-s1)",
+        opts.only.as_deref().unwrap_or("")
+    );
+    std::fs::create_dir_all(&opts.out)
+        .with_context(|| format!("{}: cannot create the report folder", opts.out.display()))?;
+    let tasks: Vec<(usize, SceneSpec)> = (0..opts.configs.len())
+        .flat_map(|c| scenes.iter().map(move |s| (c, *s)))
+        .collect();
+    let bar = if opts.progress {
+        indicatif::ProgressBar::new(tasks.len() as u64)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:40}] {pos}/{len} episodes, eta {eta} {msg}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    let next = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<anyhow::Result<EpisodeRecord>>>> =
+        Mutex::new((0..tasks.len()).map(|_| None).collect());
+    let settings = EpisodeSettings {
+        keep_images: opts.export,
+        ..opts.settings
+    };
+    let jobs = opts.jobs.clamp(1, tasks.len());
+    std::thread::scope(|scope| {
+        for _ in 0..jobs {
+            scope.spawn(|| {
+                let sim = Simulator::default();
+                let clock = MonotonicClock::new();
+                let mut methods: Vec<Option<Reconstructor>> =
+                    (0..opts.configs.len()).map(|_| None).collect();
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(&(c, spec)) = tasks.get(i) else {
+                        break;
+                    };
+                    let config = &opts.configs[c];
+                    let method = methods[c].get_or_insert_with(|| {
+                        Reconstructor::new(sim.camera().clone(), config.clone())
+                    });
+                    let scene = Scene::generate(spec);
+                    let episode = sim.run_episode(&scene, method, &settings, &clock);
+                    let record = EpisodeRecord::of(&config.name, &spec, &episode);
+                    let exported = if opts.export {
+                        let dir = opts.out.join("episodes").join(format!(
+                            "{}-{}",
+                            spec.id(),
+                            config.name
+                        ));
+                        write_episode(&dir, &scene, &episode)
+                            .with_context(|| format!("{}: exporting the episode", dir.display()))
+                            .map(|_| record)
+                    } else {
+                        Ok(record)
+                    };
+                    bar.set_message(format!("{} {}", config.name, spec.id()));
+                    bar.inc(1);
+                    if let Ok(mut r) = results.lock() {
+                        r[i] = Some(exported);
+                    }
+                }
+            });
+        }
+    });
+    bar.finish_and_clear();
+    let results = results
+        .into_inner()
+        .map_err(|_| anyhow::anyhow!("a bench worker panicked"))?;
+    let mut records = Vec::with_capacity(results.len());
+    for r in results {
+        records.push(r.context("a bench worker stopped early")??);
+    }
+    crate::bench_report::write(&opts.out, &records, opts)?;
+    Ok(records)
+}
+
+/// `OUT/episodes/<scene>-<config>` of an exported episode.
+pub fn episode_dir(out: &Path, scene: &str, config: &str) -> PathBuf {
+    out.join("episodes").join(format!("{scene}-{config}"))
+}

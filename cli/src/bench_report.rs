@@ -1,0 +1,483 @@
+//! The report folder of `dlograsp bench`:
+//! - `summary.md` — the headline figures per configuration beside the thesis' own, readable in a
+//!   minute; then the tables;
+//! - `table.md` — grasp success per DLO × texture laid out like the thesis' Table 5.1, one table per
+//!   configuration and the thesis' beside them;
+//! - `reconstruction_error.png` — box plots like Fig. 5.5: the per-episode median reconstruction
+//!   error per DLO × texture, one box per configuration;
+//! - `grasp_error.png` — box plots like Fig. 5.6: the grasp-point error x / y / z / norm;
+//! - `episodes.csv`, `episodes.json` — every episode's figures.
+//!
+//! Medians across episodes are taken over the episodes that produced a spline; stopped episodes
+//! count as failed grasps and are listed with their reason.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::Context;
+use dlo_capture::write_atomic;
+use dlo_core::metrics::quantile;
+use hsr_sim::{DloKind, Perception, Texture};
+
+use crate::bench::{BenchOptions, EpisodeRecord};
+use crate::plots::{box_plot_png, BoxGroup, BoxPlot, BoxSeries};
+
+/// The thesis' Table 5.1: successes of six trials per DLO × texture (`None`: not run).
+pub const THESIS_TABLE: [[Option<u32>; 3]; 3] = [
+    [Some(4), Some(4), Some(5)],
+    [Some(2), Some(5), None],
+    [Some(2), Some(5), None],
+];
+
+/// The thesis' headline figures (real robot, 42 trials).
+pub const THESIS_FIGURES: &str =
+    "grasp success 27/42 (64 %); median reconstruction error 15–22 mm; \
+     grasp-point z error median ≈ 16 mm, x/y median ≤ 5 mm; Tube and Double-Tube on the tablecloth \
+     not run (no detection)";
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.retain(|x| x.is_finite());
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    quantile(&v, 0.5)
+}
+
+fn pct(k: usize, n: usize) -> String {
+    if n == 0 {
+        "—".into()
+    } else {
+        format!("{k} / {n} ({:.0} %)", 100.0 * k as f64 / n as f64)
+    }
+}
+
+/// Headline figures of one configuration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Headline {
+    /// Configuration.
+    pub config: String,
+    /// Episodes.
+    pub episodes: usize,
+    /// Successful grasps.
+    pub successes: usize,
+    /// Median of the per-episode median errors (mm).
+    pub median_error_mm: f64,
+    /// Median |z| grasp-point error (mm).
+    pub median_abs_z_mm: f64,
+    /// Median grasp-point error norm (mm).
+    pub median_grasp_norm_mm: f64,
+    /// Median coverage.
+    pub median_coverage: f64,
+    /// Median length ratio.
+    pub median_length_ratio: f64,
+    /// Median compute time per episode (ms).
+    pub median_compute_ms: f64,
+}
+
+/// The headline figures of every configuration in `records`, in first-seen order.
+pub fn headlines(records: &[EpisodeRecord]) -> Vec<Headline> {
+    configs(records)
+        .into_iter()
+        .map(|c| {
+            let rs: Vec<&EpisodeRecord> = records.iter().filter(|r| r.config == c).collect();
+            Headline {
+                episodes: rs.len(),
+                successes: rs.iter().filter(|r| r.success).count(),
+                median_error_mm: median(
+                    rs.iter().filter_map(|r| r.error_mm.map(|e| e[2])).collect(),
+                ),
+                median_abs_z_mm: median(
+                    rs.iter()
+                        .filter_map(|r| r.grasp_error_mm.map(|g| g[2].abs()))
+                        .collect(),
+                ),
+                median_grasp_norm_mm: median(
+                    rs.iter()
+                        .filter_map(|r| r.grasp_error_mm.map(|g| g[3]))
+                        .collect(),
+                ),
+                median_coverage: median(rs.iter().filter_map(|r| r.coverage).collect()),
+                median_length_ratio: median(rs.iter().filter_map(|r| r.length_ratio).collect()),
+                median_compute_ms: median(rs.iter().map(|r| r.compute_ms).collect()),
+                config: c,
+            }
+        })
+        .collect()
+}
+
+fn configs(records: &[EpisodeRecord]) -> Vec<String> {
+    let mut out: Vec<String> = Vec::new();
+    for r in records {
+        if !out.contains(&r.config) {
+            out.push(r.config.clone());
+        }
+    }
+    out
+}
+
+/// Table 5.1 of one configuration (markdown).
+pub fn success_table(records: &[EpisodeRecord], config: &str) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "| {config} | Black | Wood | Tablecloth | Total |");
+    let _ = writeln!(s, "|---|---|---|---|---|");
+    let cell = |dlo: Option<DloKind>, tex: Option<Texture>| {
+        let rs: Vec<&EpisodeRecord> = records
+            .iter()
+            .filter(|r| {
+                r.config == config
+                    && dlo.is_none_or(|d| r.dlo == d.name())
+                    && tex.is_none_or(|t| r.texture == t.name())
+            })
+            .collect();
+        pct(rs.iter().filter(|r| r.success).count(), rs.len())
+    };
+    for dlo in DloKind::ALL {
+        let row: Vec<String> = Texture::ALL
+            .iter()
+            .map(|t| cell(Some(dlo), Some(*t)))
+            .collect();
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} |",
+            dlo.title(),
+            row.join(" | "),
+            cell(Some(dlo), None)
+        );
+    }
+    let row: Vec<String> = Texture::ALL.iter().map(|t| cell(None, Some(*t))).collect();
+    let _ = writeln!(
+        s,
+        "| Overall | {} | {} |",
+        row.join(" | "),
+        cell(None, None)
+    );
+    s
+}
+
+/// The thesis' Table 5.1 (markdown).
+pub fn thesis_table() -> String {
+    let mut s = String::from(
+        "| thesis (real HSR) | Black | Wood | Tablecloth | Total |\n|---|---|---|---|---|\n",
+    );
+    let mut col = [(0u32, 0u32); 3];
+    let (mut all_k, mut all_n) = (0, 0);
+    for (d, dlo) in DloKind::ALL.iter().enumerate() {
+        let (mut k, mut n) = (0, 0);
+        let cells: Vec<String> = (0..3)
+            .map(|t| match THESIS_TABLE[d][t] {
+                Some(v) => {
+                    k += v;
+                    n += 6;
+                    col[t].0 += v;
+                    col[t].1 += 6;
+                    pct(v as usize, 6)
+                }
+                None => "—".into(),
+            })
+            .collect();
+        all_k += k;
+        all_n += n;
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} |",
+            dlo.title(),
+            cells.join(" | "),
+            pct(k as usize, n as usize)
+        );
+    }
+    let cells: Vec<String> = col
+        .iter()
+        .map(|(k, n)| pct(*k as usize, *n as usize))
+        .collect();
+    let _ = writeln!(
+        s,
+        "| Overall | {} | {} |",
+        cells.join(" | "),
+        pct(all_k as usize, all_n as usize)
+    );
+    s
+}
+
+fn csv(records: &[EpisodeRecord]) -> String {
+    let mut s = String::from(
+        "config,scene,dlo,texture,layout,seed,outcome,success,error_min_mm,error_q25_mm,error_median_mm,\
+         error_q75_mm,error_max_mm,coverage,length_ratio,grasp_dx_mm,grasp_dy_mm,grasp_dz_mm,grasp_norm_mm,\
+         tip_height_mm,matched_strand,compute_ms,stopped\n",
+    );
+    let f = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.4}"));
+    for r in records {
+        let e = r.error_mm.map_or([None; 5], |e| e.map(Some));
+        let g = r.grasp_error_mm.map_or([None; 4], |g| g.map(Some));
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3},\"{}\"",
+            r.config,
+            r.scene,
+            r.dlo,
+            r.texture,
+            r.layout,
+            r.seed,
+            r.outcome,
+            r.success,
+            f(e[0]),
+            f(e[1]),
+            f(e[2]),
+            f(e[3]),
+            f(e[4]),
+            f(r.coverage),
+            f(r.length_ratio),
+            f(g[0]),
+            f(g[1]),
+            f(g[2]),
+            f(g[3]),
+            f(r.tip_height_mm),
+            r.matched_strand,
+            r.compute_ms,
+            r.stopped.as_deref().unwrap_or("").replace('"', "'"),
+        );
+    }
+    s
+}
+
+/// Writes the report folder (see the module docs).
+pub fn write(out: &Path, records: &[EpisodeRecord], opts: &BenchOptions) -> anyhow::Result<()> {
+    let names = configs(records);
+    let heads = headlines(records);
+    write_atomic(&out.join("episodes.csv"), csv(records).as_bytes())?;
+    let mut json = serde_json::to_vec_pretty(records).context("episodes.json")?;
+    json.push(b'\n');
+    write_atomic(&out.join("episodes.json"), &json)?;
+
+    // Table 5.1.
+    let mut tables =
+        String::from("# Grasp success per DLO × texture (layout of the thesis' Table 5.1)\n\n");
+    for c in &names {
+        tables.push_str(&success_table(records, c));
+        tables.push('\n');
+    }
+    tables.push_str(&thesis_table());
+    write_atomic(&out.join("table.md"), tables.as_bytes())?;
+
+    // Fig. 5.5: per-condition reconstruction error.
+    let mut groups = Vec::new();
+    for dlo in DloKind::ALL {
+        for tex in Texture::ALL {
+            groups.push(BoxGroup {
+                label: format!("{} / {}", dlo.title(), tex.title()),
+                boxes: names
+                    .iter()
+                    .map(|c| BoxSeries {
+                        label: c.clone(),
+                        values: records
+                            .iter()
+                            .filter(|r| {
+                                &r.config == c && r.dlo == dlo.name() && r.texture == tex.name()
+                            })
+                            .filter_map(|r| r.error_mm.map(|e| e[2]))
+                            .collect(),
+                    })
+                    .collect(),
+            });
+        }
+    }
+    let legend: Vec<&str> = names.iter().map(String::as_str).collect();
+    box_plot_png(
+        &out.join("reconstruction_error.png"),
+        &BoxPlot {
+            title: "Reconstruction error per episode (median over 1-mm samples), per DLO / texture",
+            y_label: "error (mm)",
+            groups: &groups,
+            legend: &legend,
+            reference_line: Some((3.0, "target 3 mm")),
+        },
+        (1400, 700),
+    )?;
+    // Fig. 5.6: grasp-point error per axis.
+    let axes = ["x", "y", "z", "norm"];
+    let groups: Vec<BoxGroup> = axes
+        .iter()
+        .enumerate()
+        .map(|(a, name)| BoxGroup {
+            label: (*name).to_string(),
+            boxes: names
+                .iter()
+                .map(|c| BoxSeries {
+                    label: c.clone(),
+                    values: records
+                        .iter()
+                        .filter(|r| &r.config == c)
+                        .filter_map(|r| r.grasp_error_mm.map(|g| g[a]))
+                        .collect(),
+                })
+                .collect(),
+        })
+        .collect();
+    box_plot_png(
+        &out.join("grasp_error.png"),
+        &BoxPlot {
+            title: "Grasp-point error (reference − estimate), all episodes",
+            y_label: "error (mm)",
+            groups: &groups,
+            legend: &legend,
+            reference_line: None,
+        },
+        (1000, 650),
+    )?;
+
+    // summary.md
+    let mut s = String::new();
+    let _ = writeln!(s, "# Simulated benchmark: the thesis' 54-scene matrix\n");
+    let _ = writeln!(
+        s,
+        "{} scenes (3 DLOs × 3 textures × 6 configurations, seed {}), perception {}, robot drift {}, {} worker(s).\n",
+        records.len() / names.len().max(1),
+        opts.seed,
+        match opts.settings.perception {
+            Perception::Exact => "exact",
+            Perception::Modelled => "modelled per DLO and texture",
+            Perception::Custom(_) => "custom",
+        },
+        if opts.settings.robot.drift_translation_per_m > 0.0 || opts.settings.robot.arm_sigma_m > 0.0 {
+            format!(
+                "{:.1} %/m + {:.2}°/m, arm {:.1} mm / {:.2}°",
+                opts.settings.robot.drift_translation_per_m * 100.0,
+                opts.settings.robot.drift_yaw_per_m.to_degrees(),
+                opts.settings.robot.arm_sigma_m * 1e3,
+                opts.settings.robot.arm_sigma_rad.to_degrees()
+            )
+        } else {
+            "none (exact poses)".into()
+        },
+        opts.jobs
+    );
+    let _ = writeln!(
+        s,
+        "| configuration | grasp success | median error | median abs z grasp error | median grasp error | median coverage | median length ratio | compute per episode |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|");
+    for h in &heads {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {:.1} mm | {:.1} mm | {:.1} mm | {:.1} % | {:.3} | {:.0} ms |",
+            h.config,
+            pct(h.successes, h.episodes),
+            h.median_error_mm,
+            h.median_abs_z_mm,
+            h.median_grasp_norm_mm,
+            h.median_coverage * 100.0,
+            h.median_length_ratio,
+            h.median_compute_ms
+        );
+    }
+    let _ = writeln!(
+        s,
+        "| thesis, real HSR | 27 / 42 (64 %) | 15–22 mm | ≈ 16 mm | a few cm | — | — | — |\n"
+    );
+    let _ = writeln!(s, "The thesis: {THESIS_FIGURES}.\n");
+    let _ = writeln!(s, "Targets for `default`: ≥ 95 % success, median error ≤ 3 mm, median |z| ≤ 3 mm, coverage ≥ 90 %.\n");
+    let _ = writeln!(s, "## Grasp success (Table 5.1 layout)\n");
+    for c in &names {
+        let _ = writeln!(s, "{}", success_table(records, c));
+    }
+    let _ = writeln!(s, "{}", thesis_table());
+    let _ = writeln!(s, "## Median reconstruction error per DLO × texture (mm)\n");
+    let _ = writeln!(s, "| DLO / texture | {} |", names.join(" | "));
+    let _ = writeln!(
+        s,
+        "|---|{}|",
+        names.iter().map(|_| "---").collect::<Vec<_>>().join("|")
+    );
+    for dlo in DloKind::ALL {
+        for tex in Texture::ALL {
+            let cells: Vec<String> = names
+                .iter()
+                .map(|c| {
+                    let rs: Vec<&EpisodeRecord> = records
+                        .iter()
+                        .filter(|r| {
+                            &r.config == c && r.dlo == dlo.name() && r.texture == tex.name()
+                        })
+                        .collect();
+                    let m = median(rs.iter().filter_map(|r| r.error_mm.map(|e| e[2])).collect());
+                    let cov = median(rs.iter().filter_map(|r| r.coverage).collect());
+                    format!("{m:.1} (cov {:.0} %)", cov * 100.0)
+                })
+                .collect();
+            let _ = writeln!(
+                s,
+                "| {} / {} | {} |",
+                dlo.title(),
+                tex.title(),
+                cells.join(" | ")
+            );
+        }
+    }
+    let _ = writeln!(s, "\n## Outcomes\n");
+    for c in &names {
+        let mut counts: BTreeMap<&str, usize> = BTreeMap::new();
+        for r in records.iter().filter(|r| &r.config == c) {
+            *counts.entry(r.outcome.as_str()).or_insert(0) += 1;
+        }
+        let list: Vec<String> = counts.iter().map(|(k, v)| format!("{k} {v}")).collect();
+        let _ = writeln!(s, "- `{c}`: {}", list.join(", "));
+        for r in records.iter().filter(|r| &r.config == c) {
+            if let Some(why) = &r.stopped {
+                let _ = writeln!(s, "  - {} stopped at {why}", r.scene);
+            }
+        }
+    }
+    let _ = writeln!(
+        s,
+        "\n## Time per stage (median per episode, ms; this machine)\n"
+    );
+    let stages = [
+        "render",
+        "perceive",
+        "prepare",
+        "initialise",
+        "refine",
+        "grasp",
+    ];
+    let _ = writeln!(
+        s,
+        "| configuration | {} | method total |",
+        stages.join(" | ")
+    );
+    let _ = writeln!(
+        s,
+        "|---|{}---|",
+        stages.iter().map(|_| "---|").collect::<String>()
+    );
+    for c in &names {
+        let rs: Vec<&EpisodeRecord> = records.iter().filter(|r| &r.config == c).collect();
+        let cells: Vec<String> = stages
+            .iter()
+            .map(|st| {
+                format!(
+                    "{:.1}",
+                    median(
+                        rs.iter()
+                            .filter_map(|r| r.stage_ms.get(*st).copied())
+                            .collect()
+                    )
+                )
+            })
+            .collect();
+        let _ = writeln!(
+            s,
+            "| {c} | {} | {:.1} |",
+            cells.join(" | "),
+            median(rs.iter().map(|r| r.compute_ms).collect())
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\nFigures: `reconstruction_error.png` (Fig. 5.5 layout), `grasp_error.png` (Fig. 5.6 layout). \
+         Every episode: `episodes.csv`, `episodes.json`{}.",
+        if opts.export { "; capture folders under `episodes/`" } else { "" }
+    );
+    write_atomic(&out.join("summary.md"), s.as_bytes())?;
+    Ok(())
+}
