@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 
 pub mod bench;
 pub mod bench_report;
+pub mod carve;
 pub mod config_arg;
 pub mod demo;
 pub mod evaluate;
@@ -100,6 +101,21 @@ pub enum Command {
         /// Also write every episode as a capture folder under OUT/episodes/.
         #[arg(long)]
         export: bool,
+    },
+    /// The thesis' ground truth (5.4): carve the masks and poses of a capture into voxels and fit
+    /// a reference spline.
+    Carve {
+        /// Capture folder (add extra views from the sides, as the thesis did).
+        capture: PathBuf,
+        /// Output spline JSON.
+        #[arg(long)]
+        out: PathBuf,
+        /// Voxel edge in metres (default 0.002).
+        #[arg(long)]
+        voxel: Option<f64>,
+        /// Ordered guide points, JSON `{"points": [[x, y, z], ...]}`, for loops and gaps.
+        #[arg(long)]
+        guide: Option<PathBuf>,
     },
     /// Run one closed-loop simulated episode and write it as a capture folder with its ground truth.
     Simulate {
@@ -222,6 +238,15 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             }
             println!("thesis   (real HSR) {}", bench_report::THESIS_FIGURES);
             println!("report: {}", out.join("summary.md").display());
+            Ok(())
+        }
+        Command::Carve {
+            capture,
+            out,
+            voxel,
+            guide,
+        } => {
+            println!("{}", carve::run(&capture, &out, voxel, guide.as_deref())?);
             Ok(())
         }
         Command::Simulate {

@@ -28,6 +28,7 @@
 pub mod align;
 pub mod bspline;
 pub mod camera;
+pub mod carve;
 pub mod centreline;
 pub mod config;
 pub mod edt;
