@@ -36,6 +36,22 @@ fn main() {
                 continue;
             }
             let scene = Scene::generate(spec);
+            let mut settings = settings;
+            if let Ok(zero) = std::env::var("ZERO") {
+                let mut p = hsr_sim::PerceptionSpec::for_condition(spec.kind, spec.texture);
+                for f in zero.split(',') {
+                    match f {
+                        "attach" => p.attachment_prob = 0.0,
+                        "blobs" => p.blobs = 0.0,
+                        "ends" => p.missed_end_prob = 0.0,
+                        "gaps" => p.gaps_per_m = 0.0,
+                        "boundary" => p.boundary_px = 0.0,
+                        "lowfreq" => p.lowfreq_rel = 0.0,
+                        _ => {}
+                    }
+                }
+                settings.perception = hsr_sim::Perception::Custom(p);
+            }
             let e = sim.run_episode(&scene, &method, &settings, &clock);
             n += 1;
             if std::env::var("STAGES").is_ok() {
