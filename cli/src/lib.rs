@@ -143,15 +143,21 @@ pub enum Command {
         #[arg(long, default_value = "hsr")]
         robot: String,
     },
-    /// Synthesise scenes (exact and noisy), reconstruct each with `thesis` and `default`, print both side by side.
+    /// The main job: the 54-scene simulated matrix with `thesis` and `default` side by side,
+    /// and one episode exported and replayed offline.
     Demo {
-        /// Working folder for the captures, splines and reports.
+        /// Working folder for the report, the episode and its replay.
         #[arg(long, default_value = "out/demo")]
         out: PathBuf,
-        /// Number of scenes per condition (seeds 1..=N).
-        #[arg(long, default_value_t = 6)]
-        scenes: u64,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        jobs: Option<usize>,
     },
+}
+
+/// One worker per core.
+fn default_jobs() -> usize {
+    std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
 }
 
 /// Runs one command.
@@ -191,7 +197,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             depth_kind,
             noisy,
         } => synth::run(&out, seed, &dlo, &depth_kind, noisy),
-        Command::Demo { out, scenes } => demo::run(&out, scenes),
+        Command::Demo { out, jobs } => demo::run(&out, jobs.unwrap_or_else(default_jobs)),
         Command::Bench {
             configs,
             out,
@@ -206,9 +212,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 .iter()
                 .map(|c| config_arg::resolve(c))
                 .collect::<anyhow::Result<Vec<_>>>()?;
-            let jobs = jobs.unwrap_or_else(|| {
-                std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
-            });
+            let jobs = jobs.unwrap_or_else(default_jobs);
             let opts = bench::BenchOptions {
                 configs,
                 out: out.clone(),
