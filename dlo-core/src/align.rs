@@ -12,9 +12,12 @@
 //!
 //! `E(t, ψ) = mean_j ρ(D(π(T_v C(p_j)))) + κ (|t|²/σ_t² + ψ²/σ_ψ²)`, with `κ` = [`PRIOR_PX`].
 //!
-//! The newest view is the anchor and is not corrected: the grasp is executed in the robot's
-//! current belief, which is that view's frame, so the spline is expressed where the gripper will
-//! go. The cost has three parameters; its gradient is taken by central differences.
+//! Drift is a random walk, so each new view is aligned against the spline of the views before it,
+//! with the prior centred on the previous view's correction; its correction is kept for the rest of
+//! the episode. The spline stays in the frame of the first views (the robot's belief when the
+//! episode started); the newest view's correction maps it into the robot's current belief, in
+//! which the control law and the grasp are commanded. The cost has three parameters; its gradient
+//! is taken by central differences.
 
 use nalgebra::{Matrix3, Point3, Rotation3, Vector3};
 
@@ -39,15 +42,69 @@ pub struct ViewCorrection {
 }
 
 impl ViewCorrection {
+    /// No correction.
+    pub fn identity() -> Self {
+        Self::default()
+    }
+
+    /// The rotation `R_z(ψ)`.
+    pub fn rotation(&self) -> Rotation3<f64> {
+        Rotation3::from_axis_angle(&Vector3::z_axis(), self.yaw)
+    }
+
+    /// The translation `t = (t_x, t_y, 0)`.
+    pub fn translation(&self) -> Vector3<f64> {
+        Vector3::new(self.tx, self.ty, 0.0)
+    }
+
+    fn from_params(x: &[f64], centre: Point3<f64>) -> Self {
+        Self {
+            tx: x[0],
+            ty: x[1],
+            yaw: x[2],
+            centre,
+        }
+    }
+
+    /// Where the correction takes the point `p`: `R (p − c) + c + t`.
+    pub fn apply_point(&self, p: &Point3<f64>) -> Point3<f64> {
+        let c = self.centre.coords;
+        Point3::from(self.rotation() * (p.coords - c) + c + self.translation())
+    }
+
+    /// The spline moved by the correction (a rigid motion of its control points is exactly the
+    /// motion of the curve).
+    pub fn apply_spline(&self, spline: &BSpline) -> BSpline {
+        let mut out = spline.clone();
+        for c in out.control_points_mut() {
+            *c = self.apply_point(c);
+        }
+        out
+    }
+
+    /// The same correction written about another centre.
+    pub fn about(&self, centre: Point3<f64>) -> Self {
+        let r = self.rotation();
+        let c = self.centre.coords;
+        // R p + (c − R c + t) = R p + (c' − R c' + t')
+        let t = c - r * c + self.translation() - (centre.coords - r * centre.coords);
+        Self {
+            tx: t.x,
+            ty: t.y,
+            yaw: self.yaw,
+            centre,
+        }
+    }
+
     /// The view's camera-from-world pose with the correction applied: `T_v ∘ C`.
     pub fn apply(
         &self,
         camera_from_world: &Pose<CameraOptical, World>,
     ) -> Pose<CameraOptical, World> {
-        let rz = Rotation3::from_axis_angle(&Vector3::z_axis(), self.yaw);
+        let rz = self.rotation();
         let c = self.centre.coords;
-        // C(p) = Rz (p − c) + c + t = Rz p + (c − Rz c + t)
-        let shift = c - rz * c + Vector3::new(self.tx, self.ty, 0.0);
+        // C(p) = R (p − c) + c + t = R p + (c − R c + t)
+        let shift = c - rz * c + self.translation();
         let iso = camera_from_world.isometry();
         let rot = iso.rotation.to_rotation_matrix();
         let new_rot = rot * rz;
@@ -88,12 +145,15 @@ struct AlignCost<'a> {
     points: Vec<Point3<f64>>,
     centre: Point3<f64>,
     prior: AlignPrior,
+    /// The prior's mean (tx, ty, yaw).
+    mean: [f64; 3],
 }
 
 impl AlignCost<'_> {
     fn cost(&self, x: &[f64]) -> f64 {
-        let (tx, ty, yaw) = (x[0], x[1], x[2]);
-        let rz = Rotation3::from_axis_angle(&Vector3::z_axis(), yaw);
+        let corr = ViewCorrection::from_params(x, self.centre);
+        let rz = corr.rotation();
+        let t = corr.translation();
         let c = self.centre.coords;
         let (w, h) = (
             self.camera.width() as f64 - 1.0,
@@ -102,7 +162,7 @@ impl AlignCost<'_> {
         let tau = self.prior.robust_scale_px;
         let (mut sum, mut n) = (0.0, 0usize);
         for p in &self.points {
-            let q = rz * (p.coords - c) + c + Vector3::new(tx, ty, 0.0);
+            let q = rz * (p.coords - c) + c + t;
             let pc = Point3::from(self.rot * q + self.trans);
             if pc.z <= 0.03 {
                 continue;
@@ -123,15 +183,16 @@ impl AlignCost<'_> {
         }
         let data = if n == 0 { 0.0 } else { sum / n as f64 };
         let p = &self.prior;
-        data + PRIOR_PX
-            * ((tx * tx + ty * ty) / (p.sigma_m * p.sigma_m)
-                + yaw * yaw / (p.sigma_rad * p.sigma_rad))
+        let d: [f64; 3] = std::array::from_fn(|k| x[k] - self.mean[k]);
+        let metres = d[0] * d[0] + d[1] * d[1];
+        let radians = d[2] * d[2];
+        data + PRIOR_PX * (metres / (p.sigma_m * p.sigma_m) + radians / (p.sigma_rad * p.sigma_rad))
     }
 }
 
 impl Objective for AlignCost<'_> {
     fn evaluate(&self, x: &[f64], grad: &mut [f64]) -> f64 {
-        let steps = [1e-5, 1e-5, 1e-5];
+        let steps = [1e-5; 3];
         let mut probe = [x[0], x[1], x[2]];
         for k in 0..3 {
             probe[k] = x[k] + steps[k];
@@ -145,14 +206,16 @@ impl Objective for AlignCost<'_> {
     }
 }
 
-/// The correction of one view against `spline` (see the module docs). `camera` is the rectified
-/// camera, `distance` the view's distance-to-skeleton map.
+/// The correction of one view against `spline` (see the module docs), its prior centred on
+/// `around` (the previous view's correction: drift changes little from one view to the next).
+/// `camera` is the rectified camera, `distance` the view's distance-to-skeleton map.
 pub fn align_view(
     spline: &BSpline,
     camera: &Camera,
     camera_from_world: &Pose<CameraOptical, World>,
     distance: &Grid<f32>,
     prior: &AlignPrior,
+    around: &ViewCorrection,
 ) -> ViewCorrection {
     let points: Vec<Point3<f64>> = spline
         .resample_n(ALIGN_SAMPLES)
@@ -162,6 +225,9 @@ pub fn align_view(
     let centre = Point3::from(
         points.iter().map(|p| p.coords).sum::<Vector3<f64>>() / points.len().max(1) as f64,
     );
+    // The drift is a random walk: the prior is centred on the previous view's correction.
+    let around = around.about(centre);
+    let mean = [around.tx, around.ty, around.yaw];
     let iso = camera_from_world.isometry();
     let cost = AlignCost {
         camera,
@@ -171,13 +237,13 @@ pub fn align_view(
         points,
         centre,
         prior: *prior,
+        mean,
     };
-    let x = minimize(&cost, vec![0.0; 3], ALIGN_ITERS).x;
-    ViewCorrection {
-        tx: x[0],
-        ty: x[1],
-        yaw: x[2],
-        centre,
+    let x = minimize(&cost, mean.to_vec(), ALIGN_ITERS).x;
+    if x.len() == 3 && x.iter().all(|v| v.is_finite()) {
+        ViewCorrection::from_params(&x, centre)
+    } else {
+        around
     }
 }
 
@@ -246,7 +312,14 @@ mod tests {
             sigma_rad: 1f64.to_radians(),
             robust_scale_px: 15.0,
         };
-        let got = align_view(&spline, &camera(), &reported, &distance, &prior);
+        let got = align_view(
+            &spline,
+            &camera(),
+            &reported,
+            &distance,
+            &prior,
+            &ViewCorrection::identity(),
+        );
         assert!((got.tx - truth.tx).abs() < 0.0008, "{got:?}");
         assert!((got.ty - truth.ty).abs() < 0.0008, "{got:?}");
         assert!(
@@ -261,11 +334,36 @@ mod tests {
                 ..Default::default()
             },
         );
-        let got = align_view(&spline, &camera(), &reported, &distance, &prior);
+        let got = align_view(
+            &spline,
+            &camera(),
+            &reported,
+            &distance,
+            &prior,
+            &ViewCorrection::identity(),
+        );
         assert!(
             got.tx.abs() < 3e-4 && got.ty.abs() < 3e-4 && got.yaw.abs() < 0.1f64.to_radians(),
             "{got:?}"
         );
+    }
+
+    #[test]
+    fn a_correction_about_another_centre_is_the_same_motion() {
+        let c = ViewCorrection {
+            tx: 0.01,
+            ty: -0.02,
+            yaw: 0.2,
+            centre: Point3::new(0.6, 0.1, 0.45),
+        };
+        let d = c.about(Point3::new(-0.3, 0.5, 0.0));
+        for p in [Point3::new(0.0, 0.0, 0.0), Point3::new(0.7, -0.2, 0.46)] {
+            assert!((c.apply_point(&p) - d.apply_point(&p)).norm() < 1e-12);
+        }
+        let s = curve();
+        let moved = c.apply_spline(&s);
+        let u = 0.37;
+        assert!((moved.point(u) - c.apply_point(&s.point(u))).norm() < 1e-12);
     }
 
     #[test]

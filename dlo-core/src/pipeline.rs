@@ -7,7 +7,7 @@
 
 use nalgebra::Point3;
 
-use crate::align::{align_view, AlignPrior};
+use crate::align::{align_view, AlignPrior, ViewCorrection};
 use crate::bspline::BSpline;
 use crate::camera::Camera;
 use crate::centreline::{chain_branches, majority_filter, prune_spurs};
@@ -117,6 +117,8 @@ pub struct PreparedView {
     pub skeleton_distance: Grid<f32>,
     /// Skeleton pixels, evenly subsampled, for the coverage term.
     pub skeleton_pixels: Vec<(f64, f64)>,
+    /// The view's pose correction (identity unless `refine.align_views`; see [`crate::align`]).
+    pub correction: ViewCorrection,
 }
 
 /// The initial spline and how it came about.
@@ -271,6 +273,7 @@ impl Reconstructor {
             skeleton,
             skeleton_distance,
             skeleton_pixels,
+            correction: ViewCorrection::identity(),
         })
     }
 
@@ -363,42 +366,55 @@ impl Reconstructor {
     }
 
     /// One refinement against all `views` so far (thesis 4.4). With `refine.align_views`, the
-    /// earlier views' poses are then corrected against the refined spline (the newest view is the
-    /// anchor, see [`crate::align`]) and the spline is refined once more with them.
-    pub fn refine(&self, spline: &BSpline, views: &[PreparedView]) -> (BSpline, RefineReport) {
-        let mut refine_views: Vec<RefineView<'_>> = views
+    /// newest view is first aligned against `spline` (the spline of the views before it) and its
+    /// correction stored in it; every view enters the refinement with its correction applied (see
+    /// [`crate::align`]).
+    pub fn refine(&self, spline: &BSpline, views: &mut [PreparedView]) -> (BSpline, RefineReport) {
+        let cfg = &self.config.refine;
+        let n = views.len();
+        // Frames 0 and 1 made the initial spline together; later views are aligned one by one.
+        if cfg.align_views && n >= 3 {
+            let prior = AlignPrior {
+                sigma_m: cfg.align_sigma_m,
+                sigma_rad: cfg.align_sigma_deg.to_radians(),
+                robust_scale_px: cfg.robust_scale_px,
+            };
+            let around = views[n - 2].correction;
+            let newest = &views[n - 1];
+            let correction = align_view(
+                spline,
+                &self.rectified,
+                &newest.world_from_camera.inverse(),
+                &newest.skeleton_distance,
+                &prior,
+                &around,
+            );
+            views[n - 1].correction = correction;
+        }
+        let refine_views: Vec<RefineView<'_>> = views
             .iter()
             .map(|v| RefineView {
-                camera_from_world: v.world_from_camera.inverse(),
+                camera_from_world: if v.correction == ViewCorrection::identity() {
+                    v.world_from_camera.inverse()
+                } else {
+                    v.correction.apply(&v.world_from_camera.inverse())
+                },
                 skeleton_distance: &v.skeleton_distance,
                 skeleton_pixels: &v.skeleton_pixels,
             })
             .collect();
-        let cfg = &self.config.refine;
-        let (first, mut report) = refine(spline, &self.rectified, &refine_views, cfg);
-        if !cfg.align_views || views.len() < 2 {
-            return (first, report);
+        refine(spline, &self.rectified, &refine_views, cfg)
+    }
+
+    /// `spline` in the robot's current belief: moved by the newest view's correction (the
+    /// identity without `refine.align_views`). The control law and the grasp use this.
+    pub fn in_current_frame(&self, spline: &BSpline, views: &[PreparedView]) -> BSpline {
+        match views.last() {
+            Some(v) if v.correction != ViewCorrection::identity() => {
+                v.correction.apply_spline(spline)
+            }
+            _ => spline.clone(),
         }
-        let prior = AlignPrior {
-            sigma_m: cfg.align_sigma_m,
-            sigma_rad: cfg.align_sigma_deg.to_radians(),
-            robust_scale_px: cfg.robust_scale_px,
-        };
-        let last = refine_views.len() - 1;
-        for view in &mut refine_views[..last] {
-            let correction = align_view(
-                &first,
-                &self.rectified,
-                &view.camera_from_world,
-                view.skeleton_distance,
-                &prior,
-            );
-            view.camera_from_world = correction.apply(&view.camera_from_world);
-        }
-        let (second, again) = refine(&first, &self.rectified, &refine_views, cfg);
-        report.stages.extend(again.stages);
-        report.chamfer_after_px = again.chamfer_after_px;
-        (second, report)
     }
 
     /// The final grasp of `spline` (thesis 4.5).
@@ -442,7 +458,7 @@ pub fn reconstruct(
     let mut cycles = Vec::new();
     for i in 2..views.len() {
         let t = clock.now_ns();
-        let (refined, report) = reconstructor.refine(&spline, &views[..=i]);
+        let (refined, report) = reconstructor.refine(&spline, &mut views[..=i]);
         timed(format!("refine[{i}]"), t);
         spline = refined;
         cycles.push(Cycle {
@@ -452,7 +468,7 @@ pub fn reconstruct(
         });
     }
     let t = clock.now_ns();
-    let grasp = reconstructor.grasp(&spline);
+    let grasp = reconstructor.grasp(&reconstructor.in_current_frame(&spline, &views));
     timed("grasp".into(), t);
     Ok(Reconstruction {
         camera: reconstructor.rectified_camera().clone(),

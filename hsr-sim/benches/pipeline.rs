@@ -86,7 +86,7 @@ fn bench_refine_cycle(c: &mut Criterion) {
         .measurement_time(Duration::from_secs(5));
     for (name, config) in configs() {
         let reconstructor = Reconstructor::new(ep.camera.clone(), config);
-        let views: Vec<PreparedView> = ep
+        let mut views: Vec<PreparedView> = ep
             .frames
             .iter()
             .enumerate()
@@ -99,10 +99,10 @@ fn bench_refine_cycle(c: &mut Criterion) {
         // The cycles with views ..=2, ..=3, ..=4 give the spline the six-view cycle starts from.
         let mut spline = init.spline;
         for i in 2..5 {
-            spline = reconstructor.refine(&spline, &views[..=i]).0;
+            spline = reconstructor.refine(&spline, &mut views[..=i]).0;
         }
         group.bench_function(name, |bch| {
-            bch.iter(|| reconstructor.refine(black_box(&spline), black_box(&views[..6])));
+            bch.iter(|| reconstructor.refine(black_box(&spline), black_box(&mut views[..6])));
         });
     }
     group.finish();

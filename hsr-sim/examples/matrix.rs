@@ -22,6 +22,14 @@ fn main() {
     if std::env::var("EXACT_ROBOT").is_ok() {
         settings.robot = RobotSpec::exact();
     }
+    if std::env::var("NO_ARM").is_ok() {
+        settings.robot.arm_sigma_m = 0.0;
+        settings.robot.arm_sigma_rad = 0.0;
+    }
+    if std::env::var("NO_DRIFT").is_ok() {
+        settings.robot.drift_translation_per_m = 0.0;
+        settings.robot.drift_yaw_per_m = 0.0;
+    }
     let mut configs = vec![Config::thesis(), Config::default_config()];
     if let Ok(path) = std::env::var("CONFIG") {
         let text = std::fs::read_to_string(&path).unwrap_or_default();

@@ -392,7 +392,10 @@ impl<'a> Run<'a> {
         let config = self.method.config().clone();
         for cycle in 0..config.control.cycles {
             let i = self.views.len();
-            let target = hover_pose(&spline, &config.grasp);
+            let target = hover_pose(
+                &self.method.in_current_frame(&spline, &self.prepared),
+                &config.grasp,
+            );
             let current = self.robot.report_palm();
             let command = control_step(&current, &target, config.control.gamma);
             self.robot
@@ -402,14 +405,17 @@ impl<'a> Run<'a> {
             // A view without a usable mask is skipped: the cycle refines against the others.
             if self.prepare_last().is_ok() {
                 let (refined, _) = self.timed(format!("refine[{i}]"), |r| {
-                    r.method.refine(&spline, &r.prepared)
+                    r.method.refine(&spline, &mut r.prepared)
                 });
                 spline = refined;
             }
             splines.push(spline.clone());
             let _ = cycle;
         }
-        let grasp = self.timed("grasp".into(), |r| r.method.grasp(&spline));
+        let grasp = self.timed("grasp".into(), |r| {
+            r.method
+                .grasp(&r.method.in_current_frame(&spline, &r.prepared))
+        });
         self.robot
             .move_to(&grasp.world_from_palm)
             .map_err(|e| stop("grasp", e.to_string()))?;
@@ -424,6 +430,7 @@ mod tests {
     use super::*;
     use crate::layout::{DloKind, Layout, SceneSpec, Texture};
     use dlo_core::config::Config;
+    use dlo_core::pipeline::PreparedView;
 
     struct Ticks(std::cell::Cell<u64>);
     impl Clock for Ticks {
@@ -492,5 +499,63 @@ mod tests {
             other => panic!("{other:?}"),
         }
         assert_eq!(e.views.len(), 1, "no further view after the stop");
+    }
+
+    #[test]
+    fn view_alignment_recovers_the_odometry_drift() {
+        // Exact masks, a robot whose base drifts (no arm error): with `refine.align_views` each
+        // new view's correction maps the spline into the robot's belief the way the drift does.
+        let sim = Simulator::default();
+        let mut config = Config::default_config();
+        config.refine.align_views = true;
+        let method = Reconstructor::new(sim.camera().clone(), config);
+        let scene = Scene::generate(SceneSpec {
+            kind: DloKind::Cable,
+            texture: Texture::Wood,
+            layout: Layout::Arc,
+            seed: 2,
+        });
+        let robot = RobotSpec {
+            drift_translation_per_m: 0.03,
+            drift_yaw_per_m: 1.5f64.to_radians(),
+            ..RobotSpec::exact()
+        };
+        let settings = EpisodeSettings {
+            perception: Perception::Exact,
+            robot,
+            ..EpisodeSettings::default()
+        };
+        let e = sim.run_episode(&scene, &method, &settings, &Ticks(Default::default()));
+        let mut views: Vec<PreparedView> = e
+            .views
+            .iter()
+            .enumerate()
+            .map(|(i, v)| method.prepare(i, &v.frame).unwrap())
+            .collect();
+        let init = method.initialise(&views[0], &views[1], &e.depth).unwrap();
+        let mut spline = init.spline;
+        for i in 2..6 {
+            spline = method.refine(&spline, &mut views[..=i]).0;
+        }
+        assert_eq!(
+            Some(&spline),
+            e.spline(),
+            "the live run and this replay agree"
+        );
+        // The drift of the last view: belief = D · truth.
+        let last = &e.views[5];
+        let drift = last.frame.world_from_camera * last.true_world_from_camera.inverse();
+        let c = views[5].correction;
+        let (mut before, mut after) = (0.0f64, 0.0f64);
+        for p in scene.main_strand().centreline.iter().step_by(50) {
+            let believed = drift.transform_point(p);
+            before = before.max((believed - p).norm());
+            after = after.max((believed - c.apply_point(p)).norm());
+        }
+        assert!(before > 0.003, "the drift is visible: {before}");
+        assert!(
+            after < 0.5 * before,
+            "correction leaves {after} of {before} m"
+        );
     }
 }
