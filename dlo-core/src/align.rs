@@ -120,6 +120,10 @@ impl ViewCorrection {
 /// projection distance.
 pub const PRIOR_PX: f64 = 0.5;
 
+/// Smallest improvement of the view's cost (px of mean robust distance) for which a correction
+/// is taken.
+pub const MIN_GAIN_PX: f64 = 0.05;
+
 /// Samples of the spline used to align a view.
 const ALIGN_SAMPLES: usize = 100;
 
@@ -133,7 +137,7 @@ pub struct AlignPrior {
     pub sigma_m: f64,
     /// σ of the yaw, rad.
     pub sigma_rad: f64,
-    /// Scale (px) of the robust loss; 0 = plain distance.
+    /// Scale (px) of the bounded (Geman–McClure) loss; 0 = plain distance.
     pub robust_scale_px: f64,
 }
 
@@ -174,8 +178,11 @@ impl AlignCost<'_> {
                 continue;
             }
             let d = sample_bilinear(self.distance, uv.x, uv.y).value;
+            // Geman–McClure: quadratic near the skeleton, flat far from it, so that samples over
+            // a gap or a missed end of this one view's mask do not drag the view along the DLO.
             sum += if tau > 0.0 {
-                tau * (d / tau).ln_1p()
+                let d2 = d * d;
+                tau * d2 / (d2 + tau * tau)
             } else {
                 d
             };
@@ -240,7 +247,10 @@ pub fn align_view(
         mean,
     };
     let x = minimize(&cost, mean.to_vec(), ALIGN_ITERS).x;
-    if x.len() == 3 && x.iter().all(|v| v.is_finite()) {
+    // Keep the prior's mean unless moving explains the view clearly better: with consistent
+    // poses the optimum differs from it only by the noise of one view's skeleton.
+    let gain = cost.cost(&mean) - cost.cost(&x);
+    if x.len() == 3 && x.iter().all(|v| v.is_finite()) && gain >= MIN_GAIN_PX {
         ViewCorrection::from_params(&x, centre)
     } else {
         around
@@ -307,10 +317,11 @@ mod tests {
             centre,
         };
         let (reported, distance) = view(&spline, &truth);
+        // A weak prior: the data alone must find the error.
         let prior = AlignPrior {
-            sigma_m: 0.01,
-            sigma_rad: 1f64.to_radians(),
-            robust_scale_px: 15.0,
+            sigma_m: 0.03,
+            sigma_rad: 3f64.to_radians(),
+            robust_scale_px: 4.0,
         };
         let got = align_view(
             &spline,

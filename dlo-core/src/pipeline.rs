@@ -181,6 +181,9 @@ const MAX_JOIN_TURN_RAD: f64 = 0.9;
 /// Skeleton pixels walked back from an end for its direction.
 const END_LOOKBACK_PX: usize = 8;
 
+/// Scale of the bounded loss of view alignment (px).
+const ALIGN_SCALE_PX: f64 = 4.0;
+
 /// At most this many skeleton pixels per view enter the coverage term.
 const MAX_COVERAGE_PIXELS: usize = 80;
 
@@ -377,7 +380,7 @@ impl Reconstructor {
             let prior = AlignPrior {
                 sigma_m: cfg.align_sigma_m,
                 sigma_rad: cfg.align_sigma_deg.to_radians(),
-                robust_scale_px: cfg.robust_scale_px,
+                robust_scale_px: ALIGN_SCALE_PX,
             };
             let around = views[n - 2].correction;
             let newest = &views[n - 1];

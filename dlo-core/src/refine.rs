@@ -267,9 +267,13 @@ impl Objective for RefineCost<'_> {
                         }
                     }
                     let Some((d2, k, t, c)) = best else { continue };
-                    total += coef * tau_c * (d2 / (tau_c * tau_c)).ln_1p();
-                    // d/dc of τ ln(1 + |q − c|²/τ²) = 2 (c − q) / (τ (1 + d²/τ²))
-                    let g_c = (c - q) * (coef * 2.0 / (tau_c * (1.0 + d2 / (tau_c * tau_c))));
+                    // Geman–McClure τ d²/(d² + τ²): a skeleton pixel far from the spline (another
+                    // part of the DLO that the spline does not reach yet, a blob) pulls with a
+                    // force that vanishes like 1/d³ instead of growing the projection towards it.
+                    let t2 = tau_c * tau_c;
+                    total += coef * tau_c * d2 / (d2 + t2);
+                    // d/dc of τ d²/(d² + τ²) = 2 τ³ (c − q) / (d² + τ²)²
+                    let g_c = (c - q) * (coef * 2.0 * tau_c * t2 / ((d2 + t2) * (d2 + t2)));
                     if let (Some((_, ma)), Some((_, mb))) = (&s.projected[k], &s.projected[k + 1]) {
                         s.grad_points[idx[k]] += ma.transpose() * (g_c * (1.0 - t));
                         s.grad_points[idx[k + 1]] += mb.transpose() * (g_c * t);

@@ -1,8 +1,23 @@
 #![warn(missing_docs)]
-//! A simulated HSR tabletop scene (thesis 5.2) for running and measuring the pipeline without a
-//! robot: a DLO lying on an Ikea Lack table, the wide-angle hand camera on `hand_palm_link`, the
-//! look-and-move views of an episode, and per view the exact mask and depth as ground truth plus
-//! the relative disparity Depth Anything V2 would give for frame 0.
+//! The simulated HSR tabletop (thesis 5.2) for running and measuring the whole pipeline without a
+//! robot, a GPU or the ONNX models.
+//!
+//! - [`layout`]: the scenario matrix — Cable, Tube (with drip chamber and roller clamps) and
+//!   Double-Tube × black cloth, wood, patterned tablecloth × six starting configurations (arc,
+//!   S-curve, wave, coil, spiral, crossing), each scene generated from a seed; a DLO keeps its
+//!   length, respects its bend radius and rests on the table or on itself where it crosses.
+//! - [`render`] and [`appearance`]: the wide-angle, distorted hand camera on `hand_palm_link`;
+//!   per view the exact masks and depth (ray casting) and a shaded RGB image (textures, shadows,
+//!   the clear tube taking its background's colour with rims and highlights).
+//! - [`emulate`]: what Grounded SAM 2 and Depth Anything V2 would report, with errors per DLO and
+//!   texture (gaps, missed ends, wobbly edges, false positives, attachments; an unknown affine of
+//!   inverse depth with low-frequency distortion).
+//! - [`robot`]: the gripper goes where it is told within reach; reported poses carry odometry
+//!   drift that grows with motion and a small arm error. [`gripper`]: the grasp success model.
+//! - [`episode`]: the closed loop driving the real pipeline; [`export`]: an episode as a capture
+//!   folder with its ground truth, which `reconstruct` replays to the identical spline.
+//! - [`synth`] and [`perception`]: the earlier open-loop captures (views approach the true
+//!   midpoint) with simple mask and pose noise, kept for quick tests of the reconstruction.
 //!
 //! Everything is reproducible from a seed (ChaCha8, whose stream is fixed across versions).
 
