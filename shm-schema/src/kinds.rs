@@ -1,0 +1,224 @@
+//! The enums carried in `u32` fields.
+//!
+//! A message field read from shared memory may hold any bit pattern, so enum-valued fields are
+//! stored as `u32` and converted with `TryFrom<u32>`; the error names the enum and the value.
+//! Values start at 1: zero (untouched memory) is never valid.
+
+use crate::SchemaError;
+
+macro_rules! wire_enum {
+    (
+        $(#[$meta:meta])*
+        pub enum $name:ident {
+            $( $(#[$vmeta:meta])* $variant:ident = $value:literal, )+
+        }
+    ) => {
+        $(#[$meta])*
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+        #[repr(u32)]
+        pub enum $name {
+            $( $(#[$vmeta])* $variant = $value, )+
+        }
+
+        impl $name {
+            /// Every value, in declaration order.
+            pub const ALL: &'static [$name] = &[$($name::$variant),+];
+
+            /// The value as stored in shared memory.
+            pub const fn as_u32(self) -> u32 {
+                self as u32
+            }
+        }
+
+        impl From<$name> for u32 {
+            fn from(value: $name) -> u32 {
+                value as u32
+            }
+        }
+
+        impl TryFrom<u32> for $name {
+            type Error = SchemaError;
+
+            fn try_from(value: u32) -> Result<Self, SchemaError> {
+                match value {
+                    $( $value => Ok($name::$variant), )+
+                    _ => Err(SchemaError::InvalidEnumValue {
+                        enum_name: stringify!($name),
+                        value,
+                    }),
+                }
+            }
+        }
+    };
+}
+
+wire_enum! {
+    /// Pixel encoding of a camera frame ([`crate::FrameHeader::encoding`]).
+    pub enum ImageEncoding {
+        /// 3 bytes per pixel, red, green, blue.
+        Rgb8 = 1,
+        /// 1 byte per pixel, grey.
+        Mono8 = 2,
+    }
+}
+
+impl ImageEncoding {
+    /// Bytes per pixel.
+    pub const fn bytes_per_pixel(self) -> usize {
+        match self {
+            ImageEncoding::Rgb8 => 3,
+            ImageEncoding::Mono8 => 1,
+        }
+    }
+}
+
+wire_enum! {
+    /// What a [`crate::MaskHeader`] slice holds.
+    pub enum MaskKind {
+        /// Segmentation mask of the DLO: 0 background, 255 DLO.
+        Mask = 1,
+        /// One-pixel-wide skeleton of the mask: 0 background, 255 skeleton.
+        Skeleton = 2,
+    }
+}
+
+wire_enum! {
+    /// What the `f32` values of a [`crate::DepthHeader`] slice mean.
+    pub enum DepthKind {
+        /// Relative depth (affine-invariant, unknown scale and shift).
+        Depth = 1,
+        /// Relative inverse depth (disparity), what Depth Anything V2 predicts.
+        Disparity = 2,
+    }
+}
+
+wire_enum! {
+    /// State of a [`crate::SplineState`].
+    pub enum SplineStatus {
+        /// Fitted from the first two frames (initialisation).
+        Initialised = 1,
+        /// Refined with at least one further frame.
+        Refined = 2,
+        /// The optimiser failed; the spline must not be used (rt-loop goes to a safe state).
+        Invalid = 3,
+    }
+}
+
+wire_enum! {
+    /// What a [`crate::MotionCommand`] asks for.
+    pub enum MotionKind {
+        /// Move the palm to `world_from_palm`, gripper open.
+        Move = 1,
+        /// Move the palm to `world_from_palm`, then close the gripper.
+        Grasp = 2,
+        /// Stop all motion and open the gripper (safe state); the pose is ignored.
+        Stop = 3,
+    }
+}
+
+wire_enum! {
+    /// Phase of a look-and-move cycle that a [`crate::CycleEvent`] times.
+    pub enum CyclePhase {
+        /// Waiting for and receiving a camera frame.
+        Capture = 1,
+        /// Segmentation (mask, skeleton) and, for frame 0, relative depth.
+        Perceive = 2,
+        /// Spline initialisation or refinement.
+        Optimise = 3,
+        /// Control law: the next palm pose.
+        Plan = 4,
+        /// Executing a move command.
+        Move = 5,
+        /// The final grasp.
+        Grasp = 6,
+        /// Entering the safe state.
+        SafeStop = 7,
+        /// A whole cycle, from capture to the end of the move.
+        Cycle = 8,
+    }
+}
+
+wire_enum! {
+    /// How a phase ended ([`crate::CycleEvent::outcome`]).
+    pub enum CycleOutcome {
+        /// Finished in time with a valid result.
+        Ok = 1,
+        /// The phase's deadline passed.
+        DeadlineMissed = 2,
+        /// A peer process stopped responding or died.
+        PeerLost = 3,
+        /// The pose attached to a frame or state was too old.
+        StalePose = 4,
+        /// A NaN or infinity in an input or result.
+        NonFinite = 5,
+        /// The spline failed validation.
+        InvalidSpline = 6,
+        /// The commanded pose lies outside the robot's workspace.
+        OutOfWorkspace = 7,
+        /// The robot reported a fault.
+        RobotFault = 8,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn round_trip<E>(all: &[E], name: &str, invalid: &[u32])
+    where
+        E: Copy + PartialEq + core::fmt::Debug + Into<u32> + TryFrom<u32, Error = SchemaError>,
+    {
+        let mut seen = Vec::new();
+        for &e in all {
+            let v: u32 = e.into();
+            assert_ne!(v, 0, "{name}: zero must stay invalid");
+            assert!(!seen.contains(&v), "{name}: duplicate value {v}");
+            seen.push(v);
+            assert_eq!(E::try_from(v), Ok(e));
+        }
+        for &v in invalid {
+            let err = E::try_from(v).unwrap_err();
+            match &err {
+                SchemaError::InvalidEnumValue { enum_name, value } => {
+                    assert_eq!(*enum_name, name);
+                    assert_eq!(*value, v);
+                }
+                other => panic!("{name}: unexpected error {other:?}"),
+            }
+            let msg = err.to_string();
+            assert!(msg.contains(name) && msg.contains(&v.to_string()), "{msg}");
+        }
+    }
+
+    #[test]
+    fn enum_values_are_pinned() {
+        assert_eq!(ImageEncoding::Rgb8.as_u32(), 1);
+        assert_eq!(ImageEncoding::Mono8.as_u32(), 2);
+        assert_eq!(DepthKind::Depth.as_u32(), 1);
+        assert_eq!(DepthKind::Disparity.as_u32(), 2);
+        assert_eq!(MotionKind::Move.as_u32(), 1);
+        assert_eq!(MotionKind::Grasp.as_u32(), 2);
+        assert_eq!(MotionKind::Stop.as_u32(), 3);
+        assert_eq!(CyclePhase::SafeStop.as_u32(), 7);
+        assert_eq!(CycleOutcome::OutOfWorkspace.as_u32(), 7);
+    }
+
+    #[test]
+    fn enums_round_trip_and_reject_unknown_values() {
+        round_trip(ImageEncoding::ALL, "ImageEncoding", &[0, 3, u32::MAX]);
+        round_trip(MaskKind::ALL, "MaskKind", &[0, 3]);
+        round_trip(DepthKind::ALL, "DepthKind", &[0, 3]);
+        round_trip(SplineStatus::ALL, "SplineStatus", &[0, 4]);
+        round_trip(MotionKind::ALL, "MotionKind", &[0, 4, 255]);
+        round_trip(CyclePhase::ALL, "CyclePhase", &[0, 9]);
+        round_trip(CycleOutcome::ALL, "CycleOutcome", &[0, 9]);
+        assert_eq!(CyclePhase::ALL.len(), 8);
+        assert_eq!(CycleOutcome::ALL.len(), 8);
+    }
+
+    #[test]
+    fn bytes_per_pixel() {
+        assert_eq!(ImageEncoding::Rgb8.bytes_per_pixel(), 3);
+        assert_eq!(ImageEncoding::Mono8.bytes_per_pixel(), 1);
+    }
+}
