@@ -130,12 +130,56 @@ pub fn perception_arg(name: &str) -> anyhow::Result<Perception> {
     }
 }
 
-/// Parses `--robot`.
-pub fn robot_arg(name: &str) -> anyhow::Result<RobotSpec> {
-    match name {
-        "hsr" => Ok(RobotSpec::hsr()),
-        "exact" => Ok(RobotSpec::exact()),
-        other => anyhow::bail!("--robot {other}: expected `hsr` or `exact`"),
+/// Parses `--robot`: `hsr` or `exact`, optionally followed by overrides, e.g.
+/// `hsr,drift_per_m=0.02,yaw_deg_per_m=1,arm_mm=0,arm_deg=0`.
+pub fn robot_arg(arg: &str) -> anyhow::Result<RobotSpec> {
+    let mut parts = arg.split(',');
+    let base = parts.next().unwrap_or_default();
+    let mut spec = match base {
+        "hsr" => RobotSpec::hsr(),
+        "exact" => RobotSpec::exact(),
+        other => anyhow::bail!(
+            "--robot {other}: expected `hsr` or `exact`, optionally followed by ,key=value"
+        ),
+    };
+    for part in parts {
+        let (key, value) = part
+            .split_once('=')
+            .with_context(|| format!("--robot {arg}: `{part}` is not key=value"))?;
+        let v: f64 = value
+            .parse()
+            .ok()
+            .filter(|v: &f64| v.is_finite() && *v >= 0.0)
+            .with_context(|| format!("--robot {arg}: {key}={value} is not a number >= 0"))?;
+        match key {
+            "drift_per_m" => spec.drift_translation_per_m = v,
+            "yaw_deg_per_m" => spec.drift_yaw_per_m = v.to_radians(),
+            "arm_mm" => spec.arm_sigma_m = v * 1e-3,
+            "arm_deg" => spec.arm_sigma_rad = v.to_radians(),
+            other => anyhow::bail!(
+                "--robot {arg}: unknown key `{other}` (drift_per_m, yaw_deg_per_m, arm_mm, arm_deg)"
+            ),
+        }
+    }
+    Ok(spec)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn robot_overrides_apply_on_the_preset_and_bad_ones_name_the_key() {
+        let r = robot_arg("hsr,drift_per_m=0.02,arm_deg=0").unwrap();
+        assert_eq!(r.drift_translation_per_m, 0.02);
+        assert_eq!(r.arm_sigma_rad, 0.0);
+        assert_eq!(r.drift_yaw_per_m, RobotSpec::hsr().drift_yaw_per_m);
+        assert_eq!(robot_arg("exact").unwrap(), RobotSpec::exact());
+        let e = robot_arg("hsr,wobble=1").unwrap_err().to_string();
+        assert!(e.contains("wobble"), "{e}");
+        let e = robot_arg("hsr,arm_mm=-1").unwrap_err().to_string();
+        assert!(e.contains("arm_mm=-1"), "{e}");
+        assert!(robot_arg("ur5").is_err());
     }
 }
 

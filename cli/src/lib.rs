@@ -92,7 +92,8 @@ pub enum Command {
         /// `modelled` (per DLO and texture) or `exact` masks.
         #[arg(long, default_value = "modelled")]
         perception: String,
-        /// `hsr` (odometry drift and arm error) or `exact` poses.
+        /// `hsr` (odometry drift and arm error) or `exact` poses, optionally with overrides:
+        /// `hsr,drift_per_m=0.02,yaw_deg_per_m=1,arm_mm=1,arm_deg=0.1`.
         #[arg(long, default_value = "hsr")]
         robot: String,
         /// Only scenes whose id contains this (e.g. `cable-black`).
@@ -139,7 +140,7 @@ pub enum Command {
         /// `modelled` or `exact` masks.
         #[arg(long, default_value = "modelled")]
         perception: String,
-        /// `hsr` or `exact` poses.
+        /// `hsr` or `exact` poses, optionally with overrides (see `bench --help`).
         #[arg(long, default_value = "hsr")]
         robot: String,
     },
