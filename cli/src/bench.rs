@@ -164,25 +164,6 @@ pub fn robot_arg(arg: &str) -> anyhow::Result<RobotSpec> {
     Ok(spec)
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn robot_overrides_apply_on_the_preset_and_bad_ones_name_the_key() {
-        let r = robot_arg("hsr,drift_per_m=0.02,arm_deg=0").unwrap();
-        assert_eq!(r.drift_translation_per_m, 0.02);
-        assert_eq!(r.arm_sigma_rad, 0.0);
-        assert_eq!(r.drift_yaw_per_m, RobotSpec::hsr().drift_yaw_per_m);
-        assert_eq!(robot_arg("exact").unwrap(), RobotSpec::exact());
-        let e = robot_arg("hsr,wobble=1").unwrap_err().to_string();
-        assert!(e.contains("wobble"), "{e}");
-        let e = robot_arg("hsr,arm_mm=-1").unwrap_err().to_string();
-        assert!(e.contains("arm_mm=-1"), "{e}");
-        assert!(robot_arg("ur5").is_err());
-    }
-}
-
 /// Runs the matrix and writes the report; returns the records in (config, scene) order.
 pub fn run(opts: &BenchOptions) -> anyhow::Result<Vec<EpisodeRecord>> {
     anyhow::ensure!(!opts.configs.is_empty(), "--config: give at least one");
@@ -279,4 +260,23 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<Vec<EpisodeRecord>> {
 /// `OUT/episodes/<scene>-<config>` of an exported episode.
 pub fn episode_dir(out: &Path, scene: &str, config: &str) -> PathBuf {
     out.join("episodes").join(format!("{scene}-{config}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn robot_overrides_apply_on_the_preset_and_bad_ones_name_the_key() {
+        let r = robot_arg("hsr,drift_per_m=0.02,arm_deg=0").unwrap();
+        assert_eq!(r.drift_translation_per_m, 0.02);
+        assert_eq!(r.arm_sigma_rad, 0.0);
+        assert_eq!(r.drift_yaw_per_m, RobotSpec::hsr().drift_yaw_per_m);
+        assert_eq!(robot_arg("exact").unwrap(), RobotSpec::exact());
+        let e = robot_arg("hsr,wobble=1").unwrap_err().to_string();
+        assert!(e.contains("wobble"), "{e}");
+        let e = robot_arg("hsr,arm_mm=-1").unwrap_err().to_string();
+        assert!(e.contains("arm_mm=-1"), "{e}");
+        assert!(robot_arg("ur5").is_err());
+    }
 }
