@@ -1,5 +1,15 @@
-//! Runs the scenario matrix once per configuration, single-threaded, and prints one line per episode.
-//! (`dlograsp bench` is the tool; this is the quick look used while tuning the simulator.)
+//! Runs the scenario matrix once per configuration, single-threaded, one line per episode — the
+//! quick look used while tuning (`dlograsp bench` is the tool). The ablations of the README and the
+//! issue notes were run with it:
+//!
+//! ```text
+//! cargo run --release -p hsr-sim --example matrix -- [ID-SUBSTRING]
+//!   EXACT_PERCEPTION=1  exact masks      EXACT_ROBOT=1  exact poses
+//!   NO_ARM=1            no arm error     NO_DRIFT=1     no odometry drift
+//!   ZERO=gaps,ends,blobs,attach,boundary,lowfreq   switch single perception errors off
+//!   CONFIG=FILE         one configuration instead of thesis + default
+//!   STAGES=1            per stage: median error / mean z offset (mm) and the pose errors
+//! ```
 use dlo_core::config::Config;
 use dlo_core::pipeline::{Clock, Reconstructor};
 use hsr_sim::{EpisodeSettings, Perception, RobotSpec, Scene, SceneSpec, Simulator};
