@@ -48,7 +48,7 @@ pub fn run(out: &Path, jobs: usize) -> anyhow::Result<()> {
         &episode,
         &SimulateArgs {
             dlo: "cable".into(),
-            texture: "wood".into(),
+            texture: "black".into(),
             layout: "s-curve".into(),
             seed: 1,
             config: Config::default_config(),
