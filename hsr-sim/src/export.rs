@@ -28,7 +28,7 @@ fn pose_json(p: &Pose<World, CameraOptical>) -> serde_json::Value {
 pub fn write_episode(dir: &Path, scene: &Scene, episode: &Episode) -> Result<(), CaptureError> {
     std::fs::create_dir_all(dir).map_err(|e| CaptureError::Io {
         path: dir.to_path_buf(),
-        source: e,
+        error: e,
     })?;
     let rgb: Vec<Option<Vec<u8>>> = episode
         .views

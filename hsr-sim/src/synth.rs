@@ -201,7 +201,7 @@ pub fn write_synthetic_capture(
         .collect();
     std::fs::create_dir_all(dir).map_err(|e| CaptureError::Io {
         path: dir.to_path_buf(),
-        source: e,
+        error: e,
     })?;
     CaptureWriter::new(dir).write(
         &syn.camera,
