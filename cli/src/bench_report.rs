@@ -76,6 +76,33 @@ pub struct Headline {
     pub median_compute_ms: f64,
 }
 
+impl Headline {
+    /// One line for the terminal.
+    pub fn one_line(&self) -> String {
+        format!(
+            "{:8} grasp success {:2}/{}  median error {:5.1} mm  median |z| grasp error {:4.1} mm  coverage {:5.1} %  length ratio {:.3}",
+            self.config,
+            self.successes,
+            self.episodes,
+            self.median_error_mm,
+            self.median_abs_z_mm,
+            self.median_coverage * 100.0,
+            self.median_length_ratio
+        )
+    }
+}
+
+/// What `bench` and `demo` print: one line per configuration, the thesis' figures, the report.
+pub fn terminal_summary(records: &[EpisodeRecord], out: &Path) -> String {
+    let mut s = String::new();
+    for h in headlines(records) {
+        let _ = writeln!(s, "  {}", h.one_line());
+    }
+    let _ = writeln!(s, "  thesis, real HSR: {THESIS_FIGURES}");
+    let _ = write!(s, "  report: {}", out.join("summary.md").display());
+    s
+}
+
 /// The headline figures of every configuration in `records`, in first-seen order.
 pub fn headlines(records: &[EpisodeRecord]) -> Vec<Headline> {
     configs(records)

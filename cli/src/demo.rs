@@ -9,7 +9,7 @@ use dlo_core::config::Config;
 use hsr_sim::{EpisodeSettings, Perception, RobotSpec};
 
 use crate::bench::{self, BenchOptions};
-use crate::bench_report::{headlines, THESIS_FIGURES};
+use crate::bench_report::terminal_summary;
 use crate::reconstruct;
 use crate::simulate::{self, SimulateArgs};
 
@@ -28,20 +28,7 @@ pub fn run(out: &Path, jobs: usize) -> anyhow::Result<()> {
         progress: true,
     })?;
     println!("The thesis' matrix in the simulator (3 DLOs × 3 textures × 6 configurations, closed loop):");
-    for h in headlines(&records) {
-        println!(
-            "  {:8} grasp success {:2}/{}  median error {:5.1} mm  median |z| grasp error {:4.1} mm  coverage {:5.1} %  length ratio {:.3}",
-            h.config,
-            h.successes,
-            h.episodes,
-            h.median_error_mm,
-            h.median_abs_z_mm,
-            h.median_coverage * 100.0,
-            h.median_length_ratio
-        );
-    }
-    println!("  thesis, real HSR: {THESIS_FIGURES}");
-    println!("  report: {}", bench_dir.join("summary.md").display());
+    println!("{}", terminal_summary(&records, &bench_dir));
 
     let episode = out.join("episode");
     let line = simulate::run(

@@ -229,20 +229,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 progress: true,
             };
             let records = bench::run(&opts)?;
-            for h in bench_report::headlines(&records) {
-                println!(
-                    "{:8} success {}/{}  median error {:.1} mm  median |z| {:.1} mm  coverage {:.1} %  length ratio {:.3}",
-                    h.config,
-                    h.successes,
-                    h.episodes,
-                    h.median_error_mm,
-                    h.median_abs_z_mm,
-                    h.median_coverage * 100.0,
-                    h.median_length_ratio
-                );
-            }
-            println!("thesis   (real HSR) {}", bench_report::THESIS_FIGURES);
-            println!("report: {}", out.join("summary.md").display());
+            println!("{}", bench_report::terminal_summary(&records, &out));
             Ok(())
         }
         Command::Carve {

@@ -57,8 +57,9 @@ fn main() -> Result<(), Box<dyn Error>> {
                     start.elapsed().as_secs_f64() * 1e3
                 })
                 .fold(f64::INFINITY, f64::min);
-            let (w, h) = (view.rgb.width(), view.rgb.height());
-            let bytes: Vec<u8> = view.rgb.data().iter().flatten().copied().collect();
+            let Some(rgb) = &view.rgb else { continue };
+            let (w, h) = (rgb.width(), rgb.height());
+            let bytes: Vec<u8> = rgb.data().iter().flatten().copied().collect();
             let img = image::RgbImage::from_raw(w as u32, h as u32, bytes)
                 .ok_or("image size mismatch")?;
             let path = out.join(format!("{}.png", spec.id()));

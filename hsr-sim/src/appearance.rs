@@ -923,7 +923,7 @@ mod tests {
         let mut bare = scene.clone();
         bare.strands.clear();
         bare.attachments.clear();
-        let bare = renderer().render_scene(&pose(), &bare).rgb;
+        let bare = renderer().render_scene(&pose(), &bare).rgb.unwrap();
         (view, bare)
     }
 
@@ -950,8 +950,8 @@ mod tests {
     #[test]
     fn the_same_scene_and_pose_give_the_same_image() {
         let s = scene(DloKind::Tube, Texture::Tablecloth, Layout::Coil, 2);
-        let a = renderer().render_scene(&pose(), &s).rgb;
-        let b = renderer().render_scene(&pose(), &s).rgb;
+        let a = renderer().render_scene(&pose(), &s).rgb.unwrap();
+        let b = renderer().render_scene(&pose(), &s).rgb.unwrap();
         assert_eq!(a, b);
         assert_eq!(
             shade(
@@ -963,7 +963,11 @@ mod tests {
             a
         );
         let other = scene(DloKind::Tube, Texture::Tablecloth, Layout::Coil, 3);
-        assert_ne!(renderer().render_scene(&pose(), &other).rgb, a);
+        assert_ne!(renderer().render_scene(&pose(), &other).rgb.unwrap(), a);
+        // Without shading the geometry is the same.
+        let traced = renderer().trace_scene(&pose(), &s);
+        assert!(traced.rgb.is_none());
+        assert_eq!(traced.hits, renderer().render_scene(&pose(), &s).hits);
     }
 
     #[test]
@@ -1031,7 +1035,11 @@ mod tests {
         let (view, bare) = shoot(DloKind::Cable, Texture::Black, Layout::SCurve);
         let px = strand_pixels(&view);
         assert!(px.len() > 500, "{}", px.len());
-        let cable = median(px.iter().map(|&i| luma(&view.rgb.data()[i])).collect());
+        let cable = median(
+            px.iter()
+                .map(|&i| luma(&view.rgb.as_ref().unwrap().data()[i]))
+                .collect(),
+        );
         let cloth = median(px.iter().map(|&i| luma(&bare.data()[i])).collect());
         eprintln!("cable {cable:.1} cloth {cloth:.1}");
         assert!(cable > cloth + 120.0, "cable {cable} cloth {cloth}");
@@ -1042,7 +1050,10 @@ mod tests {
         let (view, bare) = shoot(DloKind::Tube, Texture::Black, Layout::Coil);
         let px = strand_pixels(&view);
         assert!(px.len() > 300, "{}", px.len());
-        let tube: Vec<f64> = px.iter().map(|&i| luma(&view.rgb.data()[i])).collect();
+        let tube: Vec<f64> = px
+            .iter()
+            .map(|&i| luma(&view.rgb.as_ref().unwrap().data()[i]))
+            .collect();
         let cloth: Vec<f64> = px.iter().map(|&i| luma(&bare.data()[i])).collect();
         let highlights = tube
             .iter()
@@ -1080,8 +1091,8 @@ mod tests {
         let contrast = |texture| {
             let (view, bare) = shoot(DloKind::Tube, texture, Layout::Coil);
             let px = strand_pixels(&view);
-            let (img, bg) = (view.rgb.data(), bare.data());
-            let w = view.rgb.width();
+            let (img, bg) = (view.rgb.as_ref().unwrap().data(), bare.data());
+            let w = view.rgb.as_ref().unwrap().width();
             let diff = |a: &[u8; 3], b: &[u8; 3]| {
                 (0..3).map(|k| f64::from(a[k].abs_diff(b[k]))).sum::<f64>() / 3.0
             };

@@ -37,6 +37,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::layout::{DloKind, Scene, Texture};
+use crate::perception::disc;
 use crate::render::{SceneView, Surface};
 
 /// How the emulated segmenter and depth model err.
@@ -167,19 +168,6 @@ fn poisson(rng: &mut ChaCha8Rng, mean: f64) -> usize {
     k
 }
 
-fn disc(mask: &mut Mask, cu: f64, cv: f64, r: f64) {
-    let (w, h) = (mask.width() as i64, mask.height() as i64);
-    let ri = r.ceil() as i64;
-    for dv in -ri..=ri {
-        for du in -ri..=ri {
-            let (u, v) = (cu.round() as i64 + du, cv.round() as i64 + dv);
-            if (du * du + dv * dv) as f64 <= r * r && u >= 0 && v >= 0 && u < w && v < h {
-                mask.set(u as usize, v as usize, true);
-            }
-        }
-    }
-}
-
 /// The mask the emulated segmenter reports for `view` of `scene`; `rng` makes it reproducible.
 pub fn segment(
     view: &SceneView,
@@ -279,7 +267,7 @@ pub fn segment(
     if !fg.is_empty() {
         for (pick, du, dv, r) in blobs {
             let (u, v) = fg[((pick * fg.len() as f64) as usize).min(fg.len() - 1)];
-            disc(&mut out, u as f64 + du, v as f64 + dv, r);
+            disc(&mut out, u as f64 + du, v as f64 + dv, r, true);
         }
     }
     out

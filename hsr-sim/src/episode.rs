@@ -279,7 +279,12 @@ impl<'a> Run<'a> {
         let i = self.views.len();
         let true_camera = self.sim.rig.camera(&self.robot.true_palm());
         let view = self.timed(format!("render[{i}]"), |r| {
-            r.sim.renderer.render_scene(&true_camera, r.scene)
+            // Shading only when the images are kept: the method never sees them.
+            if r.settings.keep_images {
+                r.sim.renderer.render_scene(&true_camera, r.scene)
+            } else {
+                r.sim.renderer.trace_scene(&true_camera, r.scene)
+            }
         });
         let (mask, depth) = self.timed(format!("perceive[{i}]"), |r| {
             let mask = segment(&view, r.scene, &r.perception, &mut r.perception_rng);
@@ -294,7 +299,7 @@ impl<'a> Run<'a> {
                 world_from_camera: reported,
             },
             true_world_from_camera: true_camera,
-            rgb: keep.then(|| view.rgb.clone()),
+            rgb: view.rgb,
             true_mask: keep.then(|| view.mask.clone()),
         });
         depth

@@ -515,17 +515,7 @@ fn lay_out_strand(
             return pts;
         }
     }
-    fallback_arc(spec.length_m, table, n)
-}
-
-fn fallback_arc(length: f64, table: &Table, n: usize) -> Vec<Vector2<f64>> {
-    let r = length / std::f64::consts::PI;
-    (0..n)
-        .map(|i| {
-            let a = std::f64::consts::PI * i as f64 / (n - 1) as f64;
-            table.centre + Vector2::new(-r * a.cos(), r * a.sin() - r / 2.0)
-        })
-        .collect()
+    crate::scene::arc(spec.length_m, table, n)
 }
 
 fn min_distance(a: &[Vector2<f64>], b: &[Vector2<f64>]) -> f64 {

@@ -42,14 +42,16 @@ impl NoiseSpec {
     }
 }
 
-fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
+/// A standard normal draw (Box–Muller on the reproducible ChaCha stream).
+pub(crate) fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
     // Box–Muller; the ChaCha stream keeps it reproducible.
     let u1: f64 = rng.random_range(f64::EPSILON..1.0);
     let u2: f64 = rng.random_range(0.0..1.0);
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
-fn disc(mask: &mut Mask, cu: f64, cv: f64, r: f64, value: bool) {
+/// Sets the pixels within `r` of `(cu, cv)` to `value`.
+pub(crate) fn disc(mask: &mut Mask, cu: f64, cv: f64, r: f64, value: bool) {
     let (w, h) = (mask.width() as i64, mask.height() as i64);
     let ri = r.ceil() as i64;
     for dv in -ri..=ri {

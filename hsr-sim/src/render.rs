@@ -126,6 +126,19 @@ impl Renderer {
             depth: Grid::from_vec(w, h, depth).unwrap_or_else(|| Grid::filled(w, h, f32::NAN)),
         }
     }
+
+    /// Depth along the optical axis of every hit; NaN where nothing is hit.
+    fn depth_of(&self, hits: &Grid<PixelHit>) -> Grid<f32> {
+        let w = self.camera.width();
+        Grid::from_fn(w, self.camera.height(), |u, v| {
+            let hit = hits.at(u, v);
+            if hit.range_m.is_finite() {
+                hit.range_m * self.rays[v * w + u].z as f32
+            } else {
+                f32::NAN
+            }
+        })
+    }
 }
 
 /// What a pixel's ray hits first.
@@ -167,8 +180,8 @@ pub struct SceneView {
     pub depth: Grid<f32>,
     /// The first hit of every pixel.
     pub hits: Grid<PixelHit>,
-    /// The rendered colour image (RGB, 8 bit), raw image.
-    pub rgb: Grid<[u8; 3]>,
+    /// The rendered colour image (RGB, 8 bit), raw image; `None` from [`Renderer::trace_scene`].
+    pub rgb: Option<Grid<[u8; 3]>>,
 }
 
 struct Sphere {
@@ -184,16 +197,82 @@ impl Renderer {
         self.rays[v * self.camera.width() + u]
     }
 
-    /// Renders the whole `scene` from `world_from_camera`: strands, attachments, table, floor.
+    /// Renders the whole `scene` from `world_from_camera`: strands, attachments, table, floor,
+    /// and the shaded RGB image.
     pub fn render_scene(
         &self,
         world_from_camera: &Pose<World, CameraOptical>,
         scene: &Scene,
     ) -> SceneView {
+        let mut view = self.trace_scene(world_from_camera, scene);
+        view.rgb = Some(crate::appearance::shade(
+            self,
+            world_from_camera,
+            scene,
+            &view.hits,
+        ));
+        view
+    }
+
+    /// The geometry of [`Renderer::render_scene`] without shading (`rgb` is `None`): what the
+    /// perception emulation needs, at a fraction of the cost.
+    pub fn trace_scene(
+        &self,
+        world_from_camera: &Pose<World, CameraOptical>,
+        scene: &Scene,
+    ) -> SceneView {
+        let (w, h) = (self.camera.width(), self.camera.height());
+        let mut spheres = Vec::new();
+        for (k, strand) in scene.strands.iter().enumerate() {
+            let surface = Surface::Strand(k as u8);
+            for (i, p) in strand.centreline.iter().enumerate() {
+                spheres.push(Sphere {
+                    centre: *p,
+                    radius: strand.radius_m(),
+                    surface,
+                    arc_m: (i as f64 * crate::scene::STEP_M) as f32,
+                });
+            }
+        }
+        for (k, a) in scene.attachments.iter().enumerate() {
+            let n = ((a.b - a.a).norm() / 0.0005).ceil().max(1.0) as usize;
+            for i in 0..=n {
+                spheres.push(Sphere {
+                    centre: a.a + (a.b - a.a) * (i as f64 / n as f64),
+                    radius: a.radius_m,
+                    surface: Surface::Attachment(k as u8),
+                    arc_m: 0.0,
+                });
+            }
+        }
+        let hits = self.trace(world_from_camera, &scene.table, &spheres);
+        let mask = Grid::from_fn(w, h, |u, v| {
+            matches!(hits.at(u, v).surface, Surface::Strand(_))
+        });
+        let attachment_mask = Grid::from_fn(w, h, |u, v| {
+            matches!(hits.at(u, v).surface, Surface::Attachment(_))
+        });
+        let depth = self.depth_of(&hits);
+        SceneView {
+            mask,
+            attachment_mask,
+            depth,
+            hits,
+            rgb: None,
+        }
+    }
+
+    /// First hits of every pixel's ray: the table top, else the floor, unless one of `spheres`
+    /// is in front.
+    fn trace(
+        &self,
+        world_from_camera: &Pose<World, CameraOptical>,
+        table: &Table,
+        spheres: &[Sphere],
+    ) -> Grid<PixelHit> {
         let (w, h) = (self.camera.width(), self.camera.height());
         let origin = world_from_camera.translation();
         let rot = world_from_camera.rotation();
-        let table = &scene.table;
         let mut hits: Vec<PixelHit> = self
             .rays
             .iter()
@@ -230,31 +309,8 @@ impl Renderer {
                 }
             })
             .collect();
-        let mut spheres = Vec::new();
-        for (k, strand) in scene.strands.iter().enumerate() {
-            let surface = Surface::Strand(k as u8);
-            for (i, p) in strand.centreline.iter().enumerate() {
-                spheres.push(Sphere {
-                    centre: *p,
-                    radius: strand.radius_m(),
-                    surface,
-                    arc_m: (i as f64 * crate::scene::STEP_M) as f32,
-                });
-            }
-        }
-        for (k, a) in scene.attachments.iter().enumerate() {
-            let n = ((a.b - a.a).norm() / 0.0005).ceil().max(1.0) as usize;
-            for i in 0..=n {
-                spheres.push(Sphere {
-                    centre: a.a + (a.b - a.a) * (i as f64 / n as f64),
-                    radius: a.radius_m,
-                    surface: Surface::Attachment(k as u8),
-                    arc_m: 0.0,
-                });
-            }
-        }
         let camera_from_world = world_from_camera.inverse();
-        for s in &spheres {
+        for s in spheres {
             let c = camera_from_world.transform_point(&s.centre);
             let r = s.radius;
             if c.z <= r + 0.005 {
@@ -296,7 +352,7 @@ impl Renderer {
                 }
             }
         }
-        let hits = Grid::from_vec(w, h, hits).unwrap_or_else(|| {
+        Grid::from_vec(w, h, hits).unwrap_or_else(|| {
             Grid::filled(
                 w,
                 h,
@@ -307,29 +363,7 @@ impl Renderer {
                     arc_m: 0.0,
                 },
             )
-        });
-        let mask = Grid::from_fn(w, h, |u, v| {
-            matches!(hits.at(u, v).surface, Surface::Strand(_))
-        });
-        let attachment_mask = Grid::from_fn(w, h, |u, v| {
-            matches!(hits.at(u, v).surface, Surface::Attachment(_))
-        });
-        let depth = Grid::from_fn(w, h, |u, v| {
-            let hit = hits.at(u, v);
-            if hit.range_m.is_finite() {
-                hit.range_m * self.rays[v * w + u].z as f32
-            } else {
-                f32::NAN
-            }
-        });
-        let rgb = crate::appearance::shade(self, world_from_camera, scene, &hits);
-        SceneView {
-            mask,
-            attachment_mask,
-            depth,
-            hits,
-            rgb,
-        }
+        })
     }
 }
 

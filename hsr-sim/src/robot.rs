@@ -21,8 +21,10 @@
 //! move.
 
 use dlo_core::pose::{Palm, Pose, World};
+
+use crate::perception::gaussian;
 use nalgebra::{Point3, UnitQuaternion, Vector3};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 /// The robot's error and reach model.
@@ -195,13 +197,6 @@ impl SimRobot {
         self.drift_yaw += dyaw;
         Ok(())
     }
-}
-
-/// A standard normal draw (Box–Muller on the reproducible ChaCha stream).
-pub(crate) fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
-    let u1: f64 = rng.random_range(f64::EPSILON..1.0);
-    let u2: f64 = rng.random_range(0.0..1.0);
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
 #[cfg(test)]

@@ -161,7 +161,8 @@ pub fn generate_dlo(spec: &DloSpec, table: &Table, seed: u64) -> Dlo {
     }
 }
 
-fn arc(length: f64, table: &Table, n: usize) -> Vec<Vector2<f64>> {
+/// A half circle of `length` about the table centre, `n` points: the last resort of a layout.
+pub(crate) fn arc(length: f64, table: &Table, n: usize) -> Vec<Vector2<f64>> {
     let r = length / std::f64::consts::PI;
     (0..n)
         .map(|i| {
