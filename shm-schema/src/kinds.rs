@@ -93,6 +93,18 @@ wire_enum! {
 }
 
 wire_enum! {
+    /// What a [`crate::SimTruth`] holds.
+    pub enum TruthKind {
+        /// The true palm pose after the motion command `id` settled.
+        Palm = 1,
+        /// The true camera pose of camera frame `id`.
+        Camera = 2,
+        /// The true palm pose when the gripper closed for command `id`, and the verdict.
+        Grasp = 3,
+    }
+}
+
+wire_enum! {
     /// State of a [`crate::SplineState`].
     pub enum SplineStatus {
         /// Fitted from the first two frames (initialisation).

@@ -6,7 +6,8 @@ use core::mem::size_of;
 
 use crate::{
     CameraIntrinsics, CycleEvent, DepthHeader, FrameHeader, GraspState, MaskHeader, MotionCommand,
-    Pose7, RobotState, SplineState, MAX_CONTROL_POINTS, MAX_FRAMES, MAX_KNOTS, REASON_CAPACITY,
+    Pose7, RobotState, SimTruth, SplineState, MAX_CONTROL_POINTS, MAX_FRAMES, MAX_KNOTS,
+    REASON_CAPACITY,
 };
 
 const U32: usize = 4;
@@ -21,7 +22,7 @@ const _: () = assert!(
 );
 const _: () = assert!(size_of::<MaskHeader>() == 2 * U32 + 3 * U64 + 2 * U32);
 const _: () = assert!(size_of::<DepthHeader>() == 2 * U32 + 3 * U64 + 2 * U32);
-const _: () = assert!(size_of::<GraspState>() == 2 * U32 + 3 * F64 + F64 + POSE);
+const _: () = assert!(size_of::<GraspState>() == 2 * U32 + 3 * F64 + F64 + 2 * POSE);
 const _: () = assert!(
     size_of::<SplineState>()
         == 2 * U32
@@ -37,6 +38,7 @@ const _: () = assert!(
 );
 const _: () = assert!(size_of::<MotionCommand>() == 2 * U32 + 4 * U64 + POSE);
 const _: () = assert!(size_of::<RobotState>() == 2 * U32 + 2 * U64 + POSE + 2 * U32);
+const _: () = assert!(size_of::<SimTruth>() == 2 * U32 + 2 * U64 + POSE + 2 * U32);
 const _: () = assert!(size_of::<CycleEvent>() == 2 * U32 + 4 * U64 + 4 * U32 + REASON_CAPACITY);
 
 #[cfg(test)]
@@ -67,16 +69,20 @@ mod tests {
             (size_of::<DepthHeader>(), align_of::<DepthHeader>()),
             (40, 8)
         );
-        assert_eq!((size_of::<GraspState>(), align_of::<GraspState>()), (96, 8));
+        assert_eq!(
+            (size_of::<GraspState>(), align_of::<GraspState>()),
+            (152, 8)
+        );
         assert_eq!(
             (size_of::<SplineState>(), align_of::<SplineState>()),
-            (2360, 8)
+            (2416, 8)
         );
         assert_eq!(
             (size_of::<MotionCommand>(), align_of::<MotionCommand>()),
             (96, 8)
         );
         assert_eq!((size_of::<RobotState>(), align_of::<RobotState>()), (88, 8));
+        assert_eq!((size_of::<SimTruth>(), align_of::<SimTruth>()), (88, 8));
         assert_eq!(
             (size_of::<CycleEvent>(), align_of::<CycleEvent>()),
             (176, 8)
@@ -115,6 +121,7 @@ mod tests {
         assert_eq!(offset_of!(MotionCommand, schema_version), 0);
         assert_eq!(offset_of!(RobotState, schema_version), 0);
         assert_eq!(offset_of!(CycleEvent, schema_version), 0);
+        assert_eq!(offset_of!(SimTruth, schema_version), 0);
     }
 
     fn name<T: ZeroCopySend>() -> &'static str {
@@ -135,6 +142,7 @@ mod tests {
             (name::<MotionCommand>(), "MotionCommand"),
             (name::<RobotState>(), "RobotState"),
             (name::<CycleEvent>(), "CycleEvent"),
+            (name::<SimTruth>(), "SimTruth"),
         ];
         for (pinned, ty) in names {
             assert_eq!(pinned, format!("dlograsp/{ty}/v{SCHEMA_VERSION}"));

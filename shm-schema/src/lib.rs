@@ -41,6 +41,7 @@
 //! ```
 #![warn(missing_docs)]
 
+mod bytes;
 mod cycle;
 mod error;
 mod geometry;
@@ -49,17 +50,21 @@ pub mod kinds;
 mod layout;
 mod motion;
 pub mod services;
+mod sim;
 mod spline;
 
+pub use bytes::{Payload, PayloadBytesError};
 pub use cycle::{CycleEvent, REASON_CAPACITY};
 pub use error::SchemaError;
 pub use geometry::{CameraIntrinsics, Pose7};
 pub use image::{DepthHeader, FrameHeader, MaskHeader};
 pub use kinds::{
     CycleOutcome, CyclePhase, DepthKind, ImageEncoding, MaskKind, MotionKind, SplineStatus,
+    TruthKind,
 };
 pub use motion::{MotionCommand, RobotState};
 pub use services::{ServiceSpec, SCHEMA_VERSION_KEY};
+pub use sim::SimTruth;
 pub use spline::{
     GraspState, SplineState, MAX_CONTROL_POINTS, MAX_FRAMES, MAX_KNOTS, SPLINE_DEGREE,
 };

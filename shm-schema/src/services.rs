@@ -46,6 +46,7 @@ use iceoryx2::service::Service;
 use crate::cycle::CycleEvent;
 use crate::image::{DepthHeader, FrameHeader, MaskHeader};
 use crate::motion::{MotionCommand, RobotState};
+use crate::sim::SimTruth;
 use crate::spline::SplineState;
 use crate::{SchemaError, SCHEMA_VERSION};
 
@@ -154,6 +155,28 @@ pub const CYCLE_EVENTS: ServiceSpec = ServiceSpec {
     max_slice_len: 0,
 };
 
+/// Simulator ground truth of the palm ([`SimTruth`], kinds `Palm` and `Grasp`), from the
+/// simulated robot to the simulated camera and the recorder. Never read by the method.
+pub const SIM_ROBOT_TRUTH: ServiceSpec = ServiceSpec {
+    name: "dlograsp/sim/robot_truth",
+    max_publishers: 2,
+    max_subscribers: 4,
+    history_size: 1,
+    subscriber_max_buffer_size: 8,
+    max_slice_len: 0,
+};
+
+/// Simulator ground truth of each frame's camera pose ([`SimTruth`], kind `Camera`), from the
+/// simulated camera to the emulated segmenter and the recorder.
+pub const SIM_CAMERA_TRUTH: ServiceSpec = ServiceSpec {
+    name: "dlograsp/sim/camera_truth",
+    max_publishers: 2,
+    max_subscribers: 4,
+    history_size: 1,
+    subscriber_max_buffer_size: 8,
+    max_slice_len: 0,
+};
+
 /// Every service.
 pub const ALL: &[ServiceSpec] = &[
     CAMERA_FRAMES,
@@ -163,6 +186,8 @@ pub const ALL: &[ServiceSpec] = &[
     MOTION_COMMANDS,
     ROBOT_STATE,
     CYCLE_EVENTS,
+    SIM_ROBOT_TRUTH,
+    SIM_CAMERA_TRUTH,
 ];
 
 impl ServiceSpec {
@@ -439,6 +464,8 @@ pub type MotionCommands<S> = PortFactory<S, MotionCommand, ()>;
 pub type RobotStates<S> = PortFactory<S, RobotState, ()>;
 /// Port factory of [`CYCLE_EVENTS`].
 pub type CycleEvents<S> = PortFactory<S, CycleEvent, ()>;
+/// Port factory of [`SIM_ROBOT_TRUTH`] and [`SIM_CAMERA_TRUTH`].
+pub type SimTruths<S> = PortFactory<S, SimTruth, ()>;
 
 macro_rules! typed {
     (fixed $spec:ident, $factory:ident, $payload:ty, $create:ident, $open:ident, $open_or_create:ident) => {
@@ -483,6 +510,10 @@ typed!(fixed ROBOT_STATE, RobotStates, RobotState,
     create_robot_state, open_robot_state, open_or_create_robot_state);
 typed!(fixed CYCLE_EVENTS, CycleEvents, CycleEvent,
     create_cycle_events, open_cycle_events, open_or_create_cycle_events);
+typed!(fixed SIM_ROBOT_TRUTH, SimTruths, SimTruth,
+    create_sim_robot_truth, open_sim_robot_truth, open_or_create_sim_robot_truth);
+typed!(fixed SIM_CAMERA_TRUTH, SimTruths, SimTruth,
+    create_sim_camera_truth, open_sim_camera_truth, open_or_create_sim_camera_truth);
 
 #[cfg(test)]
 mod tests {
@@ -497,7 +528,7 @@ mod tests {
                 assert_ne!(a.name, b.name);
             }
         }
-        assert_eq!(ALL.len(), 7);
+        assert_eq!(ALL.len(), 9);
     }
 
     #[test]

@@ -34,6 +34,9 @@ pub struct GraspState {
     pub yaw_rad: f64,
     /// Commanded pose of `hand_palm_link` in the world.
     pub world_from_palm: Pose7,
+    /// The control law's target: the palm pose hovering above the grasp point, pointing down,
+    /// no wrist yaw (thesis 4.3). rt-loop moves the fraction γ of the way towards it per cycle.
+    pub hover_world_from_palm: Pose7,
 }
 
 impl GraspState {
@@ -44,16 +47,24 @@ impl GraspState {
         position: [0.0; 3],
         yaw_rad: 0.0,
         world_from_palm: Pose7::IDENTITY,
+        hover_world_from_palm: Pose7::IDENTITY,
     };
 
-    /// A valid grasp.
-    pub fn new(position: [f64; 3], yaw_rad: f64, world_from_palm: Pose7) -> Self {
+    /// A valid grasp: the grasp point, the wrist yaw, the grasp's palm pose and the control
+    /// law's hover target.
+    pub fn new(
+        position: [f64; 3],
+        yaw_rad: f64,
+        world_from_palm: Pose7,
+        hover_world_from_palm: Pose7,
+    ) -> Self {
         GraspState {
             valid: flag(true),
             reserved: 0,
             position,
             yaw_rad,
             world_from_palm,
+            hover_world_from_palm,
         }
     }
 

@@ -150,7 +150,7 @@ fn mask_depth_and_spline_round_trip() {
     state.episode = 3;
     state.cycle = 2;
     state.set_frame_ids(&[10, 11, 12]).unwrap();
-    state.grasp = GraspState::new([0.25, 0.2, 0.0], 0.3, Pose7::IDENTITY);
+    state.grasp = GraspState::new([0.25, 0.2, 0.0], 0.3, Pose7::IDENTITY, Pose7::IDENTITY);
     publisher
         .loan_uninit()
         .unwrap()
