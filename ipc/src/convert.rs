@@ -183,12 +183,7 @@ mod tests {
     #[test]
     fn poses_cross_bit_for_bit() {
         // A quaternion that renormalisation would change in its last bits.
-        let q = UnitQuaternion::new_unchecked(Quaternion::new(
-            0.7071067811865476,
-            0.0,
-            0.7071067811865475,
-            1e-17,
-        ));
+        let q = UnitQuaternion::new_unchecked(Quaternion::new(0.6, 0.0, 0.8000000000000002, 1e-17));
         let pose: Pose<World, CameraOptical> = Pose::from_parts(Vector3::new(0.1, -0.2, 0.3), q);
         let back: Pose<World, CameraOptical> = pose_from_wire(&pose_to_wire(&pose), "p").unwrap();
         assert_eq!(back, pose);
