@@ -123,45 +123,13 @@ impl EpisodeRecord {
 
 /// Parses `--perception`.
 pub fn perception_arg(name: &str) -> anyhow::Result<Perception> {
-    match name {
-        "modelled" => Ok(Perception::Modelled),
-        "exact" => Ok(Perception::Exact),
-        other => anyhow::bail!("--perception {other}: expected `modelled` or `exact`"),
-    }
+    Perception::parse(name).map_err(|e| anyhow::anyhow!("--perception {e}"))
 }
 
 /// Parses `--robot`: `hsr` or `exact`, optionally followed by overrides, e.g.
 /// `hsr,drift_per_m=0.02,yaw_deg_per_m=1,arm_mm=0,arm_deg=0`.
 pub fn robot_arg(arg: &str) -> anyhow::Result<RobotSpec> {
-    let mut parts = arg.split(',');
-    let base = parts.next().unwrap_or_default();
-    let mut spec = match base {
-        "hsr" => RobotSpec::hsr(),
-        "exact" => RobotSpec::exact(),
-        other => anyhow::bail!(
-            "--robot {other}: expected `hsr` or `exact`, optionally followed by ,key=value"
-        ),
-    };
-    for part in parts {
-        let (key, value) = part
-            .split_once('=')
-            .with_context(|| format!("--robot {arg}: `{part}` is not key=value"))?;
-        let v: f64 = value
-            .parse()
-            .ok()
-            .filter(|v: &f64| v.is_finite() && *v >= 0.0)
-            .with_context(|| format!("--robot {arg}: {key}={value} is not a number >= 0"))?;
-        match key {
-            "drift_per_m" => spec.drift_translation_per_m = v,
-            "yaw_deg_per_m" => spec.drift_yaw_per_m = v.to_radians(),
-            "arm_mm" => spec.arm_sigma_m = v * 1e-3,
-            "arm_deg" => spec.arm_sigma_rad = v.to_radians(),
-            other => anyhow::bail!(
-                "--robot {arg}: unknown key `{other}` (drift_per_m, yaw_deg_per_m, arm_mm, arm_deg)"
-            ),
-        }
-    }
-    Ok(spec)
+    RobotSpec::parse(arg).map_err(|e| anyhow::anyhow!("--robot {e}"))
 }
 
 /// Runs the matrix and writes the report; returns the records in (config, scene) order.

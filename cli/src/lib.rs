@@ -12,6 +12,7 @@ pub mod carve;
 pub mod config_arg;
 pub mod demo;
 pub mod evaluate;
+pub mod graph_run;
 pub mod plots;
 pub mod reconstruct;
 pub mod report;
@@ -144,6 +145,28 @@ pub enum Command {
         #[arg(long, default_value = "hsr")]
         robot: String,
     },
+    /// Run one simulated episode as the process graph (every process its own executable,
+    /// talking over iceoryx2 shared memory) and record it.
+    Run {
+        /// Scene id: <dlo>-<texture>-<layout>-s<seed>.
+        #[arg(long, default_value = "cable-black-s-curve-s1")]
+        scene: String,
+        /// `thesis`, `default` or a TOML file.
+        #[arg(long, default_value = "default")]
+        config: String,
+        /// `modelled` or `exact` masks.
+        #[arg(long, default_value = "modelled")]
+        perception: String,
+        /// `hsr` or `exact` poses, optionally with overrides (see `bench --help`).
+        #[arg(long, default_value = "hsr")]
+        robot: String,
+        /// Output folder: graph.toml, recording.mcap, report.
+        #[arg(long, default_value = "out/run")]
+        out: PathBuf,
+        /// Do not record.
+        #[arg(long)]
+        no_record: bool,
+    },
     /// The main job: the 54-scene simulated matrix with `thesis` and `default` side by side,
     /// and one episode exported and replayed offline.
     Demo {
@@ -239,6 +262,30 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             guide,
         } => {
             println!("{}", carve::run(&capture, &out, voxel, guide.as_deref())?);
+            Ok(())
+        }
+        Command::Run {
+            scene,
+            config,
+            perception,
+            robot,
+            out,
+            no_record,
+        } => {
+            let outcome = graph_run::run(&graph_run::RunArgs {
+                scene,
+                config,
+                perception,
+                robot,
+                out,
+                record: !no_record,
+            })?;
+            anyhow::ensure!(
+                outcome.rt_loop.is_some_and(|c| c == 0 || c == 2),
+                "the rt-loop failed ({:?}); processes: {:?}",
+                outcome.rt_loop,
+                outcome.exits
+            );
             Ok(())
         }
         Command::Simulate {

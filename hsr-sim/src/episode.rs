@@ -45,6 +45,17 @@ pub enum Perception {
     Custom(PerceptionSpec),
 }
 
+impl Perception {
+    /// Parses `modelled` or `exact`.
+    pub fn parse(name: &str) -> Result<Perception, String> {
+        match name {
+            "modelled" => Ok(Perception::Modelled),
+            "exact" => Ok(Perception::Exact),
+            other => Err(format!("{other}: expected `modelled` or `exact`")),
+        }
+    }
+}
+
 /// How to run an episode.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EpisodeSettings {
@@ -56,6 +67,19 @@ pub struct EpisodeSettings {
     pub gripper: Gripper,
     /// Keep every view's RGB image and true mask (for exporting the episode).
     pub keep_images: bool,
+}
+
+impl EpisodeSettings {
+    /// The perception errors these settings emulate for `scene`.
+    pub fn perception_spec(&self, scene: &Scene) -> PerceptionSpec {
+        match self.perception {
+            Perception::Exact => PerceptionSpec::exact(),
+            Perception::Modelled => {
+                PerceptionSpec::for_condition(scene.spec.kind, scene.spec.texture)
+            }
+            Perception::Custom(spec) => spec,
+        }
+    }
 }
 
 impl Default for EpisodeSettings {
@@ -205,8 +229,14 @@ impl Simulator {
     }
 }
 
-/// Seeds of the episode's random streams, from the scene's seed and spec.
-fn stream_seed(scene: &Scene, stream: u64) -> u64 {
+/// The random stream of the simulated robot's errors ([`stream_seed`]).
+pub const ROBOT_STREAM: u64 = 1;
+/// The random stream of the emulated perception's errors ([`stream_seed`]).
+pub const PERCEPTION_STREAM: u64 = 2;
+
+/// Seed of one of the episode's random streams, from the scene's seed and spec. The process
+/// graph draws from the same streams in the same order, so it reproduces the episode exactly.
+pub fn stream_seed(scene: &Scene, stream: u64) -> u64 {
     let s = scene.spec;
     s.seed
         .wrapping_mul(0x2545_F491_4F6C_DD1D)
@@ -224,6 +254,9 @@ struct Run<'a> {
     clock: &'a dyn Clock,
     perception: PerceptionSpec,
     robot: SimRobot,
+    /// The palm pose the robot reported when its last move settled (once per move, as the
+    /// robot's state message): the pose of the frame captured there and the control law's start.
+    reported: Pose<World, Palm>,
     perception_rng: ChaCha8Rng,
     views: Vec<EpisodeView>,
     prepared: Vec<PreparedView>,
@@ -244,13 +277,9 @@ impl<'a> Run<'a> {
             scene.table.height_m,
         );
         let start = sim.rig.initial_palm(centre);
-        let perception = match settings.perception {
-            Perception::Exact => PerceptionSpec::exact(),
-            Perception::Modelled => {
-                PerceptionSpec::for_condition(scene.spec.kind, scene.spec.texture)
-            }
-            Perception::Custom(spec) => spec,
-        };
+        let perception = settings.perception_spec(scene);
+        let mut robot = SimRobot::new(settings.robot, start, stream_seed(scene, ROBOT_STREAM));
+        let reported = robot.report_palm();
         Self {
             sim,
             scene,
@@ -258,8 +287,9 @@ impl<'a> Run<'a> {
             settings,
             clock,
             perception,
-            robot: SimRobot::new(settings.robot, start, stream_seed(scene, 1)),
-            perception_rng: ChaCha8Rng::seed_from_u64(stream_seed(scene, 2)),
+            robot,
+            reported,
+            perception_rng: ChaCha8Rng::seed_from_u64(stream_seed(scene, PERCEPTION_STREAM)),
             views: Vec::new(),
             prepared: Vec::new(),
             timings: Vec::new(),
@@ -291,7 +321,7 @@ impl<'a> Run<'a> {
             let depth = with_depth.then(|| disparity(&view, &r.perception, &mut r.perception_rng));
             (mask, depth)
         });
-        let reported = self.sim.rig.camera(&self.robot.report_palm()).canonical();
+        let reported = self.sim.rig.camera(&self.reported).canonical();
         let keep = self.settings.keep_images;
         self.views.push(EpisodeView {
             frame: Frame {
@@ -303,6 +333,13 @@ impl<'a> Run<'a> {
             true_mask: keep.then(|| view.mask.clone()),
         });
         depth
+    }
+
+    /// Moves the palm; once the move settles, the robot reports its pose.
+    fn move_to(&mut self, command: &Pose<World, Palm>) -> Result<(), String> {
+        self.robot.move_to(command).map_err(|e| e.to_string())?;
+        self.reported = self.robot.report_palm();
+        Ok(())
     }
 
     fn prepare_last(&mut self) -> Result<(), String> {
@@ -384,9 +421,8 @@ impl<'a> Run<'a> {
             self.scene.table.height_m,
         );
         self.prepare_last().map_err(|e| stop("prepare[0]", e))?;
-        self.robot
-            .move_to(&self.sim.rig.second_palm(centre))
-            .map_err(|e| stop("move[1]", e.to_string()))?;
+        self.move_to(&self.sim.rig.second_palm(centre))
+            .map_err(|e| stop("move[1]", e))?;
         self.capture(false);
         self.prepare_last().map_err(|e| stop("prepare[1]", e))?;
         let init = self.timed("initialise".into(), |r| {
@@ -401,11 +437,9 @@ impl<'a> Run<'a> {
                 &self.method.in_current_frame(&spline, &self.prepared),
                 &config.grasp,
             );
-            let current = self.robot.report_palm();
-            let command = control_step(&current, &target, config.control.gamma);
-            self.robot
-                .move_to(&command)
-                .map_err(|e| stop(&format!("move[{i}]"), e.to_string()))?;
+            let command = control_step(&self.reported, &target, config.control.gamma);
+            self.move_to(&command)
+                .map_err(|e| stop(&format!("move[{i}]"), e))?;
             self.capture(false);
             // A view without a usable mask is skipped: the cycle refines against the others.
             if self.prepare_last().is_ok() {

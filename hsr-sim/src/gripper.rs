@@ -97,6 +97,30 @@ impl GraspOutcome {
     pub fn success(&self) -> bool {
         self.failure.is_none()
     }
+
+    /// The verdict as a code for shared memory (`SimTruth::grasp_code`): 1 success, 2 table
+    /// collision, 3 missed, 4 too high, 5 yaw error.
+    pub fn code(&self) -> u32 {
+        match self.failure {
+            None => 1,
+            Some(GraspFailure::TableCollision) => 2,
+            Some(GraspFailure::Missed) => 3,
+            Some(GraspFailure::TooHigh) => 4,
+            Some(GraspFailure::YawError) => 5,
+        }
+    }
+
+    /// The name of a [`GraspOutcome::code`]: `success` or the failure; `None` for other values.
+    pub fn code_name(code: u32) -> Option<&'static str> {
+        match code {
+            1 => Some("success"),
+            2 => Some(GraspFailure::TableCollision.name()),
+            3 => Some(GraspFailure::Missed.name()),
+            4 => Some(GraspFailure::TooHigh.name()),
+            5 => Some(GraspFailure::YawError.name()),
+            _ => None,
+        }
+    }
 }
 
 impl Gripper {

@@ -213,6 +213,32 @@ impl SceneSpec {
         )
     }
 
+    /// Parses an identifier written by [`SceneSpec::id`], e.g. `cable-black-s-curve-s1`.
+    pub fn parse_id(id: &str) -> Result<SceneSpec, String> {
+        let bad = |why: &str| {
+            format!("scene `{id}`: {why} (expected <dlo>-<texture>-<layout>-s<seed>, e.g. cable-black-s-curve-s1)")
+        };
+        let (rest, seed) = id.rsplit_once("-s").ok_or_else(|| bad("no -s<seed>"))?;
+        let seed: u64 = seed.parse().map_err(|_| bad("the seed is not a number"))?;
+        let kind = DloKind::ALL
+            .into_iter()
+            .find(|k| rest.starts_with(&format!("{}-", k.name())))
+            .ok_or_else(|| bad("unknown DLO (cable, tube, double-tube)"))?;
+        let rest = &rest[kind.name().len() + 1..];
+        let texture = Texture::ALL
+            .into_iter()
+            .find(|t| rest.starts_with(&format!("{}-", t.name())))
+            .ok_or_else(|| bad("unknown texture (black, wood, tablecloth)"))?;
+        let layout = Layout::parse(&rest[texture.name().len() + 1..])
+            .ok_or_else(|| bad("unknown layout (arc, s-curve, wave, coil, spiral, crossing)"))?;
+        Ok(SceneSpec {
+            kind,
+            texture,
+            layout,
+            seed,
+        })
+    }
+
     /// The 54 scenes of the thesis' matrix (DLO × texture × configuration), all with `seed`.
     pub fn matrix(seed: u64) -> Vec<SceneSpec> {
         let mut out = Vec::with_capacity(54);
@@ -731,6 +757,19 @@ mod tests {
                 assert!((top - (scene.table.height_m + 1.5 * d)).abs() < 1e-6);
             }
         }
+    }
+
+    #[test]
+    fn scene_ids_round_trip() {
+        for spec in SceneSpec::matrix(17) {
+            assert_eq!(SceneSpec::parse_id(&spec.id()), Ok(spec));
+        }
+        let e = SceneSpec::parse_id("rope-black-arc-s1").unwrap_err();
+        assert!(e.contains("unknown DLO"), "{e}");
+        assert!(SceneSpec::parse_id("cable-black-arc").is_err());
+        assert!(SceneSpec::parse_id("cable-black-loop-s2")
+            .unwrap_err()
+            .contains("layout"));
     }
 
     #[test]

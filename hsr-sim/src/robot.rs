@@ -68,6 +68,43 @@ impl RobotSpec {
         }
     }
 
+    /// Parses `hsr` or `exact`, optionally followed by overrides, e.g.
+    /// `hsr,drift_per_m=0.02,yaw_deg_per_m=1,arm_mm=0,arm_deg=0`.
+    pub fn parse(arg: &str) -> Result<RobotSpec, String> {
+        let mut parts = arg.split(',');
+        let mut spec = match parts.next().unwrap_or_default() {
+            "hsr" => RobotSpec::hsr(),
+            "exact" => RobotSpec::exact(),
+            other => {
+                return Err(format!(
+                    "{other}: expected `hsr` or `exact`, optionally followed by ,key=value"
+                ))
+            }
+        };
+        for part in parts {
+            let (key, value) = part
+                .split_once('=')
+                .ok_or_else(|| format!("{arg}: `{part}` is not key=value"))?;
+            let v: f64 = value
+                .parse()
+                .ok()
+                .filter(|v: &f64| v.is_finite() && *v >= 0.0)
+                .ok_or_else(|| format!("{arg}: {key}={value} is not a number >= 0"))?;
+            match key {
+                "drift_per_m" => spec.drift_translation_per_m = v,
+                "yaw_deg_per_m" => spec.drift_yaw_per_m = v.to_radians(),
+                "arm_mm" => spec.arm_sigma_m = v * 1e-3,
+                "arm_deg" => spec.arm_sigma_rad = v.to_radians(),
+                other => {
+                    return Err(format!(
+                        "{arg}: unknown key `{other}` (drift_per_m, yaw_deg_per_m, arm_mm, arm_deg)"
+                    ))
+                }
+            }
+        }
+        Ok(spec)
+    }
+
     /// Whether a palm position is within reach.
     pub fn reachable(&self, p: &Point3<f64>) -> bool {
         (0..3).all(|i| p[i] >= self.reach_min[i] && p[i] <= self.reach_max[i])

@@ -169,6 +169,8 @@ wire_enum! {
         OutOfWorkspace = 7,
         /// The robot reported a fault.
         RobotFault = 8,
+        /// The operator stopped the run (SIGINT/SIGTERM).
+        Interrupted = 9,
     }
 }
 
@@ -223,9 +225,9 @@ mod tests {
         round_trip(SplineStatus::ALL, "SplineStatus", &[0, 4]);
         round_trip(MotionKind::ALL, "MotionKind", &[0, 4, 255]);
         round_trip(CyclePhase::ALL, "CyclePhase", &[0, 9]);
-        round_trip(CycleOutcome::ALL, "CycleOutcome", &[0, 9]);
+        round_trip(CycleOutcome::ALL, "CycleOutcome", &[0, 10]);
         assert_eq!(CyclePhase::ALL.len(), 8);
-        assert_eq!(CycleOutcome::ALL.len(), 8);
+        assert_eq!(CycleOutcome::ALL.len(), 9);
     }
 
     #[test]

@@ -1,0 +1,216 @@
+//! Camera capture: publishes one camera frame each time the robot reports that a move has
+//! settled (the look-and-move protocol captures at rest), as an RGB8 `[u8]` slice behind a
+//! [`FrameHeader`] with the capture stamp, the frame's sequence number, the camera pose the
+//! robot reported (`world_from_camera` = reported palm × the hand camera's mounting) and the
+//! intrinsics. The pixels are written straight into the loaned shared memory.
+//!
+//! Sources: [`SimSource`] renders the simulator's scene at the *true* camera pose (from the
+//! simulated robot's truth service) and publishes that true pose on the camera-truth service
+//! for the emulated segmenter. On the robot, frames come from the ros-adapter instead.
+
+use std::collections::VecDeque;
+use std::time::Duration;
+
+use dlo_core::camera::Camera;
+use dlo_core::grid::Grid;
+use dlo_core::pose::{CameraOptical, Palm, Pose, World};
+use dlo_graph::config::CameraSection;
+use dlo_graph::GraphConfig;
+use dlo_ipc::convert::{camera_to_wire, pose_from_wire, pose_to_wire};
+use dlo_ipc::{monotonic_ns, GraphNode};
+use hsr_sim::layout::{Scene, SceneSpec};
+use hsr_sim::render::Renderer;
+use hsr_sim::rig::{hand_camera, Rig};
+use shm_schema::services::{self, CAMERA_FRAMES};
+use shm_schema::{FrameHeader, ImageEncoding, RobotState, SimTruth, TruthKind};
+
+/// A captured image and what the source knows about it.
+#[derive(Debug, Clone)]
+pub struct Capture {
+    /// RGB pixels, row-major.
+    pub rgb: Grid<[u8; 3]>,
+    /// The true camera pose (simulator only).
+    pub true_world_from_camera: Option<Pose<World, CameraOptical>>,
+}
+
+/// Where frames come from.
+pub trait Source {
+    /// The raw camera.
+    fn camera(&self) -> &Camera;
+    /// Captures the view of the robot settled after command `seq`; `truth` is the simulator's
+    /// true palm pose for it, when there is one.
+    fn capture(&mut self, seq: u64, truth: Option<&Pose<World, Palm>>) -> Result<Capture, String>;
+}
+
+/// The simulator's renderer.
+pub struct SimSource {
+    scene: Scene,
+    renderer: Renderer,
+    rig: Rig,
+}
+
+impl SimSource {
+    /// The scene `scene_id` (e.g. `cable-black-s-curve-s1`) seen by the HSR's hand camera.
+    pub fn new(scene_id: &str) -> Result<Self, String> {
+        let spec = SceneSpec::parse_id(scene_id).map_err(|e| format!("sim.scene: {e}"))?;
+        Ok(SimSource {
+            scene: Scene::generate(spec),
+            renderer: Renderer::new(&hand_camera()),
+            rig: Rig::default(),
+        })
+    }
+}
+
+impl Source for SimSource {
+    fn camera(&self) -> &Camera {
+        self.renderer.camera()
+    }
+
+    fn capture(&mut self, seq: u64, truth: Option<&Pose<World, Palm>>) -> Result<Capture, String> {
+        let palm = truth.ok_or_else(|| {
+            format!(
+                "no simulator truth for the robot state of command {seq}: is sim-robot running?"
+            )
+        })?;
+        let true_camera = self.rig.camera(palm);
+        let view = self.renderer.render_scene(&true_camera, &self.scene);
+        let rgb = view
+            .rgb
+            .ok_or_else(|| "the renderer returned no image".to_string())?;
+        Ok(Capture {
+            rgb,
+            true_world_from_camera: Some(true_camera),
+        })
+    }
+}
+
+/// What the camera did in a run.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct CaptureSummary {
+    /// Frames published.
+    pub frames: u64,
+}
+
+/// Runs camera capture with the source of `config` until a stop is requested.
+pub fn run(config: &GraphConfig) -> Result<CaptureSummary, String> {
+    match &config.camera {
+        CameraSection::Sim => {
+            let sim = config.sim("camera source `sim`")?;
+            let mut source = SimSource::new(&sim.scene)?;
+            serve(config, &mut source)
+        }
+        CameraSection::Recording { path } => Err(format!(
+            "camera source `recording` ({}) is not available in this build",
+            path.display()
+        )),
+    }
+}
+
+fn err(what: &str, e: impl std::fmt::Debug) -> String {
+    format!("{what}: {e:?}")
+}
+
+/// Publishes a frame of `source` for every settled robot state, until a stop is requested.
+pub fn serve(config: &GraphConfig, source: &mut dyn Source) -> Result<CaptureSummary, String> {
+    let node = GraphNode::new(&config.graph.prefix, "camera-capture").map_err(|e| e.to_string())?;
+    let frames_service =
+        services::open_or_create_camera_frames(&node.node).map_err(|e| e.to_string())?;
+    let truth_service =
+        services::open_or_create_sim_camera_truth(&node.node).map_err(|e| e.to_string())?;
+    let state_service =
+        services::open_or_create_robot_state(&node.node).map_err(|e| e.to_string())?;
+    let robot_truth_service =
+        services::open_or_create_sim_robot_truth(&node.node).map_err(|e| e.to_string())?;
+    let frames = frames_service
+        .publisher_builder()
+        .initial_max_slice_len(CAMERA_FRAMES.max_slice_len)
+        .create()
+        .map_err(|e| err("frame publisher", e))?;
+    let camera_truths = truth_service
+        .publisher_builder()
+        .create()
+        .map_err(|e| err("camera truth publisher", e))?;
+    let states = state_service
+        .subscriber_builder()
+        .create()
+        .map_err(|e| err("robot state subscriber", e))?;
+    let robot_truths = robot_truth_service
+        .subscriber_builder()
+        .create()
+        .map_err(|e| err("robot truth subscriber", e))?;
+    dlo_ipc::graph::announce_ready("camera-capture");
+
+    let camera = source.camera().clone();
+    let intrinsics = camera_to_wire(&camera);
+    let rig = Rig::default();
+    let mut truths: VecDeque<SimTruth> = VecDeque::with_capacity(16);
+    let mut captured: Option<u64> = None;
+    let mut summary = CaptureSummary::default();
+    while !dlo_ipc::stop::requested() {
+        while let Some(t) = robot_truths.receive().map_err(|e| err("robot truth", e))? {
+            if truths.len() == 16 {
+                truths.pop_front();
+            }
+            truths.push_back(*t.payload());
+        }
+        let Some(sample) = states.receive().map_err(|e| err("robot state", e))? else {
+            std::thread::sleep(Duration::from_micros(200));
+            continue;
+        };
+        let state: RobotState = *sample.payload();
+        drop(sample);
+        let settled = !state.is_moving() && !state.is_gripper_closed() && state.fault == 0;
+        if !settled || captured.is_some_and(|seq| state.last_done_seq <= seq) {
+            continue;
+        }
+        // The truth was published just before the state; pick it up if it is still in flight.
+        while let Some(t) = robot_truths.receive().map_err(|e| err("robot truth", e))? {
+            truths.push_back(*t.payload());
+        }
+        let truth = truths
+            .iter()
+            .rev()
+            .find(|t| t.id == state.last_done_seq && t.kind() == Ok(TruthKind::Palm))
+            .map(|t| pose_from_wire::<World, Palm>(&t.pose, "SimTruth::pose"))
+            .transpose()
+            .map_err(|e| e.to_string())?;
+        let reported: Pose<World, Palm> =
+            pose_from_wire(&state.world_from_palm, "RobotState::world_from_palm")
+                .map_err(|e| format!("robot state of command {}: {e}", state.last_done_seq))?;
+        let capture = source.capture(state.last_done_seq, truth.as_ref())?;
+        let frame_id = summary.frames;
+        let world_from_camera = rig.camera(&reported).canonical();
+        let header = FrameHeader::new(
+            frame_id,
+            monotonic_ns(),
+            camera.width() as u32,
+            camera.height() as u32,
+            ImageEncoding::Rgb8,
+            pose_to_wire(&world_from_camera),
+            intrinsics,
+        );
+        if let Some(true_camera) = capture.true_world_from_camera {
+            let t = SimTruth::new(
+                TruthKind::Camera,
+                frame_id,
+                monotonic_ns(),
+                pose_to_wire(&true_camera),
+                0,
+            );
+            camera_truths
+                .send_copy(t)
+                .map_err(|e| err("camera truth", e))?;
+        }
+        let pixels = capture.rgb.data();
+        let len = pixels.len() * 3;
+        let mut loan = frames
+            .loan_slice_uninit(len)
+            .map_err(|e| err("frame loan", e))?;
+        *loan.user_header_mut() = header;
+        let loan = loan.write_from_fn(|i| pixels[i / 3][i % 3]);
+        loan.send().map_err(|e| err("frame send", e))?;
+        summary.frames += 1;
+        captured = Some(state.last_done_seq);
+    }
+    Ok(summary)
+}

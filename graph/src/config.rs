@@ -1,0 +1,401 @@
+//! The configuration file of a run of the process graph.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use dlo_core::config::Config;
+use serde::{Deserialize, Serialize};
+use shm_schema::Pose7;
+
+/// The configuration could not be read or is invalid.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file cannot be read.
+    #[error("{path}: {error}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The OS reason.
+        error: std::io::Error,
+    },
+    /// The TOML is malformed or has an unknown key.
+    #[error("{path}: {detail}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// What and where.
+        detail: String,
+    },
+    /// A value is out of range.
+    #[error("{path}: `{field}` {reason}")]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// The key.
+        field: &'static str,
+        /// Why.
+        reason: String,
+    },
+}
+
+/// A whole run of the graph.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GraphConfig {
+    /// Where the processes meet.
+    pub graph: GraphSection,
+    /// The method.
+    pub method: MethodSection,
+    /// The scheduler.
+    pub rt_loop: RtLoopSection,
+    /// The camera source.
+    pub camera: CameraSection,
+    /// The perception backend.
+    pub perception: PerceptionSection,
+    /// The simulator (scene, errors); absent on the robot.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sim: Option<SimSection>,
+    /// The recording; absent: nothing is recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub record: Option<RecordSection>,
+}
+
+/// `[graph]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GraphSection {
+    /// The iceoryx2 file prefix of this run (letters, digits, `_`).
+    pub prefix: String,
+    /// Episode number, carried in the spline states and cycle events.
+    #[serde(default = "one")]
+    pub episode: u64,
+}
+
+fn one() -> u64 {
+    1
+}
+
+/// `[method]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MethodSection {
+    /// `thesis`, `default` or a TOML file (relative to the graph file).
+    pub config: String,
+}
+
+/// `[rt_loop]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RtLoopSection {
+    /// The predefined second view (palm pose in `map`), thesis 4.1.
+    pub second_view: WirePose,
+    /// Lower corner of the box the palm may be commanded into (m, `map`).
+    pub workspace_min: [f64; 3],
+    /// Upper corner.
+    pub workspace_max: [f64; 3],
+    /// Oldest robot state the control law may start from (ms).
+    pub max_pose_age_ms: u64,
+    /// Every phase's deadline.
+    pub deadlines: Deadlines,
+}
+
+/// A pose in the configuration file.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WirePose {
+    /// Metres.
+    pub translation: [f64; 3],
+    /// Quaternion `[x, y, z, w]`.
+    pub rotation_xyzw: [f64; 4],
+}
+
+impl From<WirePose> for Pose7 {
+    fn from(p: WirePose) -> Pose7 {
+        Pose7 {
+            translation: p.translation,
+            rotation_xyzw: p.rotation_xyzw,
+        }
+    }
+}
+
+impl From<Pose7> for WirePose {
+    fn from(p: Pose7) -> WirePose {
+        WirePose {
+            translation: p.translation,
+            rotation_xyzw: p.rotation_xyzw,
+        }
+    }
+}
+
+/// `[rt_loop.deadlines]`, milliseconds from the start of each phase.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Deadlines {
+    /// The robot's first state after the rt-loop started.
+    pub start_ms: u64,
+    /// A camera frame after the move settled.
+    pub capture_ms: u64,
+    /// The mask (and depth) of that frame.
+    pub perceive_ms: u64,
+    /// The spline state of that frame.
+    pub optimise_ms: u64,
+    /// Computing the next command.
+    pub plan_ms: u64,
+    /// The robot reporting the move done.
+    pub move_ms: u64,
+    /// The robot reporting the grasp done.
+    pub grasp_ms: u64,
+}
+
+impl Deadlines {
+    /// Generous deadlines for the simulator on a small machine (a debug build included).
+    pub fn simulator() -> Self {
+        Deadlines {
+            start_ms: 20_000,
+            capture_ms: 10_000,
+            perceive_ms: 10_000,
+            optimise_ms: 20_000,
+            plan_ms: 1_000,
+            move_ms: 10_000,
+            grasp_ms: 10_000,
+        }
+    }
+
+    /// A deadline as a duration.
+    pub fn of(ms: u64) -> Duration {
+        Duration::from_millis(ms)
+    }
+}
+
+/// `[camera]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, tag = "source", rename_all = "lowercase")]
+pub enum CameraSection {
+    /// The simulator renders each view at the true camera pose (needs `[sim]`).
+    Sim,
+    /// The frames of a recording, one per settled robot state.
+    Recording {
+        /// The MCAP file.
+        path: PathBuf,
+    },
+}
+
+/// `[perception]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, tag = "backend", rename_all = "lowercase")]
+pub enum PerceptionSection {
+    /// The simulator's perception emulation (needs `[sim]` and the camera truth).
+    Emulated,
+}
+
+/// `[sim]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimSection {
+    /// Scene id, e.g. `cable-black-s-curve-s1`.
+    pub scene: String,
+    /// `modelled` or `exact`.
+    pub perception: String,
+    /// `hsr` or `exact`, with optional overrides (`hsr,arm_mm=0`).
+    pub robot: String,
+}
+
+/// `[record]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecordSection {
+    /// The MCAP file to write (relative to the graph file).
+    pub path: PathBuf,
+}
+
+impl GraphConfig {
+    /// Reads and validates `path`; relative paths inside are resolved against its folder.
+    pub fn load(path: &Path) -> Result<GraphConfig, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|error| ConfigError::Read {
+            path: path.to_path_buf(),
+            error,
+        })?;
+        let mut config: GraphConfig = toml::from_str(&text).map_err(|e| ConfigError::Parse {
+            path: path.to_path_buf(),
+            detail: e.to_string(),
+        })?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        if let CameraSection::Recording { path: p } = &mut config.camera {
+            *p = base.join(&*p);
+        }
+        if let Some(r) = &mut config.record {
+            r.path = base.join(&r.path);
+        }
+        if Config::named(&config.method.config).is_none() {
+            config.method.config = base.join(&config.method.config).display().to_string();
+        }
+        config.validate(path)?;
+        Ok(config)
+    }
+
+    /// Writes the configuration as TOML.
+    pub fn save(&self, path: &Path) -> Result<(), ConfigError> {
+        let text = toml::to_string_pretty(self).map_err(|e| ConfigError::Parse {
+            path: path.to_path_buf(),
+            detail: e.to_string(),
+        })?;
+        std::fs::write(path, text).map_err(|error| ConfigError::Read {
+            path: path.to_path_buf(),
+            error,
+        })
+    }
+
+    fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        let invalid = |field: &'static str, reason: String| ConfigError::Invalid {
+            path: path.to_path_buf(),
+            field,
+            reason,
+        };
+        let p = &self.graph.prefix;
+        if p.is_empty() || !p.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+            return Err(invalid(
+                "graph.prefix",
+                format!("`{p}` must be non-empty letters, digits and `_`"),
+            ));
+        }
+        let r = &self.rt_loop;
+        if !(r
+            .second_view
+            .translation
+            .iter()
+            .chain(&r.second_view.rotation_xyzw))
+        .all(|v| v.is_finite())
+        {
+            return Err(invalid("rt_loop.second_view", "is not finite".into()));
+        }
+        if !(0..3).all(|i| r.workspace_min[i] < r.workspace_max[i]) {
+            return Err(invalid(
+                "rt_loop.workspace_min",
+                "must be below rt_loop.workspace_max on every axis".into(),
+            ));
+        }
+        let d = &r.deadlines;
+        for (field, v) in [
+            ("rt_loop.deadlines.start_ms", d.start_ms),
+            ("rt_loop.deadlines.capture_ms", d.capture_ms),
+            ("rt_loop.deadlines.perceive_ms", d.perceive_ms),
+            ("rt_loop.deadlines.optimise_ms", d.optimise_ms),
+            ("rt_loop.deadlines.plan_ms", d.plan_ms),
+            ("rt_loop.deadlines.move_ms", d.move_ms),
+            ("rt_loop.deadlines.grasp_ms", d.grasp_ms),
+            ("rt_loop.max_pose_age_ms", r.max_pose_age_ms),
+        ] {
+            if v == 0 {
+                return Err(invalid(field, "must be > 0".into()));
+            }
+        }
+        let needs_sim = matches!(self.camera, CameraSection::Sim)
+            || matches!(self.perception, PerceptionSection::Emulated);
+        if needs_sim && self.sim.is_none() {
+            return Err(invalid(
+                "sim",
+                "is required by camera source `sim` and perception backend `emulated`".into(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The method configuration.
+    pub fn method_config(&self) -> Result<Config, String> {
+        if let Some(c) = Config::named(&self.method.config) {
+            return Ok(c);
+        }
+        let text = std::fs::read_to_string(&self.method.config)
+            .map_err(|e| format!("method.config {}: {e}", self.method.config))?;
+        Config::from_toml_str(&text)
+            .map_err(|e| format!("method.config {}: {e}", self.method.config))
+    }
+
+    /// The `[sim]` section, or an error naming who needed it.
+    pub fn sim(&self, who: &str) -> Result<&SimSection, String> {
+        self.sim
+            .as_ref()
+            .ok_or_else(|| format!("{who} needs a [sim] section in the graph file"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample() -> GraphConfig {
+        GraphConfig {
+            graph: GraphSection {
+                prefix: "dlograsp_test_1".into(),
+                episode: 1,
+            },
+            method: MethodSection {
+                config: "default".into(),
+            },
+            rt_loop: RtLoopSection {
+                second_view: WirePose {
+                    translation: [0.3, 0.1, 0.9],
+                    rotation_xyzw: [1.0, 0.0, 0.0, 0.0],
+                },
+                workspace_min: [0.0, -0.6, 0.3],
+                workspace_max: [1.1, 0.6, 1.35],
+                max_pose_age_ms: 5_000,
+                deadlines: Deadlines::simulator(),
+            },
+            camera: CameraSection::Sim,
+            perception: PerceptionSection::Emulated,
+            sim: Some(SimSection {
+                scene: "cable-black-s-curve-s1".into(),
+                perception: "modelled".into(),
+                robot: "hsr".into(),
+            }),
+            record: Some(RecordSection {
+                path: "recording.mcap".into(),
+            }),
+        }
+    }
+
+    #[test]
+    fn a_config_round_trips_and_resolves_paths() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("graph.toml");
+        let config = sample();
+        config.save(&path).unwrap();
+        let back = GraphConfig::load(&path).unwrap();
+        assert_eq!(
+            back.record.as_ref().unwrap().path,
+            dir.path().join("recording.mcap")
+        );
+        assert_eq!(back.rt_loop, config.rt_loop);
+        assert_eq!(back.method_config().unwrap(), Config::default_config());
+    }
+
+    #[test]
+    fn bad_values_name_the_file_and_key() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("graph.toml");
+        let mut config = sample();
+        config.rt_loop.deadlines.perceive_ms = 0;
+        config.save(&path).unwrap();
+        let e = GraphConfig::load(&path).unwrap_err().to_string();
+        assert!(
+            e.contains("graph.toml") && e.contains("rt_loop.deadlines.perceive_ms"),
+            "{e}"
+        );
+        let mut config = sample();
+        config.graph.prefix = "a/b".into();
+        config.save(&path).unwrap();
+        let e = GraphConfig::load(&path).unwrap_err().to_string();
+        assert!(e.contains("graph.prefix"), "{e}");
+        let mut config = sample();
+        config.sim = None;
+        config.save(&path).unwrap();
+        assert!(GraphConfig::load(&path)
+            .unwrap_err()
+            .to_string()
+            .contains("`sim`"));
+        std::fs::write(&path, "[graph]\nprefix = \"x\"\nbogus = 1\n").unwrap();
+        let e = GraphConfig::load(&path).unwrap_err().to_string();
+        assert!(e.contains("bogus"), "{e}");
+    }
+}

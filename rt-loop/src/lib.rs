@@ -1,0 +1,724 @@
+//! The rt-loop: the deterministic scheduler of one look-and-move episode (thesis 5.3).
+//!
+//! ```text
+//! start     the robot's first state
+//! view 0    capture → perceive                      (frame 0 and its relative depth)
+//! view 1    move to the predefined second view → capture → perceive → optimise (initialise)
+//! cycle k   plan (control law, γ of the way to the hover pose) → move → capture → perceive
+//!           → optimise (refine), k = 1 … cycles
+//! grasp     the final grasp command; the robot closes the gripper
+//! ```
+//!
+//! Every phase has a deadline from the configuration (`[rt_loop.deadlines]`). The rt-loop only
+//! commands motion; the other processes react to what is published (the camera captures when
+//! the robot reports a settled move, perception masks every frame, the optimiser answers every
+//! mask). Whatever goes wrong — a deadline passes, a peer process dies or falls silent, a pose is
+//! stale or not finite, the optimiser reports an invalid spline, a target lies outside the
+//! workspace, the robot reports a fault, the operator interrupts — the episode ends in the
+//! **safe state**: a `Stop` command (all motion stops, gripper open) and no further motion
+//! command, with the phase and the reason published as a [`CycleEvent`] and printed. A missed
+//! deadline is told apart from a dead peer by asking iceoryx2 which nodes are alive.
+//!
+//! Determinism: the rt-loop takes no decision from the clock except deadlines; the commands
+//! depend only on the robot states and spline states it receives, so a replay reproduces them.
+//!
+//! No allocation inside a cycle: waiting polls the subscribers (no heap), reasons and progress
+//! lines are formatted into fixed-capacity `heapless` strings, payloads are copied into loans.
+//! The only allocating code runs on the failure path after a deadline, to ask iceoryx2 which
+//! peer is gone (tested by `tests/no_alloc.rs`).
+
+// `SafeStop` (144 bytes, a fixed-capacity reason) travels by value: boxing it would allocate.
+#![allow(clippy::result_large_err)]
+
+use core::fmt::Write as _;
+use std::io::Write as _;
+use std::time::Duration;
+
+use dlo_core::grasp::control_step;
+use dlo_core::pose::{Palm, Pose, World};
+use dlo_graph::config::RtLoopSection;
+use dlo_graph::GraphConfig;
+use dlo_ipc::convert::{pose_from_wire, pose_to_wire};
+use dlo_ipc::{monotonic_ns, Deadline, GraphNode};
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::service::ipc;
+use shm_schema::services;
+use shm_schema::{
+    CycleEvent, CycleOutcome, CyclePhase, FrameHeader, MaskHeader, MotionCommand, MotionKind,
+    Pose7, RobotState, SplineState, SplineStatus, REASON_CAPACITY, SCHEMA_VERSION,
+};
+
+/// A reason, formatted without allocating.
+pub type Reason = heapless::String<REASON_CAPACITY>;
+
+/// Why the episode ended in the safe state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SafeStop {
+    /// The phase that failed.
+    pub phase: CyclePhase,
+    /// The cycle (0: initial views).
+    pub cycle: u32,
+    /// The kind of failure.
+    pub outcome: CycleOutcome,
+    /// What happened.
+    pub reason: Reason,
+}
+
+/// How the episode ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Verdict {
+    /// The grasp was executed (the robot closed the gripper at the grasp pose).
+    Grasped {
+        /// The grasp command's sequence number.
+        seq: u64,
+    },
+    /// The safe state.
+    SafeStop(SafeStop),
+}
+
+impl Verdict {
+    /// Whether the grasp was executed.
+    pub fn is_grasp(&self) -> bool {
+        matches!(self, Verdict::Grasped { .. })
+    }
+}
+
+/// Marks around each look-and-move cycle, for instrumentation (the allocation test).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mark {
+    /// A cycle starts (after the initialisation, before its plan).
+    CycleStart(u32),
+    /// The cycle's optimise phase ended.
+    CycleEnd(u32),
+}
+
+/// The rt-loop's ports.
+pub struct Ports {
+    frames: Subscriber<ipc::Service, [u8], FrameHeader>,
+    masks: Subscriber<ipc::Service, [u8], MaskHeader>,
+    splines: Subscriber<ipc::Service, SplineState, ()>,
+    robot: Subscriber<ipc::Service, RobotState, ()>,
+    commands: Publisher<ipc::Service, MotionCommand, ()>,
+    events: Publisher<ipc::Service, CycleEvent, ()>,
+}
+
+fn err(what: &str, e: impl std::fmt::Debug) -> String {
+    format!("{what}: {e:?}")
+}
+
+impl Ports {
+    /// Opens (or creates) every service the rt-loop uses and its ports.
+    pub fn new(node: &GraphNode) -> Result<Self, String> {
+        let n = &node.node;
+        let s = |e: shm_schema::SchemaError| e.to_string();
+        Ok(Ports {
+            frames: services::open_or_create_camera_frames(n)
+                .map_err(s)?
+                .subscriber_builder()
+                .create()
+                .map_err(|e| err("frame subscriber", e))?,
+            masks: services::open_or_create_masks(n)
+                .map_err(s)?
+                .subscriber_builder()
+                .create()
+                .map_err(|e| err("mask subscriber", e))?,
+            splines: services::open_or_create_spline_states(n)
+                .map_err(s)?
+                .subscriber_builder()
+                .create()
+                .map_err(|e| err("spline state subscriber", e))?,
+            robot: services::open_or_create_robot_state(n)
+                .map_err(s)?
+                .subscriber_builder()
+                .create()
+                .map_err(|e| err("robot state subscriber", e))?,
+            commands: services::open_or_create_motion_commands(n)
+                .map_err(s)?
+                .publisher_builder()
+                .create()
+                .map_err(|e| err("motion command publisher", e))?,
+            events: services::open_or_create_cycle_events(n)
+                .map_err(s)?
+                .publisher_builder()
+                .create()
+                .map_err(|e| err("cycle event publisher", e))?,
+        })
+    }
+}
+
+/// Runs one episode with the graph of `config` and returns how it ended.
+pub fn run(config: &GraphConfig) -> Result<Verdict, String> {
+    let method = config.method_config()?;
+    let node = GraphNode::new(&config.graph.prefix, "rt-loop").map_err(|e| e.to_string())?;
+    let ports = Ports::new(&node)?;
+    dlo_ipc::graph::announce_ready("rt-loop");
+    let mut scheduler = Scheduler::new(
+        &ports,
+        &config.rt_loop,
+        Settings {
+            gamma: method.control.gamma,
+            cycles: method.control.cycles as u32,
+            episode: config.graph.episode,
+            prefix: &config.graph.prefix,
+            robot_node: if config.sim.is_some() {
+                "sim-robot"
+            } else {
+                "ros-adapter"
+            },
+        },
+    );
+    Ok(scheduler.episode(&mut |_| {}))
+}
+
+/// What the scheduler needs besides the ports and the `[rt_loop]` section.
+#[derive(Debug, Clone, Copy)]
+pub struct Settings<'a> {
+    /// Control-law fraction γ.
+    pub gamma: f64,
+    /// Look-and-move cycles.
+    pub cycles: u32,
+    /// Episode number.
+    pub episode: u64,
+    /// The graph's iceoryx2 prefix (to tell a dead peer from a slow one).
+    pub prefix: &'a str,
+    /// The node name of the robot's process.
+    pub robot_node: &'a str,
+}
+
+/// The scheduler of one episode.
+pub struct Scheduler<'a> {
+    ports: &'a Ports,
+    cfg: &'a RtLoopSection,
+    settings: Settings<'a>,
+    seq: u64,
+    robot: Option<RobotState>,
+    frame: Option<FrameHeader>,
+    spline: SplineState,
+    cycle: u32,
+}
+
+/// A phase's result: its value and its start/end stamps.
+type Timed<T> = (T, u64, u64);
+
+impl<'a> Scheduler<'a> {
+    /// A scheduler over `ports`.
+    pub fn new(ports: &'a Ports, cfg: &'a RtLoopSection, settings: Settings<'a>) -> Self {
+        Scheduler {
+            ports,
+            cfg,
+            settings,
+            seq: 0,
+            robot: None,
+            frame: None,
+            spline: SplineState::EMPTY,
+            cycle: 0,
+        }
+    }
+
+    /// Runs the episode; `mark` is called around each cycle.
+    pub fn episode(&mut self, mark: &mut dyn FnMut(Mark)) -> Verdict {
+        match self.steps(mark) {
+            Ok(seq) => {
+                let mut line: heapless::String<160> = heapless::String::new();
+                let _ = write!(line, "episode: grasp executed (command {seq})");
+                print_line(&line);
+                Verdict::Grasped { seq }
+            }
+            Err(stop) => {
+                self.enter_safe_state(&stop);
+                Verdict::SafeStop(stop)
+            }
+        }
+    }
+
+    fn steps(&mut self, mark: &mut dyn FnMut(Mark)) -> Result<u64, SafeStop> {
+        let d = self.cfg.deadlines;
+        // The robot's first state.
+        let (state, t0, t1) = self.wait(
+            CyclePhase::Move,
+            d.start_ms,
+            "the robot's first state",
+            |s| s.poll_robot(|_| true),
+        )?;
+        self.robot = Some(state);
+        self.event(CyclePhase::Move, t0, t1, 0);
+        // View 0.
+        self.capture()?;
+        self.perceive()?;
+        // View 1: the predefined second view.
+        let second = self.cfg.second_view.into();
+        self.check_workspace(CyclePhase::Move, &second)?;
+        self.command(MotionKind::Move, second, d.move_ms)?;
+        self.capture()?;
+        self.perceive()?;
+        self.optimise()?;
+        for cycle in 1..=self.settings.cycles {
+            self.cycle = cycle;
+            mark(Mark::CycleStart(cycle));
+            let start = monotonic_ns();
+            let target = self.plan()?;
+            let (move_ns, capture_ns, perceive_ns, optimise_ns);
+            {
+                let t = monotonic_ns();
+                self.command(MotionKind::Move, target, d.move_ms)?;
+                move_ns = monotonic_ns() - t;
+                let t = monotonic_ns();
+                self.capture()?;
+                capture_ns = monotonic_ns() - t;
+                let t = monotonic_ns();
+                self.perceive()?;
+                perceive_ns = monotonic_ns() - t;
+                let t = monotonic_ns();
+                self.optimise()?;
+                optimise_ns = monotonic_ns() - t;
+            }
+            let end = monotonic_ns();
+            self.event(CyclePhase::Cycle, start, end, self.frame_id());
+            mark(Mark::CycleEnd(cycle));
+            let mut line: heapless::String<200> = heapless::String::new();
+            let ms = |ns: u64| ns as f64 * 1e-6;
+            let _ = write!(
+                line,
+                "cycle {cycle}/{}: frame {}, move {:.1} ms, capture {:.1} ms, perceive {:.1} ms, optimise {:.1} ms ({} iterations), cycle {:.1} ms",
+                self.settings.cycles,
+                self.frame_id(),
+                ms(move_ns),
+                ms(capture_ns),
+                ms(perceive_ns),
+                ms(optimise_ns),
+                self.spline.iterations,
+                ms(end - start),
+            );
+            print_line(&line);
+        }
+        self.grasp()
+    }
+
+    fn frame_id(&self) -> u64 {
+        self.frame.map_or(0, |f| f.frame_id)
+    }
+
+    fn stop(
+        &self,
+        phase: CyclePhase,
+        outcome: CycleOutcome,
+        reason: core::fmt::Arguments,
+    ) -> SafeStop {
+        let mut r = Reason::new();
+        if r.write_fmt(reason).is_err() {
+            // Cut at the capacity: keep what fitted.
+        }
+        SafeStop {
+            phase,
+            cycle: self.cycle,
+            outcome,
+            reason: r,
+        }
+    }
+
+    /// Waits until `poll` yields, the deadline passes or a stop is requested.
+    fn wait<T>(
+        &mut self,
+        phase: CyclePhase,
+        deadline_ms: u64,
+        what: &str,
+        mut poll: impl FnMut(&mut Self) -> Result<Option<T>, SafeStop>,
+    ) -> Result<Timed<T>, SafeStop> {
+        let start = monotonic_ns();
+        let deadline = Deadline::after_ns(deadline_ms.saturating_mul(1_000_000));
+        loop {
+            if dlo_ipc::stop::requested() {
+                return Err(self.stop(
+                    phase,
+                    CycleOutcome::Interrupted,
+                    format_args!("interrupted while waiting for {what}"),
+                ));
+            }
+            if let Some(v) = poll(self)? {
+                return Ok((v, start, monotonic_ns()));
+            }
+            if deadline.passed() {
+                return Err(self.timeout(phase, deadline_ms, what));
+            }
+            std::thread::sleep(Duration::from_micros(50));
+        }
+    }
+
+    /// The failure path of a deadline: a dead or missing peer, or a slow one.
+    fn timeout(&self, phase: CyclePhase, deadline_ms: u64, what: &str) -> SafeStop {
+        let peer = match phase {
+            CyclePhase::Capture => "camera-capture",
+            CyclePhase::Perceive => "perception-worker",
+            CyclePhase::Optimise => "spline-optimiser",
+            _ => self.settings.robot_node,
+        };
+        let census = dlo_ipc::graph::nodes(self.settings.prefix).unwrap_or_default();
+        let alive = census.alive.iter().any(|n| n == peer);
+        if !alive {
+            let state = if census.dead.iter().any(|n| n == peer) {
+                "died"
+            } else {
+                "is not running"
+            };
+            self.stop(
+                phase,
+                CycleOutcome::PeerLost,
+                format_args!("{peer} {state}: no {what} within {deadline_ms} ms"),
+            )
+        } else {
+            self.stop(
+                phase,
+                CycleOutcome::DeadlineMissed,
+                format_args!("no {what} within {deadline_ms} ms ({peer} is alive but silent)"),
+            )
+        }
+    }
+
+    fn poll_robot(
+        &mut self,
+        mut accept: impl FnMut(&RobotState) -> bool,
+    ) -> Result<Option<RobotState>, SafeStop> {
+        while let Ok(Some(sample)) = self.ports.robot.receive() {
+            let state = *sample.payload();
+            drop(sample);
+            if state.schema_version != SCHEMA_VERSION {
+                return Err(self.stop(
+                    CyclePhase::Move,
+                    CycleOutcome::RobotFault,
+                    format_args!("robot state of schema version {}", state.schema_version),
+                ));
+            }
+            if accept(&state) {
+                return Ok(Some(state));
+            }
+        }
+        Ok(None)
+    }
+
+    /// Capture: the first new frame.
+    fn capture(&mut self) -> Result<(), SafeStop> {
+        let after = self.frame.map(|f| f.frame_id);
+        let (frame, t0, t1) = self.wait(
+            CyclePhase::Capture,
+            self.cfg.deadlines.capture_ms,
+            "camera frame",
+            |s| {
+                while let Ok(Some(sample)) = s.ports.frames.receive() {
+                    let h = *sample.user_header();
+                    if after.is_none_or(|a| h.frame_id > a) {
+                        return Ok(Some(h));
+                    }
+                }
+                Ok(None)
+            },
+        )?;
+        if !frame.world_from_camera.is_finite() {
+            return Err(self.stop(
+                CyclePhase::Capture,
+                CycleOutcome::NonFinite,
+                format_args!("frame {} has a non-finite camera pose", frame.frame_id),
+            ));
+        }
+        self.frame = Some(frame);
+        self.event(CyclePhase::Capture, t0, t1, frame.frame_id);
+        Ok(())
+    }
+
+    /// Perceive: the mask of the current frame.
+    fn perceive(&mut self) -> Result<(), SafeStop> {
+        let id = self.frame_id();
+        let (_, t0, t1) = self.wait(
+            CyclePhase::Perceive,
+            self.cfg.deadlines.perceive_ms,
+            "mask of the frame",
+            |s| {
+                while let Ok(Some(sample)) = s.ports.masks.receive() {
+                    if sample.user_header().frame_id == id {
+                        return Ok(Some(()));
+                    }
+                }
+                Ok(None)
+            },
+        )?;
+        self.event(CyclePhase::Perceive, t0, t1, id);
+        Ok(())
+    }
+
+    /// Optimise: the spline state of the current frame, validated.
+    fn optimise(&mut self) -> Result<(), SafeStop> {
+        let id = self.frame_id();
+        let (state, t0, t1) = self.wait(
+            CyclePhase::Optimise,
+            self.cfg.deadlines.optimise_ms,
+            "spline state of the frame",
+            |s| {
+                while let Ok(Some(sample)) = s.ports.splines.receive() {
+                    let state = *sample.payload();
+                    if state.frame_ids().last() == Some(&id) {
+                        return Ok(Some(state));
+                    }
+                }
+                Ok(None)
+            },
+        )?;
+        self.validate(&state)?;
+        self.spline = state;
+        self.event(CyclePhase::Optimise, t0, t1, id);
+        Ok(())
+    }
+
+    fn validate(&self, state: &SplineState) -> Result<(), SafeStop> {
+        let phase = CyclePhase::Optimise;
+        let id = self.frame_id();
+        match state.status() {
+            Ok(SplineStatus::Initialised | SplineStatus::Refined) => {}
+            Ok(SplineStatus::Invalid) => {
+                return Err(self.stop(
+                    phase,
+                    CycleOutcome::InvalidSpline,
+                    format_args!("the optimiser found no usable spline at frame {id}"),
+                ));
+            }
+            Err(_) => {
+                return Err(self.stop(
+                    phase,
+                    CycleOutcome::InvalidSpline,
+                    format_args!("spline state of frame {id} has status {}", state.status),
+                ));
+            }
+        }
+        let n = state.n_control as usize;
+        if state.schema_version != SCHEMA_VERSION
+            || n < 4
+            || state.n_knots as usize != n + 4
+            || n > shm_schema::MAX_CONTROL_POINTS
+        {
+            return Err(self.stop(
+                phase,
+                CycleOutcome::InvalidSpline,
+                format_args!(
+                    "spline state of frame {id}: {n} control points, {} knots",
+                    state.n_knots
+                ),
+            ));
+        }
+        let finite = state
+            .control_points()
+            .iter()
+            .flatten()
+            .all(|v| v.is_finite())
+            && state.knots().iter().all(|v| v.is_finite())
+            && state.grasp.world_from_palm.is_finite()
+            && state.grasp.hover_world_from_palm.is_finite();
+        if !finite {
+            return Err(self.stop(
+                phase,
+                CycleOutcome::NonFinite,
+                format_args!("spline state of frame {id} is not finite"),
+            ));
+        }
+        if !state.grasp.is_valid() {
+            return Err(self.stop(
+                phase,
+                CycleOutcome::InvalidSpline,
+                format_args!("spline state of frame {id} has no grasp"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Plan: the control law from the robot's last reported pose towards the hover pose.
+    fn plan(&mut self) -> Result<Pose7, SafeStop> {
+        let t0 = monotonic_ns();
+        let phase = CyclePhase::Plan;
+        let Some(robot) = self.robot else {
+            return Err(self.stop(
+                phase,
+                CycleOutcome::StalePose,
+                format_args!("no robot state"),
+            ));
+        };
+        let age_ms = t0.saturating_sub(robot.stamp_ns) / 1_000_000;
+        if age_ms > self.cfg.max_pose_age_ms {
+            return Err(self.stop(
+                phase,
+                CycleOutcome::StalePose,
+                format_args!(
+                    "the robot's pose is {age_ms} ms old (limit {} ms)",
+                    self.cfg.max_pose_age_ms
+                ),
+            ));
+        }
+        let current: Pose<World, Palm> =
+            pose_from_wire(&robot.world_from_palm, "RobotState::world_from_palm").map_err(
+                |_| {
+                    self.stop(
+                        phase,
+                        CycleOutcome::NonFinite,
+                        format_args!("the robot's reported pose is not a finite unit pose"),
+                    )
+                },
+            )?;
+        let target: Pose<World, Palm> = pose_from_wire(
+            &self.spline.grasp.hover_world_from_palm,
+            "GraspState::hover_world_from_palm",
+        )
+        .map_err(|_| {
+            self.stop(
+                phase,
+                CycleOutcome::NonFinite,
+                format_args!("the hover target is not a finite unit pose"),
+            )
+        })?;
+        let command = pose_to_wire(&control_step(&current, &target, self.settings.gamma));
+        if !command.is_finite() {
+            return Err(self.stop(
+                phase,
+                CycleOutcome::NonFinite,
+                format_args!("the control law gave a non-finite pose"),
+            ));
+        }
+        self.check_workspace(phase, &command)?;
+        if monotonic_ns().saturating_sub(t0) > self.cfg.deadlines.plan_ms.saturating_mul(1_000_000)
+        {
+            return Err(self.stop(
+                phase,
+                CycleOutcome::DeadlineMissed,
+                format_args!(
+                    "planning took longer than {} ms",
+                    self.cfg.deadlines.plan_ms
+                ),
+            ));
+        }
+        self.event(phase, t0, monotonic_ns(), self.frame_id());
+        Ok(command)
+    }
+
+    fn check_workspace(&self, phase: CyclePhase, pose: &Pose7) -> Result<(), SafeStop> {
+        let t = pose.translation;
+        let (lo, hi) = (self.cfg.workspace_min, self.cfg.workspace_max);
+        if !(0..3).all(|i| t[i] >= lo[i] && t[i] <= hi[i]) {
+            return Err(self.stop(
+                phase,
+                CycleOutcome::OutOfWorkspace,
+                format_args!(
+                    "target ({:.3}, {:.3}, {:.3}) m is outside the workspace",
+                    t[0], t[1], t[2]
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Sends a motion command and waits until the robot reports it done.
+    fn command(&mut self, kind: MotionKind, pose: Pose7, deadline_ms: u64) -> Result<(), SafeStop> {
+        let phase = if kind == MotionKind::Grasp {
+            CyclePhase::Grasp
+        } else {
+            CyclePhase::Move
+        };
+        self.seq += 1;
+        let seq = self.seq;
+        let now = monotonic_ns();
+        let mut command = MotionCommand::new(
+            seq,
+            now,
+            kind,
+            pose,
+            now.saturating_add(deadline_ms.saturating_mul(1_000_000)),
+        );
+        command.frame_id = self.frame_id();
+        if self.ports.commands.send_copy(command).is_err() {
+            return Err(self.stop(
+                phase,
+                CycleOutcome::PeerLost,
+                format_args!("cannot send motion command {seq}"),
+            ));
+        }
+        let (state, t0, t1) =
+            self.wait(phase, deadline_ms, "robot state for the command", |s| {
+                s.poll_robot(|r| r.last_done_seq >= seq || r.fault != 0)
+            })?;
+        if state.fault != 0 {
+            return Err(self.stop(
+                phase,
+                CycleOutcome::RobotFault,
+                format_args!("the robot refused command {seq} (fault {})", state.fault),
+            ));
+        }
+        if kind == MotionKind::Grasp && !state.is_gripper_closed() {
+            return Err(self.stop(
+                phase,
+                CycleOutcome::RobotFault,
+                format_args!("the gripper did not close for command {seq}"),
+            ));
+        }
+        if !state.world_from_palm.is_finite() {
+            return Err(self.stop(
+                phase,
+                CycleOutcome::NonFinite,
+                format_args!("the robot reported a non-finite pose"),
+            ));
+        }
+        self.robot = Some(state);
+        self.event(phase, t0.min(now), t1, self.frame_id());
+        Ok(())
+    }
+
+    /// The final grasp of the last spline state.
+    fn grasp(&mut self) -> Result<u64, SafeStop> {
+        let pose = self.spline.grasp.world_from_palm;
+        self.check_workspace(CyclePhase::Grasp, &pose)?;
+        self.command(MotionKind::Grasp, pose, self.cfg.deadlines.grasp_ms)?;
+        Ok(self.seq)
+    }
+
+    fn event(&self, phase: CyclePhase, start: u64, end: u64, frame_id: u64) {
+        let mut e = CycleEvent::new(
+            self.settings.episode,
+            self.cycle,
+            phase,
+            start,
+            end,
+            CycleOutcome::Ok,
+        );
+        e.frame_id = frame_id;
+        let _ = self.ports.events.send_copy(e);
+    }
+
+    /// The safe state: `Stop` to the robot, the reason published and printed.
+    fn enter_safe_state(&mut self, stop: &SafeStop) {
+        self.seq += 1;
+        let now = monotonic_ns();
+        let mut command = MotionCommand::new(self.seq, now, MotionKind::Stop, Pose7::IDENTITY, now);
+        command.frame_id = self.frame_id();
+        let _ = self.ports.commands.send_copy(command);
+        let mut e = CycleEvent::new(
+            self.settings.episode,
+            stop.cycle,
+            CyclePhase::SafeStop,
+            now,
+            monotonic_ns(),
+            stop.outcome,
+        );
+        e.frame_id = self.frame_id();
+        e.set_reason_truncated(&stop.reason);
+        let _ = self.ports.events.send_copy(e);
+        let mut line: heapless::String<200> = heapless::String::new();
+        let _ = write!(
+            line,
+            "episode: safe stop in {:?} of cycle {} ({:?}): {}",
+            stop.phase, stop.cycle, stop.outcome, stop.reason
+        );
+        print_line(&line);
+    }
+}
+
+/// Writes one line to stdout without allocating (stdout's buffer exists since `ready`).
+fn print_line(line: &str) {
+    let mut out = std::io::stdout().lock();
+    let _ = out.write_all(line.as_bytes());
+    let _ = out.write_all(b"\n");
+    let _ = out.flush();
+}

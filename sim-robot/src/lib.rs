@@ -1,0 +1,208 @@
+//! The simulated HSR in the process graph.
+//!
+//! It owns the simulator's robot model ([`SimRobot`]: reach, odometry drift, arm error) and
+//! gripper, starts at the rig's initial pose in front of the scene's table, and then does what
+//! the real robot's adapter would: executes the rt-loop's motion commands and reports its
+//! state. Once a move settles it reports the pose *it believes* (drift and a fresh arm error
+//! included) on the robot-state service, and the true pose on the simulator's own truth service,
+//! which only the simulated camera and the recorder read. A grasp command moves and closes the
+//! gripper; the gripper model's verdict goes out with the truth. A command out of reach or not
+//! finite is refused without motion and reported as a fault.
+//!
+//! It draws its random errors from the same stream, in the same order, as the in-process
+//! episode runner (`hsr_sim::episode`), so both runs move the robot identically.
+
+use std::time::Duration;
+
+use dlo_core::pose::{Palm, Pose, World};
+use dlo_graph::GraphConfig;
+use dlo_ipc::convert::{pose_from_wire, pose_to_wire};
+use dlo_ipc::{monotonic_ns, GraphNode};
+use hsr_sim::episode::{stream_seed, ROBOT_STREAM};
+use hsr_sim::gripper::Gripper;
+use hsr_sim::layout::{Scene, SceneSpec};
+use hsr_sim::rig::Rig;
+use hsr_sim::robot::{MoveError, RobotSpec, SimRobot};
+use nalgebra::Point3;
+use shm_schema::services;
+use shm_schema::{MotionKind, RobotState, SimTruth, TruthKind, SCHEMA_VERSION};
+
+/// Fault codes in [`RobotState::fault`].
+pub mod fault {
+    /// The commanded palm position is out of reach: refused, no motion.
+    pub const OUT_OF_REACH: u32 = 1;
+    /// The command is not a finite pose, not a unit quaternion, or of an unknown kind.
+    pub const INVALID_COMMAND: u32 = 2;
+}
+
+/// What the robot did in a run.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RobotSummary {
+    /// Motion commands received.
+    pub commands: u64,
+    /// Moves executed.
+    pub moves: u64,
+    /// The gripper verdict, if a grasp was executed (hsr-sim `GraspOutcome::code`).
+    pub grasp_code: Option<u32>,
+}
+
+/// The scene and robot of `config`'s `[sim]` section, and the rig's start pose.
+pub fn setup(config: &GraphConfig) -> Result<(Scene, RobotSpec, Pose<World, Palm>), String> {
+    let sim = config.sim("sim-robot")?;
+    let spec = SceneSpec::parse_id(&sim.scene).map_err(|e| format!("sim.scene: {e}"))?;
+    let robot = RobotSpec::parse(&sim.robot).map_err(|e| format!("sim.robot: {e}"))?;
+    let scene = Scene::generate(spec);
+    let centre = Point3::new(
+        scene.table.centre.x,
+        scene.table.centre.y,
+        scene.table.height_m,
+    );
+    let start = Rig::default().initial_palm(centre);
+    Ok((scene, robot, start))
+}
+
+/// Runs the simulated robot until a stop is requested (SIGINT/SIGTERM).
+pub fn run(config: &GraphConfig) -> Result<RobotSummary, String> {
+    let (scene, spec, start) = setup(config)?;
+    let gripper = Gripper::default();
+    let mut robot = SimRobot::new(spec, start, stream_seed(&scene, ROBOT_STREAM));
+    let node = GraphNode::new(&config.graph.prefix, "sim-robot").map_err(|e| e.to_string())?;
+    let e = |what: &str, err: &dyn std::fmt::Debug| format!("{what}: {err:?}");
+    let state_service =
+        services::open_or_create_robot_state(&node.node).map_err(|x| x.to_string())?;
+    let truth_service =
+        services::open_or_create_sim_robot_truth(&node.node).map_err(|x| x.to_string())?;
+    let command_service =
+        services::open_or_create_motion_commands(&node.node).map_err(|x| x.to_string())?;
+    let states = state_service
+        .publisher_builder()
+        .create()
+        .map_err(|x| e("robot state publisher", &x))?;
+    let truths = truth_service
+        .publisher_builder()
+        .create()
+        .map_err(|x| e("robot truth publisher", &x))?;
+    let commands = command_service
+        .subscriber_builder()
+        .create()
+        .map_err(|x| e("motion command subscriber", &x))?;
+    dlo_ipc::graph::announce_ready("sim-robot");
+
+    let publish = |seq: u64,
+                   reported: &Pose<World, Palm>,
+                   truth: (TruthKind, &Pose<World, Palm>, u32),
+                   closed: bool,
+                   fault: u32|
+     -> Result<(), String> {
+        // Truth first: the camera renders when the state arrives and needs it by then.
+        let t = SimTruth::new(truth.0, seq, monotonic_ns(), pose_to_wire(truth.1), truth.2);
+        truths.send_copy(t).map_err(|x| e("robot truth", &x))?;
+        let s = RobotState::new(
+            monotonic_ns(),
+            seq,
+            pose_to_wire(reported),
+            false,
+            closed,
+            fault,
+        );
+        states.send_copy(s).map_err(|x| e("robot state", &x))?;
+        Ok(())
+    };
+
+    let mut summary = RobotSummary::default();
+    let mut reported = robot.report_palm();
+    let mut closed = false;
+    let mut last_done = 0u64;
+    publish(
+        0,
+        &reported,
+        (TruthKind::Palm, &robot.true_palm(), 0),
+        false,
+        0,
+    )?;
+    while !dlo_ipc::stop::requested() {
+        let Some(sample) = commands.receive().map_err(|x| e("motion commands", &x))? else {
+            std::thread::sleep(Duration::from_micros(200));
+            continue;
+        };
+        let command = *sample.payload();
+        drop(sample);
+        summary.commands += 1;
+        let seq = command.seq;
+        let kind = match command.kind() {
+            Ok(k) if command.schema_version == SCHEMA_VERSION => k,
+            _ => {
+                let truth = robot.true_palm();
+                publish(
+                    seq,
+                    &reported,
+                    (TruthKind::Palm, &truth, 0),
+                    closed,
+                    fault::INVALID_COMMAND,
+                )?;
+                continue;
+            }
+        };
+        if kind == MotionKind::Stop || closed {
+            // The safe state: nothing moves, the gripper stays as it is, and the state still
+            // names the last executed motion (no new view is due).
+            let truth = robot.true_palm();
+            publish(
+                last_done,
+                &reported,
+                (TruthKind::Palm, &truth, 0),
+                closed,
+                0,
+            )?;
+            continue;
+        }
+        let target = match pose_from_wire::<World, Palm>(
+            &command.world_from_palm,
+            "MotionCommand::world_from_palm",
+        ) {
+            Ok(t) => t,
+            Err(_) => {
+                let truth = robot.true_palm();
+                publish(
+                    seq,
+                    &reported,
+                    (TruthKind::Palm, &truth, 0),
+                    closed,
+                    fault::INVALID_COMMAND,
+                )?;
+                continue;
+            }
+        };
+        match robot.move_to(&target) {
+            Ok(()) => {
+                summary.moves += 1;
+                last_done = seq;
+                let truth = robot.true_palm();
+                if kind == MotionKind::Grasp {
+                    let outcome = gripper.close(&truth, &scene);
+                    closed = true;
+                    summary.grasp_code = Some(outcome.code());
+                    publish(
+                        seq,
+                        &reported,
+                        (TruthKind::Grasp, &truth, outcome.code()),
+                        true,
+                        0,
+                    )?;
+                } else {
+                    reported = robot.report_palm();
+                    publish(seq, &reported, (TruthKind::Palm, &truth, 0), false, 0)?;
+                }
+            }
+            Err(err) => {
+                let code = match err {
+                    MoveError::OutOfReach { .. } => fault::OUT_OF_REACH,
+                    _ => fault::INVALID_COMMAND,
+                };
+                let truth = robot.true_palm();
+                publish(seq, &reported, (TruthKind::Palm, &truth, 0), closed, code)?;
+            }
+        }
+    }
+    Ok(summary)
+}

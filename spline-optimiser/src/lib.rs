@@ -1,0 +1,296 @@
+//! The spline-optimiser: turns masks into spline states.
+//!
+//! It reads the camera frames' headers (their reported poses and intrinsics), the masks and the
+//! first frame's relative depth, and runs the method of `dlo-core` ([`Reconstructor`]) exactly as
+//! the offline pipeline and the simulator's episode runner do:
+//!
+//! * mask 0: prepared (undistorted, skeletonised, distance transform) and kept;
+//! * mask 1: prepared, then the spline is initialised from frames 0 and 1 and the depth
+//!   (thesis 4.1) and published with status `Initialised`;
+//! * every further mask: prepared and the spline refined against all views so far (thesis 4.4),
+//!   published with status `Refined` (a view without a usable mask is skipped: the state repeats
+//!   the previous spline with no iterations, as the episode runner does).
+//!
+//! Each state carries the spline (in `map`), the frames it stems from, the final grasp of the
+//! current estimate and the control law's hover target (both in the robot's current belief,
+//! i.e. after the view alignment of `default`). A failure that leaves no usable spline (no DLO
+//! in frame 0 or 1, an initialisation that cannot be made) is published as an `Invalid` state:
+//! the rt-loop then stops safely.
+
+use std::collections::VecDeque;
+use std::time::Duration;
+
+use dlo_core::bspline::BSpline;
+use dlo_core::grasp::hover_pose;
+use dlo_core::grid::Grid;
+use dlo_core::init::DepthKind as CoreDepthKind;
+use dlo_core::pipeline::{Frame, PreparedView, Reconstructor, RelativeDepth};
+use dlo_core::pose::{CameraOptical, Pose, World};
+use dlo_graph::GraphConfig;
+use dlo_ipc::convert::{
+    camera_from_wire, grasp_to_wire, mask_from_bytes, pose_from_wire, spline_to_state,
+};
+use dlo_ipc::{monotonic_ns, GraphNode};
+use shm_schema::services;
+use shm_schema::{DepthKind, FrameHeader, SplineState, SplineStatus, MAX_FRAMES};
+
+/// What the optimiser did in a run.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct OptimiserSummary {
+    /// Spline states published.
+    pub states: u64,
+}
+
+/// The method's state over an episode.
+pub struct Optimiser {
+    config: dlo_core::config::Config,
+    method: Option<Reconstructor>,
+    views: Vec<PreparedView>,
+    frame_ids: Vec<u64>,
+    depth: Option<RelativeDepth>,
+    spline: Option<BSpline>,
+    masks: usize,
+    episode: u64,
+}
+
+/// The result of one mask.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Step {
+    /// Nothing to publish yet (frame 0).
+    Kept,
+    /// A state to publish.
+    State(Box<SplineState>),
+}
+
+impl Optimiser {
+    /// An optimiser for the method `config`.
+    pub fn new(config: dlo_core::config::Config, episode: u64) -> Self {
+        Optimiser {
+            config,
+            method: None,
+            views: Vec::with_capacity(MAX_FRAMES),
+            frame_ids: Vec::with_capacity(MAX_FRAMES),
+            depth: None,
+            spline: None,
+            masks: 0,
+            episode,
+        }
+    }
+
+    /// Takes the relative depth of a frame.
+    pub fn depth(&mut self, frame_index: usize, kind: DepthKind, values: Grid<f32>) {
+        let kind = match kind {
+            DepthKind::Disparity => CoreDepthKind::Disparity,
+            DepthKind::Depth => CoreDepthKind::Depth,
+        };
+        self.depth = Some(RelativeDepth {
+            frame: frame_index,
+            kind,
+            values,
+        });
+    }
+
+    fn invalid(&self, frame_id: u64) -> SplineState {
+        let mut state = SplineState::EMPTY;
+        state.status = SplineStatus::Invalid.as_u32();
+        state.episode = self.episode;
+        state.cycle = self.masks.saturating_sub(2) as u32;
+        let mut ids = self.frame_ids.clone();
+        ids.push(frame_id);
+        ids.truncate(MAX_FRAMES);
+        let _ = state.set_frame_ids(&ids);
+        state.stamp_ns = monotonic_ns();
+        state
+    }
+
+    /// Processes the mask of the frame `header` describes.
+    pub fn mask(&mut self, header: &FrameHeader, mask_bytes: &[u8]) -> Result<Step, String> {
+        let id = header.frame_id;
+        if self.masks >= MAX_FRAMES {
+            return Err(format!(
+                "frame {id}: more than {MAX_FRAMES} views in one episode"
+            ));
+        }
+        if self.method.is_none() {
+            let camera =
+                camera_from_wire(&header.camera).map_err(|e| format!("frame {id}: {e}"))?;
+            self.method = Some(Reconstructor::new(camera, self.config.clone()));
+        }
+        let Some(method) = self.method.as_ref() else {
+            return Err("no method".into());
+        };
+        let index = self.masks;
+        self.masks += 1;
+        let pose: Result<Pose<World, CameraOptical>, _> =
+            pose_from_wire(&header.world_from_camera, "FrameHeader::world_from_camera");
+        let mask = mask_from_bytes(header.width as usize, header.height as usize, mask_bytes);
+        let prepared = match (pose, mask) {
+            (Ok(world_from_camera), Ok(mask)) => method
+                .prepare(
+                    index,
+                    &Frame {
+                        mask,
+                        world_from_camera,
+                    },
+                )
+                .map_err(|e| e.to_string()),
+            (Err(e), _) | (_, Err(e)) => Err(e.to_string()),
+        };
+        match (index, prepared) {
+            (0, Ok(view)) => {
+                self.views.push(view);
+                self.frame_ids.push(id);
+                Ok(Step::Kept)
+            }
+            (1, Ok(view)) => {
+                self.views.push(view);
+                self.frame_ids.push(id);
+                let Some(depth) = self.depth.as_ref() else {
+                    return Ok(Step::State(Box::new(self.invalid(id))));
+                };
+                match method.initialise(&self.views[0], &self.views[1], depth) {
+                    Ok(init) => {
+                        let state =
+                            self.state(init.spline, SplineStatus::Initialised, 0, f64::NAN)?;
+                        Ok(Step::State(Box::new(state)))
+                    }
+                    Err(_) => Ok(Step::State(Box::new(self.invalid(id)))),
+                }
+            }
+            (0 | 1, Err(_)) => Ok(Step::State(Box::new(self.invalid(id)))),
+            (_, Ok(view)) => {
+                self.views.push(view);
+                self.frame_ids.push(id);
+                let Some(spline) = self.spline.clone() else {
+                    return Ok(Step::State(Box::new(self.invalid(id))));
+                };
+                let (refined, report) = method.refine(&spline, &mut self.views);
+                let iterations: u64 = report.stages.iter().map(|s| s.iterations).sum();
+                let cost = report.stages.last().map_or(f64::NAN, |s| s.cost_end);
+                let state = self.state(refined, SplineStatus::Refined, iterations, cost)?;
+                Ok(Step::State(Box::new(state)))
+            }
+            (_, Err(_)) => {
+                // The view is skipped; the spline stands.
+                let Some(spline) = self.spline.clone() else {
+                    return Ok(Step::State(Box::new(self.invalid(id))));
+                };
+                let state = self.state(spline, SplineStatus::Refined, 0, f64::NAN)?;
+                Ok(Step::State(Box::new(state)))
+            }
+        }
+    }
+
+    fn state(
+        &mut self,
+        spline: BSpline,
+        status: SplineStatus,
+        iterations: u64,
+        cost: f64,
+    ) -> Result<SplineState, String> {
+        let Some(method) = self.method.as_ref() else {
+            return Err("no method".into());
+        };
+        let current = method.in_current_frame(&spline, &self.views);
+        let grasp = method.grasp(&current);
+        let hover = hover_pose(&current, &method.config().grasp);
+        let mut state = spline_to_state(&spline).map_err(|e| e.to_string())?;
+        state.status = status.as_u32();
+        state.episode = self.episode;
+        state.cycle = self.masks.saturating_sub(2) as u32;
+        state
+            .set_frame_ids(&self.frame_ids)
+            .map_err(|e| e.to_string())?;
+        state.iterations = iterations.min(u32::MAX as u64) as u32;
+        state.cost = cost;
+        state.grasp = grasp_to_wire(&grasp, &hover);
+        state.stamp_ns = monotonic_ns();
+        self.spline = Some(spline);
+        Ok(state)
+    }
+}
+
+fn err(what: &str, e: impl std::fmt::Debug) -> String {
+    format!("{what}: {e:?}")
+}
+
+/// Runs the spline-optimiser until a stop is requested.
+pub fn run(config: &GraphConfig) -> Result<OptimiserSummary, String> {
+    let method = config.method_config()?;
+    let node =
+        GraphNode::new(&config.graph.prefix, "spline-optimiser").map_err(|e| e.to_string())?;
+    let frames_service =
+        services::open_or_create_camera_frames(&node.node).map_err(|e| e.to_string())?;
+    let masks_service = services::open_or_create_masks(&node.node).map_err(|e| e.to_string())?;
+    let depth_service = services::open_or_create_depth(&node.node).map_err(|e| e.to_string())?;
+    let states_service =
+        services::open_or_create_spline_states(&node.node).map_err(|e| e.to_string())?;
+    let frames = frames_service
+        .subscriber_builder()
+        .create()
+        .map_err(|e| err("frame subscriber", e))?;
+    let masks = masks_service
+        .subscriber_builder()
+        .create()
+        .map_err(|e| err("mask subscriber", e))?;
+    let depths = depth_service
+        .subscriber_builder()
+        .create()
+        .map_err(|e| err("depth subscriber", e))?;
+    let states = states_service
+        .publisher_builder()
+        .create()
+        .map_err(|e| err("spline state publisher", e))?;
+    dlo_ipc::graph::announce_ready("spline-optimiser");
+
+    let mut optimiser = Optimiser::new(method, config.graph.episode);
+    let mut headers: VecDeque<FrameHeader> = VecDeque::with_capacity(MAX_FRAMES);
+    let mut summary = OptimiserSummary::default();
+    while !dlo_ipc::stop::requested() {
+        while let Some(f) = frames.receive().map_err(|e| err("camera frames", e))? {
+            if headers.len() == MAX_FRAMES {
+                headers.pop_front();
+            }
+            headers.push_back(*f.user_header());
+        }
+        while let Some(d) = depths.receive().map_err(|e| err("depth", e))? {
+            let h = *d.user_header();
+            let kind = h
+                .kind()
+                .map_err(|e| format!("depth of frame {}: {e}", h.frame_id))?;
+            let values = Grid::from_vec(h.width as usize, h.height as usize, d.payload().to_vec())
+                .ok_or_else(|| format!("depth of frame {}: size does not match", h.frame_id))?;
+            optimiser.depth(0, kind, values);
+        }
+        let Some(m) = masks.receive().map_err(|e| err("masks", e))? else {
+            std::thread::sleep(Duration::from_micros(200));
+            continue;
+        };
+        let mask_header = *m.user_header();
+        let Some(header) = headers
+            .iter()
+            .find(|h| h.frame_id == mask_header.frame_id)
+            .copied()
+        else {
+            return Err(format!(
+                "mask of frame {} arrived without its camera frame",
+                mask_header.frame_id
+            ));
+        };
+        if (mask_header.width, mask_header.height) != (header.width, header.height) {
+            return Err(format!(
+                "mask of frame {} is {}x{}, the frame {}x{}",
+                header.frame_id, mask_header.width, mask_header.height, header.width, header.height
+            ));
+        }
+        let step = optimiser.mask(&header, m.payload())?;
+        drop(m);
+        if let Step::State(state) = step {
+            states
+                .send_copy(*state)
+                .map_err(|e| err("spline state", e))?;
+            summary.states += 1;
+        }
+    }
+    Ok(summary)
+}
