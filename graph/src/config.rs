@@ -208,6 +208,20 @@ pub struct RecordSection {
     pub path: PathBuf,
 }
 
+/// A TOML error on one line: `line L, column C: message`.
+fn one_line(text: &str, e: &toml::de::Error) -> String {
+    let message = e.message().trim().replace('\n', " ");
+    match e.span() {
+        Some(span) => {
+            let before = &text[..span.start.min(text.len())];
+            let line = before.matches('\n').count() + 1;
+            let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+            format!("line {line}, column {column}: {message}")
+        }
+        None => message,
+    }
+}
+
 impl GraphConfig {
     /// Reads and validates `path`; relative paths inside are resolved against its folder.
     pub fn load(path: &Path) -> Result<GraphConfig, ConfigError> {
@@ -217,7 +231,7 @@ impl GraphConfig {
         })?;
         let mut config: GraphConfig = toml::from_str(&text).map_err(|e| ConfigError::Parse {
             path: path.to_path_buf(),
-            detail: e.to_string(),
+            detail: one_line(&text, &e),
         })?;
         let base = path.parent().unwrap_or(Path::new("."));
         if let CameraSection::Recording { path: p } = &mut config.camera {

@@ -1,0 +1,431 @@
+//! The process graph for real: every process its own executable, talking over iceoryx2 shared
+//! memory, against the simulator. It must compute exactly what the in-process episode runner
+//! computes, and every fault of a peer — killed or stalled — must end in the safe state with no
+//! further motion command.
+//!
+//! The executables are the workspace's (`cargo test --workspace` builds them all next to
+//! `dlograsp`). The runs are serialised (one graph at a time) so that the deadlines are not
+//! raced by parallel tests on a small machine.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::{Path, PathBuf};
+use std::sync::mpsc;
+use std::sync::Mutex;
+use std::time::Duration;
+
+use dlo_core::config::Config;
+use dlo_core::pipeline::{Clock, Reconstructor};
+use dlo_graph::launch::{Graph, LaunchOptions, Role};
+use dlo_graph::GraphConfig;
+use dlo_ipc::GraphNode;
+use dlograsp::graph_run::{fresh_prefix, save_graph, sim_graph_config, RunArgs};
+use hsr_sim::episode::{EpisodeEnd, EpisodeSettings, Perception};
+use hsr_sim::layout::{Scene, SceneSpec};
+use hsr_sim::robot::RobotSpec;
+use hsr_sim::Simulator;
+use shm_schema::services;
+use shm_schema::{
+    CycleEvent, CycleOutcome, CyclePhase, MotionCommand, MotionKind, SimTruth, SplineState,
+    TruthKind,
+};
+
+static ONE_GRAPH_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn bin_dir() -> PathBuf {
+    let dir = Path::new(env!("CARGO_BIN_EXE_dlograsp"))
+        .parent()
+        .unwrap()
+        .to_path_buf();
+    for role in [
+        Role::SplineOptimiser,
+        Role::PerceptionWorker,
+        Role::CameraCapture,
+        Role::RtLoop,
+        Role::SimRobot,
+    ] {
+        assert!(
+            dir.join(role.name()).is_file(),
+            "{} missing in {}: run the workspace's tests (cargo test --workspace) so that every process is built",
+            role.name(),
+            dir.display()
+        );
+    }
+    dir
+}
+
+fn args(scene: &str, config: &str, out: &Path) -> RunArgs {
+    RunArgs {
+        scene: scene.into(),
+        config: config.into(),
+        perception: "modelled".into(),
+        robot: "hsr".into(),
+        out: out.to_path_buf(),
+        record: false,
+    }
+}
+
+/// Everything published on the services the tests look at.
+#[derive(Default)]
+struct Seen {
+    splines: Vec<SplineState>,
+    commands: Vec<MotionCommand>,
+    events: Vec<CycleEvent>,
+    truths: Vec<SimTruth>,
+}
+
+/// What the observer should do to a peer once cycle `after_cycle` has ended.
+#[derive(Clone, Copy)]
+struct Fault {
+    after_cycle: u32,
+    signal: i32,
+}
+
+/// Subscribes on `prefix` (before the graph starts), collects until told to stop; on the end of
+/// cycle `fault.after_cycle` sends `fault.signal` to the pid it is given.
+fn observer(
+    prefix: String,
+    fault: Option<Fault>,
+) -> (
+    mpsc::Sender<u32>,
+    mpsc::Sender<()>,
+    std::thread::JoinHandle<Seen>,
+) {
+    let (ready_tx, ready_rx) = mpsc::channel();
+    let (pid_tx, pid_rx) = mpsc::channel::<u32>();
+    let (stop_tx, stop_rx) = mpsc::channel::<()>();
+    let handle = std::thread::spawn(move || {
+        let node = GraphNode::new(&prefix, "test-observer").unwrap();
+        let n = &node.node;
+        let splines = services::open_or_create_spline_states(n)
+            .unwrap()
+            .subscriber_builder()
+            .create()
+            .unwrap();
+        let commands = services::open_or_create_motion_commands(n)
+            .unwrap()
+            .subscriber_builder()
+            .create()
+            .unwrap();
+        let events = services::open_or_create_cycle_events(n)
+            .unwrap()
+            .subscriber_builder()
+            .create()
+            .unwrap();
+        let truths = services::open_or_create_sim_robot_truth(n)
+            .unwrap()
+            .subscriber_builder()
+            .create()
+            .unwrap();
+        ready_tx.send(()).unwrap();
+        let mut seen = Seen::default();
+        let mut pid: Option<u32> = None;
+        let mut faulted = false;
+        loop {
+            let stopping = stop_rx.try_recv().is_ok();
+            if let Ok(p) = pid_rx.try_recv() {
+                pid = Some(p);
+            }
+            while let Some(s) = splines.receive().unwrap() {
+                seen.splines.push(*s.payload());
+            }
+            while let Some(s) = commands.receive().unwrap() {
+                seen.commands.push(*s.payload());
+            }
+            while let Some(s) = truths.receive().unwrap() {
+                seen.truths.push(*s.payload());
+            }
+            while let Some(s) = events.receive().unwrap() {
+                let e = *s.payload();
+                seen.events.push(e);
+                if let (Some(f), Some(p)) = (fault, pid) {
+                    if !faulted && e.phase() == Ok(CyclePhase::Cycle) && e.cycle == f.after_cycle {
+                        faulted = true;
+                        // SAFETY: kill(2) on a child of this test process.
+                        unsafe { libc::kill(p as i32, f.signal) };
+                    }
+                    if faulted && f.signal == libc::SIGSTOP && e.phase() == Ok(CyclePhase::SafeStop)
+                    {
+                        // SAFETY: as above; let the stalled peer go on so it can be stopped.
+                        unsafe { libc::kill(p as i32, libc::SIGCONT) };
+                    }
+                }
+            }
+            if stopping {
+                return seen;
+            }
+            std::thread::sleep(Duration::from_micros(100));
+        }
+    });
+    ready_rx.recv().unwrap();
+    (pid_tx, stop_tx, handle)
+}
+
+struct Run {
+    outcome: dlo_graph::launch::RunOutcome,
+    seen: Seen,
+    /// Files of the prefix left once the observer's node is gone too.
+    leftovers: Vec<PathBuf>,
+}
+
+fn run_graph(config: &GraphConfig, out: &Path, target: Option<(Role, Fault)>) -> Run {
+    let graph_file = save_graph(config, out).unwrap();
+    let (pid_tx, stop_tx, handle) = observer(config.graph.prefix.clone(), target.map(|t| t.1));
+    let mut options = LaunchOptions::new(bin_dir());
+    options.echo = false;
+    let graph = Graph::start(config, &graph_file, &options).unwrap();
+    if let Some((role, _)) = target {
+        pid_tx.send(graph.pid(role).unwrap()).unwrap();
+    }
+    let outcome = graph.supervise(&|| false);
+    stop_tx.send(()).unwrap();
+    let seen = handle.join().unwrap();
+    let _ = dlo_ipc::graph::cleanup(&config.graph.prefix);
+    Run {
+        outcome,
+        seen,
+        leftovers: dlo_ipc::graph::leftovers(&config.graph.prefix),
+    }
+}
+
+struct NoClock;
+impl Clock for NoClock {
+    fn now_ns(&self) -> u64 {
+        0
+    }
+}
+
+#[test]
+fn the_graph_and_the_in_process_runner_agree_exactly() {
+    let _one = ONE_GRAPH_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|e| e.into_inner());
+    for (scene_id, config_name) in [
+        ("cable-black-s-curve-s1", "default"),
+        ("tube-wood-coil-s2", "thesis"),
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let config =
+            sim_graph_config(&args(scene_id, config_name, dir.path()), &fresh_prefix()).unwrap();
+        let run = run_graph(&config, dir.path(), None);
+
+        let sim = Simulator::default();
+        let method = Reconstructor::new(sim.camera().clone(), Config::named(config_name).unwrap());
+        let scene = Scene::generate(SceneSpec::parse_id(scene_id).unwrap());
+        let settings = EpisodeSettings {
+            perception: Perception::Modelled,
+            robot: RobotSpec::hsr(),
+            ..EpisodeSettings::default()
+        };
+        let episode = sim.run_episode(&scene, &method, &settings, &NoClock);
+
+        assert_eq!(
+            run.seen.splines.len(),
+            episode.splines.len(),
+            "{scene_id}: one state per spline"
+        );
+        for (k, (state, spline)) in run.seen.splines.iter().zip(&episode.splines).enumerate() {
+            assert_eq!(
+                state.knots(),
+                spline.knots(),
+                "{scene_id}: spline {k} knots"
+            );
+            let control: Vec<[f64; 3]> = spline
+                .control_points()
+                .iter()
+                .map(|p| [p.x, p.y, p.z])
+                .collect();
+            assert_eq!(
+                state.control_points(),
+                &control[..],
+                "{scene_id}: spline {k} bit for bit"
+            );
+        }
+        let grasp = run
+            .seen
+            .truths
+            .iter()
+            .find(|t| t.kind() == Ok(TruthKind::Grasp));
+        match &episode.end {
+            EpisodeEnd::Grasped(outcome) => {
+                assert_eq!(
+                    run.outcome.rt_loop,
+                    Some(0),
+                    "{scene_id}: {:?}",
+                    run.outcome.rt_loop_lines
+                );
+                let grasp = grasp.expect("the robot executed the grasp");
+                assert_eq!(grasp.grasp_code, outcome.code(), "{scene_id}: same verdict");
+                let palm = episode.true_grasp_palm.unwrap();
+                assert_eq!(
+                    grasp.pose.translation,
+                    palm.translation_array(),
+                    "{scene_id}: same true palm"
+                );
+            }
+            EpisodeEnd::Stopped { .. } => {
+                assert_eq!(run.outcome.rt_loop, Some(2), "{scene_id}");
+                assert!(grasp.is_none());
+            }
+        }
+        assert!(run.leftovers.is_empty(), "{:?}", run.leftovers);
+        assert!(
+            run.outcome.exits.iter().all(|(_, code)| *code == Some(0)),
+            "{:?}",
+            run.outcome.exits
+        );
+    }
+}
+
+/// Kills or stalls `role` after cycle 1 and checks the safe stop.
+fn fault_ends_in_safe_state(role: Role, signal: i32, phase: CyclePhase, outcome: CycleOutcome) {
+    let _one = ONE_GRAPH_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = sim_graph_config(
+        &args("cable-wood-arc-s1", "default", dir.path()),
+        &fresh_prefix(),
+    )
+    .unwrap();
+    let d = &mut config.rt_loop.deadlines;
+    (d.capture_ms, d.perceive_ms, d.optimise_ms, d.move_ms) = (4_000, 4_000, 6_000, 4_000);
+    let run = run_graph(
+        &config,
+        dir.path(),
+        Some((
+            role,
+            Fault {
+                after_cycle: 1,
+                signal,
+            },
+        )),
+    );
+    let who = role.name();
+    assert_eq!(
+        run.outcome.rt_loop,
+        Some(2),
+        "{who}: {:?}",
+        run.outcome.rt_loop_lines
+    );
+    let stop = run
+        .seen
+        .events
+        .iter()
+        .find(|e| e.phase() == Ok(CyclePhase::SafeStop))
+        .unwrap_or_else(|| panic!("{who}: no safe-stop event"));
+    assert_eq!(stop.outcome(), Ok(outcome), "{who}: {}", stop.reason());
+    assert!(
+        stop.reason().contains(who) || outcome == CycleOutcome::DeadlineMissed,
+        "{who}: {}",
+        stop.reason()
+    );
+    assert!(
+        stop.cycle >= 2,
+        "{who}: the fault came after cycle 1 ({})",
+        stop.reason()
+    );
+    let line = run.outcome.rt_loop_lines.last().unwrap();
+    assert!(
+        line.contains(&format!("safe stop in {phase:?}")),
+        "{who}: {line}"
+    );
+    // The Stop command is the last one; nothing after the safe stop moves the robot.
+    let last = run.seen.commands.last().unwrap();
+    assert_eq!(last.kind(), Ok(MotionKind::Stop), "{who}");
+    assert!(
+        run.seen
+            .commands
+            .iter()
+            .filter(|c| c.stamp_ns >= stop.start_ns)
+            .all(|c| c.kind() == Ok(MotionKind::Stop)),
+        "{who}: a motion command after the safe stop"
+    );
+    assert!(
+        run.seen
+            .commands
+            .iter()
+            .all(|c| c.kind() != Ok(MotionKind::Grasp)),
+        "{who}: no grasp"
+    );
+    assert!(run.leftovers.is_empty(), "{who}: {:?}", run.leftovers);
+}
+
+#[test]
+fn a_killed_camera_stops_the_episode_safely() {
+    fault_ends_in_safe_state(
+        Role::CameraCapture,
+        libc::SIGKILL,
+        CyclePhase::Capture,
+        CycleOutcome::PeerLost,
+    );
+}
+
+#[test]
+fn a_killed_perception_worker_stops_the_episode_safely() {
+    fault_ends_in_safe_state(
+        Role::PerceptionWorker,
+        libc::SIGKILL,
+        CyclePhase::Perceive,
+        CycleOutcome::PeerLost,
+    );
+}
+
+#[test]
+fn a_killed_optimiser_stops_the_episode_safely() {
+    fault_ends_in_safe_state(
+        Role::SplineOptimiser,
+        libc::SIGKILL,
+        CyclePhase::Optimise,
+        CycleOutcome::PeerLost,
+    );
+}
+
+#[test]
+fn a_killed_robot_stops_the_episode_safely() {
+    fault_ends_in_safe_state(
+        Role::SimRobot,
+        libc::SIGKILL,
+        CyclePhase::Move,
+        CycleOutcome::PeerLost,
+    );
+}
+
+#[test]
+fn a_stalled_camera_misses_its_deadline_safely() {
+    fault_ends_in_safe_state(
+        Role::CameraCapture,
+        libc::SIGSTOP,
+        CyclePhase::Capture,
+        CycleOutcome::DeadlineMissed,
+    );
+}
+
+#[test]
+fn a_stalled_perception_worker_misses_its_deadline_safely() {
+    fault_ends_in_safe_state(
+        Role::PerceptionWorker,
+        libc::SIGSTOP,
+        CyclePhase::Perceive,
+        CycleOutcome::DeadlineMissed,
+    );
+}
+
+#[test]
+fn a_stalled_optimiser_misses_its_deadline_safely() {
+    fault_ends_in_safe_state(
+        Role::SplineOptimiser,
+        libc::SIGSTOP,
+        CyclePhase::Optimise,
+        CycleOutcome::DeadlineMissed,
+    );
+}
+
+#[test]
+fn a_stalled_robot_misses_its_deadline_safely() {
+    fault_ends_in_safe_state(
+        Role::SimRobot,
+        libc::SIGSTOP,
+        CyclePhase::Move,
+        CycleOutcome::DeadlineMissed,
+    );
+}
