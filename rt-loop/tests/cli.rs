@@ -1,5 +1,6 @@
 //! The `rt-loop` executable refuses bad invocations with one line naming what is wrong.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test helper outside `#[test]`
 use std::process::Command;
 
 fn run(args: &[&str]) -> (i32, String) {
