@@ -24,8 +24,11 @@
 //!
 //! No allocation inside a cycle: waiting polls the subscribers (no heap), reasons and progress
 //! lines are formatted into fixed-capacity `heapless` strings, payloads are copied into loans.
-//! The only allocating code runs on the failure path after a deadline, to ask iceoryx2 which
-//! peer is gone (tested by `tests/no_alloc.rs`).
+//! The rt-loop's own code allocates nothing in a cycle; iceoryx2 0.10 itself makes one small
+//! allocation per published sample (the shared state of each loan,
+//! `ChunkMutSharedState::new`), which `tests/no_alloc.rs` counts exactly: allocations in a
+//! cycle = samples published in it. The failure path after a deadline allocates to ask
+//! iceoryx2 which peer is gone; the cycle is over by then.
 
 // `SafeStop` (144 bytes, a fixed-capacity reason) travels by value: boxing it would allocate.
 #![allow(clippy::result_large_err)]
@@ -84,13 +87,24 @@ impl Verdict {
     }
 }
 
-/// Marks around each look-and-move cycle, for instrumentation (the allocation test).
+/// Marks around each look-and-move cycle, for instrumentation (the allocation test), with the
+/// number of samples the rt-loop has published so far.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Mark {
     /// A cycle starts (after the initialisation, before its plan).
-    CycleStart(u32),
+    CycleStart {
+        /// The cycle.
+        cycle: u32,
+        /// Samples published so far.
+        published: u64,
+    },
     /// The cycle's optimise phase ended.
-    CycleEnd(u32),
+    CycleEnd {
+        /// The cycle.
+        cycle: u32,
+        /// Samples published so far.
+        published: u64,
+    },
 }
 
 /// The rt-loop's ports.
@@ -196,6 +210,7 @@ pub struct Scheduler<'a> {
     frame: Option<FrameHeader>,
     spline: SplineState,
     cycle: u32,
+    published: core::cell::Cell<u64>,
 }
 
 /// A phase's result: its value and its start/end stamps.
@@ -213,6 +228,7 @@ impl<'a> Scheduler<'a> {
             frame: None,
             spline: SplineState::EMPTY,
             cycle: 0,
+            published: core::cell::Cell::new(0),
         }
     }
 
@@ -255,7 +271,10 @@ impl<'a> Scheduler<'a> {
         self.optimise()?;
         for cycle in 1..=self.settings.cycles {
             self.cycle = cycle;
-            mark(Mark::CycleStart(cycle));
+            mark(Mark::CycleStart {
+                cycle,
+                published: self.published.get(),
+            });
             let start = monotonic_ns();
             let target = self.plan()?;
             let (move_ns, capture_ns, perceive_ns, optimise_ns);
@@ -275,7 +294,10 @@ impl<'a> Scheduler<'a> {
             }
             let end = monotonic_ns();
             self.event(CyclePhase::Cycle, start, end, self.frame_id());
-            mark(Mark::CycleEnd(cycle));
+            mark(Mark::CycleEnd {
+                cycle,
+                published: self.published.get(),
+            });
             let mut line: heapless::String<200> = heapless::String::new();
             let ms = |ns: u64| ns as f64 * 1e-6;
             let _ = write!(
@@ -629,6 +651,7 @@ impl<'a> Scheduler<'a> {
             now.saturating_add(deadline_ms.saturating_mul(1_000_000)),
         );
         command.frame_id = self.frame_id();
+        self.published.set(self.published.get() + 1);
         if self.ports.commands.send_copy(command).is_err() {
             return Err(self.stop(
                 phase,
@@ -684,6 +707,7 @@ impl<'a> Scheduler<'a> {
             CycleOutcome::Ok,
         );
         e.frame_id = frame_id;
+        self.published.set(self.published.get() + 1);
         let _ = self.ports.events.send_copy(e);
     }
 
