@@ -167,7 +167,6 @@ fn no_allocation_inside_a_cycle() {
     for p in peers {
         p.join().unwrap().unwrap();
     }
-    drop(scheduler);
     drop(ports);
     drop(node);
     let _ = dlo_ipc::graph::cleanup(&prefix);
