@@ -429,3 +429,122 @@ fn a_stalled_robot_misses_its_deadline_safely() {
         CycleOutcome::DeadlineMissed,
     );
 }
+
+/// `dlograsp run` in a process group of its own, as a terminal runs it.
+fn spawn_run(out: &Path, extra: &[&str]) -> (std::process::Child, mpsc::Receiver<String>) {
+    use std::io::BufRead;
+    use std::os::unix::process::CommandExt;
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_dlograsp"))
+        .arg("run")
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::inherit())
+        .process_group(0)
+        .spawn()
+        .unwrap();
+    let stdout = child.stdout.take().unwrap();
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stdout)
+            .lines()
+            .map_while(Result::ok)
+        {
+            let _ = tx.send(line);
+        }
+    });
+    (child, rx)
+}
+
+fn wait_for_line(rx: &mpsc::Receiver<String>, start: &str, lines: &mut Vec<String>) {
+    loop {
+        let line = rx
+            .recv_timeout(Duration::from_secs(60))
+            .expect("the run goes on");
+        lines.push(line.clone());
+        if line.starts_with(start) {
+            return;
+        }
+    }
+}
+
+fn group_is_gone(pgid: u32) -> bool {
+    for _ in 0..500 {
+        // SAFETY: kill(2) with signal 0 only checks whether the group exists.
+        if unsafe { libc::kill(-(pgid as i32), 0) } != 0 {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    false
+}
+
+#[test]
+fn ctrl_c_stops_the_whole_graph_cleanly() {
+    let _one = ONE_GRAPH_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|e| e.into_inner());
+    bin_dir();
+    let dir = tempfile::tempdir().unwrap();
+    let (mut child, rx) = spawn_run(dir.path(), &["--no-record"]);
+    let mut lines = Vec::new();
+    wait_for_line(&rx, "cycle 1/4", &mut lines);
+    let pgid = child.id();
+    // What Ctrl-C in a terminal does: SIGINT to every process of the foreground group.
+    // SAFETY: kill(2) on the group this test created.
+    unsafe { libc::kill(-(pgid as i32), libc::SIGINT) };
+    let status = child.wait().unwrap();
+    lines.extend(rx.iter());
+    assert!(status.success(), "{status:?} {lines:?}");
+    let verdict = lines.iter().find(|l| l.starts_with("episode:")).unwrap();
+    assert!(
+        verdict.contains("safe stop") && verdict.contains("Interrupted"),
+        "{verdict}"
+    );
+    assert!(group_is_gone(pgid), "a process of the run is still alive");
+    let config = GraphConfig::load(&dir.path().join("graph.toml")).unwrap();
+    assert_eq!(
+        dlo_ipc::graph::leftovers(&config.graph.prefix),
+        Vec::<PathBuf>::new(),
+        "shared memory left behind"
+    );
+}
+
+#[test]
+fn a_restart_after_a_crash_works() {
+    let _one = ONE_GRAPH_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|e| e.into_inner());
+    bin_dir();
+    let dir = tempfile::tempdir().unwrap();
+    let (mut child, rx) = spawn_run(dir.path(), &["--no-record"]);
+    let mut lines = Vec::new();
+    wait_for_line(&rx, "cycle 2/4", &mut lines);
+    let pgid = child.id();
+    // A crash of everything, the launcher included: nothing gets to clean up.
+    // SAFETY: kill(2) on the group this test created.
+    unsafe { libc::kill(-(pgid as i32), libc::SIGKILL) };
+    let _ = child.wait();
+    assert!(group_is_gone(pgid));
+    let graph_file = dir.path().join("graph.toml");
+    let config = GraphConfig::load(&graph_file).unwrap();
+    let prefix = config.graph.prefix.clone();
+    assert!(
+        !dlo_ipc::graph::leftovers(&prefix).is_empty(),
+        "the crash left shared memory"
+    );
+    // The same graph again, on the same prefix.
+    let again = dir.path().join("again");
+    let (mut child, rx) = spawn_run(&again, &["--graph", graph_file.to_str().unwrap()]);
+    let status = child.wait().unwrap();
+    let lines: Vec<String> = rx.iter().collect();
+    assert!(status.success(), "{lines:?}");
+    assert!(
+        lines
+            .iter()
+            .any(|l| l.starts_with("episode: grasp executed")),
+        "{lines:?}"
+    );
+    assert_eq!(dlo_ipc::graph::leftovers(&prefix), Vec::<PathBuf>::new());
+}

@@ -134,9 +134,13 @@ pub fn run_graph(
     Ok(outcome)
 }
 
-/// Runs the episode of `args` as the process graph; returns the outcome.
-pub fn run(args: &RunArgs) -> anyhow::Result<RunOutcome> {
-    let config = sim_graph_config(args, &fresh_prefix())?;
+/// Runs the episode of `args` (or of the graph file `graph`) as the process graph; returns the
+/// outcome.
+pub fn run(args: &RunArgs, graph: Option<&Path>) -> anyhow::Result<RunOutcome> {
+    let config = match graph {
+        Some(file) => GraphConfig::load(file)?,
+        None => sim_graph_config(args, &fresh_prefix())?,
+    };
     let outcome = run_graph(&config, &args.out, None, true)?;
     if !outcome.leftovers.is_empty() {
         eprintln!(

@@ -166,6 +166,10 @@ pub enum Command {
         /// Do not record.
         #[arg(long)]
         no_record: bool,
+        /// Run this graph file (e.g. a previous run's graph.toml) instead of building one from
+        /// the options above.
+        #[arg(long)]
+        graph: Option<PathBuf>,
     },
     /// The main job: the 54-scene simulated matrix with `thesis` and `default` side by side,
     /// and one episode exported and replayed offline.
@@ -271,15 +275,17 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             robot,
             out,
             no_record,
+            graph,
         } => {
-            let outcome = graph_run::run(&graph_run::RunArgs {
+            let args = graph_run::RunArgs {
                 scene,
                 config,
                 perception,
                 robot,
                 out,
                 record: !no_record,
-            })?;
+            };
+            let outcome = graph_run::run(&args, graph.as_deref())?;
             anyhow::ensure!(
                 outcome.rt_loop.is_some_and(|c| c == 0 || c == 2),
                 "the rt-loop failed ({:?}); processes: {:?}",
