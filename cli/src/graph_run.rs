@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use dlo_graph::config::{
     CameraSection, Deadlines, GraphSection, MethodSection, PerceptionSection, RecordSection,
-    RtLoopSection, SimSection,
+    RobotSection, RtLoopSection, SimSection,
 };
 use dlo_graph::launch::{launch, own_bin_dir, LaunchOptions, RunOutcome};
 use dlo_graph::GraphConfig;
@@ -93,6 +93,7 @@ pub fn sim_graph_config(args: &RunArgs, prefix: &str) -> anyhow::Result<GraphCon
         },
         camera: CameraSection::Sim,
         perception: PerceptionSection::Emulated,
+        robot: Some(RobotSection::Sim),
         sim: Some(SimSection {
             scene: args.scene.clone(),
             perception: args.perception.clone(),

@@ -52,6 +52,10 @@ pub struct GraphConfig {
     pub camera: CameraSection,
     /// The perception backend.
     pub perception: PerceptionSection,
+    /// The robot: the simulator's or a recording's; absent on the robot itself (the ros-adapter
+    /// is the robot's process).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robot: Option<RobotSection>,
     /// The simulator (scene, errors); absent on the robot.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sim: Option<SimSection>,
@@ -180,6 +184,30 @@ pub enum CameraSection {
     },
 }
 
+/// `[robot]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, tag = "source", rename_all = "lowercase")]
+pub enum RobotSection {
+    /// The simulated HSR (`sim-robot`, needs `[sim]`).
+    Sim,
+    /// The robot states of a recording, one per motion command (`robot-replay`).
+    Recording {
+        /// The MCAP file.
+        path: PathBuf,
+    },
+}
+
+impl RobotSection {
+    /// The node (and executable) name of the robot's process.
+    pub fn node_name(section: Option<&RobotSection>) -> &'static str {
+        match section {
+            Some(RobotSection::Sim) => "sim-robot",
+            Some(RobotSection::Recording { .. }) => "robot-replay",
+            None => "ros-adapter",
+        }
+    }
+}
+
 /// `[perception]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, tag = "backend", rename_all = "lowercase")]
@@ -235,6 +263,9 @@ impl GraphConfig {
         })?;
         let base = path.parent().unwrap_or(Path::new("."));
         if let CameraSection::Recording { path: p } = &mut config.camera {
+            *p = base.join(&*p);
+        }
+        if let Some(RobotSection::Recording { path: p }) = &mut config.robot {
             *p = base.join(&*p);
         }
         if let Some(r) = &mut config.record {
@@ -304,11 +335,12 @@ impl GraphConfig {
             }
         }
         let needs_sim = matches!(self.camera, CameraSection::Sim)
-            || matches!(self.perception, PerceptionSection::Emulated);
+            || matches!(self.perception, PerceptionSection::Emulated)
+            || matches!(self.robot, Some(RobotSection::Sim));
         if needs_sim && self.sim.is_none() {
             return Err(invalid(
                 "sim",
-                "is required by camera source `sim` and perception backend `emulated`".into(),
+                "is required by camera source `sim`, robot source `sim` and perception backend `emulated`".into(),
             ));
         }
         Ok(())
@@ -358,6 +390,7 @@ mod tests {
             },
             camera: CameraSection::Sim,
             perception: PerceptionSection::Emulated,
+            robot: Some(RobotSection::Sim),
             sim: Some(SimSection {
                 scene: "cable-black-s-curve-s1".into(),
                 perception: "modelled".into(),

@@ -34,6 +34,8 @@ pub enum Role {
     RtLoop,
     /// The simulated HSR.
     SimRobot,
+    /// The robot of a recording.
+    RobotReplay,
 }
 
 impl Role {
@@ -46,6 +48,7 @@ impl Role {
             Role::CameraCapture => "camera-capture",
             Role::RtLoop => "rt-loop",
             Role::SimRobot => "sim-robot",
+            Role::RobotReplay => "robot-replay",
         }
     }
 
@@ -61,8 +64,10 @@ impl Role {
             Role::CameraCapture,
             Role::RtLoop,
         ]);
-        if config.sim.is_some() {
-            roles.push(Role::SimRobot);
+        match config.robot {
+            Some(crate::RobotSection::Sim) => roles.push(Role::SimRobot),
+            Some(crate::RobotSection::Recording { .. }) => roles.push(Role::RobotReplay),
+            None => {}
         }
         roles
     }

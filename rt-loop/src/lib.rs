@@ -175,11 +175,7 @@ pub fn run(config: &GraphConfig) -> Result<Verdict, String> {
             cycles: method.control.cycles as u32,
             episode: config.graph.episode,
             prefix: &config.graph.prefix,
-            robot_node: if config.sim.is_some() {
-                "sim-robot"
-            } else {
-                "ros-adapter"
-            },
+            robot_node: dlo_graph::RobotSection::node_name(config.robot.as_ref()),
         },
     );
     Ok(scheduler.episode(&mut |_| {}))

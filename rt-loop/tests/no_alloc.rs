@@ -16,8 +16,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use dlo_graph::config::{
-    CameraSection, Deadlines, GraphSection, MethodSection, PerceptionSection, RtLoopSection,
-    SimSection,
+    CameraSection, Deadlines, GraphSection, MethodSection, PerceptionSection, RobotSection,
+    RtLoopSection, SimSection,
 };
 use dlo_graph::GraphConfig;
 use dlo_ipc::convert::pose_to_wire;
@@ -93,6 +93,7 @@ fn config(prefix: &str) -> GraphConfig {
         },
         camera: CameraSection::Sim,
         perception: PerceptionSection::Emulated,
+        robot: Some(RobotSection::Sim),
         sim: Some(SimSection {
             scene: scene_id.into(),
             perception: "exact".into(),
