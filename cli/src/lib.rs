@@ -13,6 +13,7 @@ pub mod config_arg;
 pub mod demo;
 pub mod evaluate;
 pub mod plots;
+pub mod profile;
 pub mod reconstruct;
 pub mod report;
 pub mod simulate;
@@ -144,6 +145,15 @@ pub enum Command {
         #[arg(long, default_value = "hsr")]
         robot: String,
     },
+    /// The latency profile of a recording of the process graph: a table, latency.csv and
+    /// latency.png.
+    Profile {
+        /// The recording (MCAP, written by `recorder`).
+        recording: PathBuf,
+        /// Folder for latency.csv and latency.png (default: the recording's folder).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// The main job: the 54-scene simulated matrix with `thesis` and `default` side by side,
     /// and one episode exported and replayed offline.
     Demo {
@@ -198,6 +208,10 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             depth_kind,
             noisy,
         } => synth::run(&out, seed, &dlo, &depth_kind, noisy),
+        Command::Profile { recording, out } => {
+            profile::run(&recording, out.as_deref())?.print();
+            Ok(())
+        }
         Command::Demo { out, jobs } => demo::run(&out, jobs.unwrap_or_else(default_jobs)),
         Command::Bench {
             configs,
