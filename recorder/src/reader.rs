@@ -14,10 +14,10 @@
 //! it (nothing after a damaged record can be trusted to be aligned). A file that is not an MCAP
 //! file at all is an error.
 //!
-//! Two kinds of damage are found only when the recording was finished: a flipped byte in the
-//! header record's profile and library strings (outside every chunk, so covered only by the
-//! data-section CRC), and anything the data-section CRC is the only witness of. In both cases
-//! all messages are still read, because each of them passed its own chunk's CRC.
+//! One kind of damage is found only in a finished recording: a flipped byte in the text of the
+//! header record (its profile and library strings), which lies outside every chunk and is covered
+//! only by the data-section CRC at the end; the damage is then reported at the data-end record.
+//! Every message is still read: each passed its own chunk's CRC.
 
 use std::collections::HashMap;
 use std::fs::File;

@@ -4,9 +4,9 @@
 //! whole pass found nothing. Polling (rather than waiting on an iceoryx2 event) keeps the
 //! recorder passive: publishers need not notify anyone, and the recorder cannot slow them down.
 //! The camera service buffers only two frames per subscriber, so the loop must return to it
-//! within two frame periods (66 ms at 30 Hz); writing one frame takes well under a millisecond,
-//! and a pass takes at most each service's buffer of samples, so a burst on one service cannot
-//! starve the others.
+//! within two frame periods (66 ms at 30 Hz); writing one 640×480 RGB frame takes about a
+//! millisecond (1.1 ms measured in a debug build), and a pass takes at most each service's buffer
+//! of samples, so a burst on one service cannot starve the others.
 
 use std::path::Path;
 use std::time::Duration;

@@ -19,8 +19,11 @@
 //! * **Chunks buffered in memory, the file append-only** (`disable_seeking`). The writer never
 //!   seeks back to patch a chunk header, so the file never holds a placeholder header that a
 //!   crash would leave behind: what is on disk is always a prefix of a valid recording.
-//! * **No compression.** Frames are noise-rich camera images; zstd would cost a core for a few
-//!   percent, and an uncompressed chunk is exactly its bytes, so a reader needs no decoder.
+//! * **No compression.** The recorder runs beside the pipeline on the robot's computer and
+//!   should cost it as little CPU as possible; a one-message chunk would also compress as its own
+//!   little stream. An uncompressed chunk is exactly its bytes: a cut chunk is never a
+//!   half-finished compression stream, and the reader needs no decoder (the zstd and lz4 C
+//!   libraries stay out of the build). Compress finished recordings for archiving if needed.
 //! * **No message indexes and no chunk indexes.** With one message per chunk they would repeat
 //!   what the chunks already say, add unchecked records between the chunks, and grow the
 //!   writer's memory with every message (the chunk index is kept until the footer). A recording
