@@ -14,6 +14,7 @@ pub mod demo;
 pub mod evaluate;
 pub mod graph_run;
 pub mod plots;
+pub mod profile;
 pub mod reconstruct;
 pub mod report;
 pub mod simulate;
@@ -171,6 +172,15 @@ pub enum Command {
         #[arg(long)]
         graph: Option<PathBuf>,
     },
+    /// The latency profile of a recording of the process graph: a table, latency.csv and
+    /// latency.png.
+    Profile {
+        /// The recording (MCAP, written by `recorder`).
+        recording: PathBuf,
+        /// Folder for latency.csv and latency.png (default: the recording's folder).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// The main job: the 54-scene simulated matrix with `thesis` and `default` side by side,
     /// and one episode exported and replayed offline.
     Demo {
@@ -225,6 +235,10 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             depth_kind,
             noisy,
         } => synth::run(&out, seed, &dlo, &depth_kind, noisy),
+        Command::Profile { recording, out } => {
+            profile::run(&recording, out.as_deref())?.print();
+            Ok(())
+        }
         Command::Demo { out, jobs } => demo::run(&out, jobs.unwrap_or_else(default_jobs)),
         Command::Bench {
             configs,

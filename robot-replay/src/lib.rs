@@ -74,12 +74,18 @@ pub fn run(config: &GraphConfig) -> Result<ReplaySummary, String> {
     let send = |state: &RobotState| {
         let mut s = *state;
         s.stamp_ns = monotonic_ns();
-        publisher.send_copy(s).map_err(|e| err("robot state", e))
+        publisher
+            .send_copy(s)
+            .map(|_| ())
+            .map_err(|e| err("robot state", e))
     };
     send(&states[0])?;
     let mut summary = ReplaySummary::default();
     while !dlo_ipc::stop::requested() {
-        let Some(sample) = subscriber.receive().map_err(|e| err("motion commands", e))? else {
+        let Some(sample) = subscriber
+            .receive()
+            .map_err(|e| err("motion commands", e))?
+        else {
             std::thread::sleep(Duration::from_micros(200));
             continue;
         };
@@ -91,7 +97,10 @@ pub fn run(config: &GraphConfig) -> Result<ReplaySummary, String> {
             Some(recorded) if recorded.without_stamps() == command.without_stamps() => {}
             Some(_) => {
                 summary.diverged += 1;
-                eprintln!("robot-replay: command {} differs from the recording", command.seq);
+                eprintln!(
+                    "robot-replay: command {} differs from the recording",
+                    command.seq
+                );
             }
             None => {
                 summary.diverged += 1;
@@ -99,7 +108,9 @@ pub fn run(config: &GraphConfig) -> Result<ReplaySummary, String> {
             }
         }
         match states.get(k + 1) {
-            Some(state) => send(state)?,
+            Some(state) => {
+                send(state)?;
+            }
             None => eprintln!(
                 "robot-replay: the recording has no robot state after command {}; no answer",
                 command.seq
