@@ -6,7 +6,8 @@
 //!
 //! Sources: [`SimSource`] renders the simulator's scene at the *true* camera pose (from the
 //! simulated robot's truth service) and publishes that true pose on the camera-truth service
-//! for the emulated segmenter. On the robot, frames come from the ros-adapter instead.
+//! for the emulated segmenter. [`serve_recording`] feeds a recording's frames back, one per
+//! settled robot state, for replay. On the robot, frames come from the ros-adapter instead.
 
 use std::collections::VecDeque;
 use std::time::Duration;
@@ -99,11 +100,102 @@ pub fn run(config: &GraphConfig) -> Result<CaptureSummary, String> {
             let mut source = SimSource::new(&sim.scene)?;
             serve(config, &mut source)
         }
-        CameraSection::Recording { path } => Err(format!(
-            "camera source `recording` ({}) is not available in this build",
-            path.display()
-        )),
+        CameraSection::Recording { path } => {
+            let recording = dlo_recorder::Recording::open(path).map_err(|e| e.to_string())?;
+            if let Some(damage) = &recording.damage {
+                eprintln!("camera-capture: warning: {damage}; replaying what was read before it");
+            }
+            serve_recording(config, &recording)
+        }
     }
+}
+
+/// A recorded frame: its header, its pixels, and the simulator's camera truth if recorded.
+struct RecordedFrame {
+    header: FrameHeader,
+    pixels: Vec<u8>,
+    truth: Option<SimTruth>,
+}
+
+/// Publishes the frames of `recording`, the next one for every settled robot state, each as it
+/// was recorded but with a fresh capture stamp (and its camera truth first, for the emulated
+/// segmenter), until a stop is requested.
+pub fn serve_recording(
+    config: &GraphConfig,
+    recording: &dlo_recorder::Recording,
+) -> Result<CaptureSummary, String> {
+    let truths: Vec<SimTruth> = recording
+        .messages_on(services::SIM_CAMERA_TRUTH.name)
+        .map(|m| m.decode::<SimTruth>().map_err(|e| e.to_string()))
+        .collect::<Result<_, _>>()?;
+    let mut frames = Vec::new();
+    for m in recording.messages_on(CAMERA_FRAMES.name) {
+        let (header, pixels) = m.decode_slice::<FrameHeader>().map_err(|e| e.to_string())?;
+        frames.push(RecordedFrame {
+            header,
+            pixels: pixels.to_vec(),
+            truth: truths.iter().find(|t| t.id == header.frame_id).copied(),
+        });
+    }
+    if frames.is_empty() {
+        return Err(format!(
+            "{}: no camera frame recorded",
+            recording.path.display()
+        ));
+    }
+    let node = GraphNode::new(&config.graph.prefix, "camera-capture").map_err(|e| e.to_string())?;
+    let publisher = services::open_or_create_camera_frames(&node.node)
+        .map_err(|e| e.to_string())?
+        .publisher_builder()
+        .initial_max_slice_len(CAMERA_FRAMES.max_slice_len)
+        .create()
+        .map_err(|e| err("frame publisher", e))?;
+    let camera_truths = services::open_or_create_sim_camera_truth(&node.node)
+        .map_err(|e| e.to_string())?
+        .publisher_builder()
+        .create()
+        .map_err(|e| err("camera truth publisher", e))?;
+    let states = services::open_or_create_robot_state(&node.node)
+        .map_err(|e| e.to_string())?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| err("robot state subscriber", e))?;
+    dlo_ipc::graph::announce_ready("camera-capture");
+    let mut captured: Option<u64> = None;
+    let mut summary = CaptureSummary::default();
+    while !dlo_ipc::stop::requested() {
+        let Some(sample) = states.receive().map_err(|e| err("robot state", e))? else {
+            std::thread::sleep(Duration::from_micros(200));
+            continue;
+        };
+        let state: RobotState = *sample.payload();
+        drop(sample);
+        let settled = !state.is_moving() && !state.is_gripper_closed() && state.fault == 0;
+        if !settled || captured.is_some_and(|seq| state.last_done_seq <= seq) {
+            continue;
+        }
+        captured = Some(state.last_done_seq);
+        let Some(frame) = frames.get(summary.frames as usize) else {
+            eprintln!("camera-capture: the recording has no further frame");
+            continue;
+        };
+        if let Some(mut truth) = frame.truth {
+            truth.stamp_ns = monotonic_ns();
+            camera_truths
+                .send_copy(truth)
+                .map_err(|e| err("camera truth", e))?;
+        }
+        let mut loan = publisher
+            .loan_slice_uninit(frame.pixels.len())
+            .map_err(|e| err("frame loan", e))?;
+        let mut header = frame.header;
+        header.stamp_ns = monotonic_ns();
+        *loan.user_header_mut() = header;
+        let loan = loan.write_from_fn(|i| frame.pixels[i]);
+        loan.send().map_err(|e| err("frame send", e))?;
+        summary.frames += 1;
+    }
+    Ok(summary)
 }
 
 fn err(what: &str, e: impl std::fmt::Debug) -> String {

@@ -16,6 +16,7 @@ pub mod graph_run;
 pub mod plots;
 pub mod profile;
 pub mod reconstruct;
+pub mod replay;
 pub mod report;
 pub mod simulate;
 pub mod synth;
@@ -181,6 +182,16 @@ pub enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Replay a recorded run (its folder: graph.toml, recording.mcap) through perception-worker,
+    /// spline-optimiser and rt-loop, and check that the spline states and motion commands come
+    /// out byte-identical.
+    Replay {
+        /// The run's folder (written by `dlograsp run`).
+        run: PathBuf,
+        /// Folder for the replay's graph.toml and replay.mcap.
+        #[arg(long, default_value = "out/replay")]
+        out: PathBuf,
+    },
     /// The main job: the 54-scene simulated matrix with `thesis` and `default` side by side,
     /// and one episode exported and replayed offline.
     Demo {
@@ -305,6 +316,15 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 "the rt-loop failed ({:?}); processes: {:?}",
                 outcome.rt_loop,
                 outcome.exits
+            );
+            Ok(())
+        }
+        Command::Replay { run, out } => {
+            let comparison = replay::run(&run, &out, None, true)?;
+            println!("replay: {}", comparison.line());
+            anyhow::ensure!(
+                comparison.identical(),
+                "the replay diverged from the recording"
             );
             Ok(())
         }
