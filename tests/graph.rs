@@ -25,8 +25,8 @@ use hsr_sim::robot::RobotSpec;
 use hsr_sim::Simulator;
 use shm_schema::services;
 use shm_schema::{
-    CycleEvent, CycleOutcome, CyclePhase, MotionCommand, MotionKind, SimTruth, SplineState,
-    TruthKind,
+    CycleEvent, CycleOutcome, CyclePhase, MotionCommand, MotionKind, Payload, SimTruth,
+    SplineState, TruthKind,
 };
 
 static ONE_GRAPH_AT_A_TIME: Mutex<()> = Mutex::new(());
@@ -61,6 +61,7 @@ fn args(scene: &str, config: &str, out: &Path) -> RunArgs {
         robot: "hsr".into(),
         out: out.to_path_buf(),
         record: false,
+        image_divisor: 1,
     }
 }
 
@@ -547,4 +548,66 @@ fn a_restart_after_a_crash_works() {
         "{lines:?}"
     );
     assert_eq!(dlo_ipc::graph::leftovers(&prefix), Vec::<PathBuf>::new());
+}
+
+#[test]
+fn a_recorded_run_replays_byte_identically() {
+    let _one = ONE_GRAPH_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    let mut a = args("cable-black-s-curve-s1", "default", &run_dir);
+    a.record = true;
+    let config = sim_graph_config(&a, &fresh_prefix()).unwrap();
+    let run = run_graph(&config, &run_dir, None);
+    assert_eq!(run.outcome.rt_loop, Some(0));
+    let recording = dlo_recorder::Recording::open(&run_dir.join("recording.mcap")).unwrap();
+    assert!(recording.is_complete(), "{:?}", recording.damage);
+    // Everything the observer saw was recorded, bit for bit.
+    let recorded: Vec<SplineState> = recording
+        .messages_on(services::SPLINE_STATES.name)
+        .map(|m| m.decode().unwrap())
+        .collect();
+    let bytes = |v: &[SplineState]| {
+        v.iter()
+            .flat_map(|s| s.as_bytes().to_vec())
+            .collect::<Vec<u8>>()
+    };
+    assert_eq!(recorded.len(), run.seen.splines.len());
+    assert!(
+        bytes(&recorded) == bytes(&run.seen.splines),
+        "the recording holds what was published"
+    );
+    let frames = recording.messages_on(services::CAMERA_FRAMES.name).count();
+    assert_eq!(frames, 6, "six views");
+    let profile = dlo_recorder::profile::Profile::from_recording(&recording).unwrap();
+    for stage in ["capture→mask", "mask→spline", "spline→command", "cycle"] {
+        let row = profile
+            .row(stage)
+            .unwrap_or_else(|| panic!("{stage} missing"));
+        assert!(row.count >= 4 && row.p50_ns > 0, "{stage}: {row:?}");
+    }
+
+    let replay_dir = dir.path().join("replay");
+    let comparison = dlograsp::replay::run(&run_dir, &replay_dir, Some(bin_dir()), false).unwrap();
+    assert!(comparison.identical(), "{}", comparison.line());
+    assert_eq!(comparison.splines, (5, 5, 5));
+    assert_eq!(comparison.commands, (6, 6, 6));
+}
+
+#[test]
+fn the_golden_recording_replays_byte_identically() {
+    // tests/golden/run: `dlograsp run --image-divisor 4 --out tests/golden/run` (160 × 120 views
+    // keep it small). A change of the method changes it: regenerate it with that command and
+    // say why in the commit.
+    let _one = ONE_GRAPH_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|e| e.into_inner());
+    let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/golden/run");
+    let dir = tempfile::tempdir().unwrap();
+    let comparison = dlograsp::replay::run(&golden, dir.path(), Some(bin_dir()), false).unwrap();
+    assert!(comparison.identical(), "{}", comparison.line());
+    assert_eq!(comparison.splines, (5, 5, 5));
+    assert_eq!(comparison.commands, (6, 6, 6));
 }

@@ -21,7 +21,7 @@ use dlo_ipc::convert::{camera_to_wire, pose_from_wire, pose_to_wire};
 use dlo_ipc::{monotonic_ns, GraphNode};
 use hsr_sim::layout::{Scene, SceneSpec};
 use hsr_sim::render::Renderer;
-use hsr_sim::rig::{hand_camera, Rig};
+use hsr_sim::rig::{hand_camera_scaled, Rig};
 use shm_schema::services::{self, CAMERA_FRAMES};
 use shm_schema::{FrameHeader, ImageEncoding, RobotState, SimTruth, TruthKind};
 
@@ -51,12 +51,13 @@ pub struct SimSource {
 }
 
 impl SimSource {
-    /// The scene `scene_id` (e.g. `cable-black-s-curve-s1`) seen by the HSR's hand camera.
-    pub fn new(scene_id: &str) -> Result<Self, String> {
+    /// The scene `scene_id` (e.g. `cable-black-s-curve-s1`) seen by the HSR's hand camera, its
+    /// resolution divided by `image_divisor`.
+    pub fn new(scene_id: &str, image_divisor: u32) -> Result<Self, String> {
         let spec = SceneSpec::parse_id(scene_id).map_err(|e| format!("sim.scene: {e}"))?;
         Ok(SimSource {
             scene: Scene::generate(spec),
-            renderer: Renderer::new(&hand_camera()),
+            renderer: Renderer::new(&hand_camera_scaled(image_divisor)),
             rig: Rig::default(),
         })
     }
@@ -97,7 +98,7 @@ pub fn run(config: &GraphConfig) -> Result<CaptureSummary, String> {
     match &config.camera {
         CameraSection::Sim => {
             let sim = config.sim("camera source `sim`")?;
-            let mut source = SimSource::new(&sim.scene)?;
+            let mut source = SimSource::new(&sim.scene, sim.image_divisor)?;
             serve(config, &mut source)
         }
         CameraSection::Recording { path } => {

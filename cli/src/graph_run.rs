@@ -36,6 +36,8 @@ pub struct RunArgs {
     pub out: PathBuf,
     /// Record every service.
     pub record: bool,
+    /// Divides the camera resolution (1: 640 × 480).
+    pub image_divisor: u32,
 }
 
 /// A unique iceoryx2 prefix for a run of this process.
@@ -98,6 +100,7 @@ pub fn sim_graph_config(args: &RunArgs, prefix: &str) -> anyhow::Result<GraphCon
             scene: args.scene.clone(),
             perception: args.perception.clone(),
             robot: args.robot.clone(),
+            image_divisor: args.image_divisor,
         }),
         record: args.record.then(|| RecordSection {
             path: "recording.mcap".into(),

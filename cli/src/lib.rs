@@ -172,6 +172,9 @@ pub enum Command {
         /// the options above.
         #[arg(long)]
         graph: Option<PathBuf>,
+        /// Divide the simulated camera's resolution by this (1 to 8), for small recordings.
+        #[arg(long, default_value_t = 1)]
+        image_divisor: u32,
     },
     /// The latency profile of a recording of the process graph: a table, latency.csv and
     /// latency.png.
@@ -301,6 +304,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             out,
             no_record,
             graph,
+            image_divisor,
         } => {
             let args = graph_run::RunArgs {
                 scene,
@@ -309,6 +313,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 robot,
                 out,
                 record: !no_record,
+                image_divisor,
             };
             let outcome = graph_run::run(&args, graph.as_deref())?;
             anyhow::ensure!(

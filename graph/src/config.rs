@@ -226,6 +226,17 @@ pub struct SimSection {
     pub perception: String,
     /// `hsr` or `exact`, with optional overrides (`hsr,arm_mm=0`).
     pub robot: String,
+    /// Divides the hand camera's resolution (1: 640 × 480), for small recordings.
+    #[serde(default = "one_u32", skip_serializing_if = "is_one")]
+    pub image_divisor: u32,
+}
+
+fn one_u32() -> u32 {
+    1
+}
+
+fn is_one(v: &u32) -> bool {
+    *v == 1
 }
 
 /// `[record]`.
@@ -261,7 +272,10 @@ impl GraphConfig {
             path: path.to_path_buf(),
             detail: one_line(&text, &e),
         })?;
-        let base = path.parent().unwrap_or(Path::new("."));
+        // Absolute, so that a configuration saved elsewhere (a replay's) still finds its files.
+        let parent = path.parent().unwrap_or(Path::new("."));
+        let base = std::path::absolute(parent).unwrap_or_else(|_| parent.to_path_buf());
+        let base = base.as_path();
         if let CameraSection::Recording { path: p } = &mut config.camera {
             *p = base.join(&*p);
         }
@@ -334,6 +348,13 @@ impl GraphConfig {
                 return Err(invalid(field, "must be > 0".into()));
             }
         }
+        if self
+            .sim
+            .as_ref()
+            .is_some_and(|s| !(1..=8).contains(&s.image_divisor))
+        {
+            return Err(invalid("sim.image_divisor", "must be 1 to 8".into()));
+        }
         let needs_sim = matches!(self.camera, CameraSection::Sim)
             || matches!(self.perception, PerceptionSection::Emulated)
             || matches!(self.robot, Some(RobotSection::Sim));
@@ -395,6 +416,7 @@ mod tests {
                 scene: "cable-black-s-curve-s1".into(),
                 perception: "modelled".into(),
                 robot: "hsr".into(),
+                image_divisor: 1,
             }),
             record: Some(RecordSection {
                 path: "recording.mcap".into(),

@@ -34,6 +34,26 @@ pub fn hand_camera() -> Camera {
     .unwrap()
 }
 
+/// The hand camera with its resolution divided by `divisor` (1: the camera itself), e.g. for
+/// small recordings: focal lengths divided, the principal point moved so that the image covers
+/// the same field of view (pixel centres at integer coordinates), distortion unchanged.
+pub fn hand_camera_scaled(divisor: u32) -> Camera {
+    let full = hand_camera();
+    let k = f64::from(divisor.max(1));
+    // The full camera is valid and scaling keeps it so (sizes ≥ 1, positive focal lengths).
+    #[allow(clippy::unwrap_used)]
+    Camera::new(
+        (full.width() / divisor.max(1) as usize).max(1),
+        (full.height() / divisor.max(1) as usize).max(1),
+        full.fx() / k,
+        full.fy() / k,
+        (full.cx() + 0.5) / k - 0.5,
+        (full.cy() + 0.5) / k - 0.5,
+        full.distortion(),
+    )
+    .unwrap()
+}
+
 /// Where the camera sits on the palm: 3 cm off the palm centre along palm y, axes aligned with
 /// the palm's (optical z = palm z, the approach axis).
 pub fn palm_from_camera() -> Pose<Palm, CameraOptical> {
@@ -126,6 +146,21 @@ pub fn approach(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_scaled_camera_sees_the_same_rays() {
+        let (full, quarter) = (hand_camera(), hand_camera_scaled(4));
+        assert_eq!((quarter.width(), quarter.height()), (160, 120));
+        assert_eq!(hand_camera_scaled(1), full);
+        // The centre of quarter pixel (u', v') is the centre of the 4×4 block it covers.
+        let (u, v) = (4.0 * 10.0 + 1.5, 4.0 * 20.0 + 1.5);
+        let a = full.fx().recip() * (u - full.cx());
+        let b = quarter.fx().recip() * (10.0 - quarter.cx());
+        assert!((a - b).abs() < 1e-12, "{a} {b}");
+        let a = full.fy().recip() * (v - full.cy());
+        let b = quarter.fy().recip() * (20.0 - quarter.cy());
+        assert!((a - b).abs() < 1e-12, "{a} {b}");
+    }
     use approx::assert_relative_eq;
 
     #[test]

@@ -24,7 +24,7 @@ use hsr_sim::emulate::{disparity, segment, PerceptionSpec};
 use hsr_sim::episode::{stream_seed, Perception as SimPerception, PERCEPTION_STREAM};
 use hsr_sim::layout::{Scene, SceneSpec};
 use hsr_sim::render::Renderer;
-use hsr_sim::rig::hand_camera;
+use hsr_sim::rig::hand_camera_scaled;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use shm_schema::services::{self, DEPTH, MASKS};
@@ -66,8 +66,9 @@ pub struct Emulated {
 }
 
 impl Emulated {
-    /// The emulation of `[sim]` (`scene`, `perception` = `modelled`/`exact`).
-    pub fn new(scene_id: &str, perception: &str) -> Result<Self, String> {
+    /// The emulation of `[sim]` (`scene`, `perception` = `modelled`/`exact`, the camera's
+    /// `image_divisor`).
+    pub fn new(scene_id: &str, perception: &str, image_divisor: u32) -> Result<Self, String> {
         let spec = SceneSpec::parse_id(scene_id).map_err(|e| format!("sim.scene: {e}"))?;
         let scene = Scene::generate(spec);
         let mode = SimPerception::parse(perception).map_err(|e| format!("sim.perception: {e}"))?;
@@ -79,7 +80,7 @@ impl Emulated {
             spec: settings.perception_spec(&scene),
             rng: ChaCha8Rng::seed_from_u64(stream_seed(&scene, PERCEPTION_STREAM)),
             scene,
-            renderer: Renderer::new(&hand_camera()),
+            renderer: Renderer::new(&hand_camera_scaled(image_divisor)),
             truths: VecDeque::with_capacity(16),
         })
     }
@@ -137,7 +138,7 @@ pub fn run(config: &GraphConfig) -> Result<PerceptionSummary, String> {
     match config.perception {
         PerceptionSection::Emulated => {
             let sim = config.sim("perception backend `emulated`")?;
-            let backend = Emulated::new(&sim.scene, &sim.perception)?;
+            let backend = Emulated::new(&sim.scene, &sim.perception, sim.image_divisor)?;
             serve(config, backend)
         }
     }

@@ -98,6 +98,7 @@ fn config(prefix: &str) -> GraphConfig {
             scene: scene_id.into(),
             perception: "exact".into(),
             robot: "hsr".into(),
+            image_divisor: 1,
         }),
         record: None,
     }
