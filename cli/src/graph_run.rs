@@ -154,3 +154,19 @@ pub fn run(args: &RunArgs, graph: Option<&Path>) -> anyhow::Result<RunOutcome> {
     }
     Ok(outcome)
 }
+
+/// One line: outcome, final error against the truth, where the report is.
+pub fn summary_line(report: &crate::graph_report::GraphReport) -> String {
+    let metrics = report.metrics.as_ref().map_or(String::new(), |m| {
+        format!(
+            "; median error {:.2} mm, coverage {:.0} %",
+            m.error.median * 1e3,
+            m.coverage * 100.0
+        )
+    });
+    format!(
+        "{}{metrics}; report: {}",
+        report.outcome,
+        report.markdown.display()
+    )
+}

@@ -12,6 +12,7 @@ pub mod carve;
 pub mod config_arg;
 pub mod demo;
 pub mod evaluate;
+pub mod graph_report;
 pub mod graph_run;
 pub mod plots;
 pub mod profile;
@@ -315,6 +316,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 record: !no_record,
                 image_divisor,
             };
+            let out = args.out.clone();
             let outcome = graph_run::run(&args, graph.as_deref())?;
             anyhow::ensure!(
                 outcome.rt_loop.is_some_and(|c| c == 0 || c == 2),
@@ -322,6 +324,10 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 outcome.rt_loop,
                 outcome.exits
             );
+            if out.join("recording.mcap").is_file() {
+                let report = graph_report::write(&out)?;
+                println!("{}", graph_run::summary_line(&report));
+            }
             Ok(())
         }
         Command::Replay { run, out } => {

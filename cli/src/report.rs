@@ -20,7 +20,7 @@ const AFTER: Rgb<u8> = Rgb([255, 60, 40]);
 const SKELETON: Rgb<u8> = Rgb([255, 255, 255]);
 const MASK: Rgb<u8> = Rgb([70, 70, 70]);
 
-fn disc(img: &mut RgbImage, u: f64, v: f64, r: i64, color: Rgb<u8>) {
+pub(crate) fn disc(img: &mut RgbImage, u: f64, v: f64, r: i64, color: Rgb<u8>) {
     let (cu, cv) = (u.round() as i64, v.round() as i64);
     for dv in -r..=r {
         for du in -r..=r {
@@ -75,7 +75,7 @@ pub fn overlay(
     img
 }
 
-fn png_bytes(img: &RgbImage) -> anyhow::Result<Vec<u8>> {
+pub(crate) fn png_bytes(img: &RgbImage) -> anyhow::Result<Vec<u8>> {
     let mut bytes = Vec::new();
     image::codecs::png::PngEncoder::new(&mut bytes).write_image(
         img.as_raw(),
