@@ -42,6 +42,8 @@ fn bin_dir() -> PathBuf {
         Role::CameraCapture,
         Role::RtLoop,
         Role::SimRobot,
+        Role::RobotReplay,
+        Role::Recorder,
     ] {
         assert!(
             dir.join(role.name()).is_file(),
@@ -610,4 +612,103 @@ fn the_golden_recording_replays_byte_identically() {
     assert!(comparison.identical(), "{}", comparison.line());
     assert_eq!(comparison.splines, (5, 5, 5));
     assert_eq!(comparison.commands, (6, 6, 6));
+}
+
+/// Runs the default scene with `edit` applied to the configuration; returns the safe stop.
+fn safe_stop_of(edit: impl FnOnce(&mut GraphConfig)) -> (CycleEvent, Seen) {
+    let _one = ONE_GRAPH_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = sim_graph_config(
+        &args("cable-black-s-curve-s1", "default", dir.path()),
+        &fresh_prefix(),
+    )
+    .unwrap();
+    edit(&mut config);
+    let run = run_graph(&config, dir.path(), None);
+    assert_eq!(
+        run.outcome.rt_loop,
+        Some(2),
+        "{:?}",
+        run.outcome.rt_loop_lines
+    );
+    assert!(run.leftovers.is_empty(), "{:?}", run.leftovers);
+    let stop = *run
+        .seen
+        .events
+        .iter()
+        .find(|e| e.phase() == Ok(CyclePhase::SafeStop))
+        .unwrap();
+    (stop, run.seen)
+}
+
+#[test]
+fn a_target_outside_the_workspace_is_never_commanded() {
+    // A workspace below the predefined second view: the first move is refused by the rt-loop.
+    let (stop, seen) = safe_stop_of(|c| c.rt_loop.workspace_max[2] = 0.8);
+    assert_eq!(
+        stop.outcome(),
+        Ok(CycleOutcome::OutOfWorkspace),
+        "{}",
+        stop.reason()
+    );
+    assert!(
+        stop.reason().contains("outside the workspace"),
+        "{}",
+        stop.reason()
+    );
+    let kinds: Vec<_> = seen.commands.iter().map(|c| c.kind().unwrap()).collect();
+    assert_eq!(kinds, vec![MotionKind::Stop], "only the safe stop was sent");
+}
+
+#[test]
+fn a_stale_robot_pose_is_not_planned_from() {
+    // The control law may only start from a pose younger than 1 ms: never the case after the
+    // camera, perception and optimiser have run, so the first plan stops.
+    let (stop, seen) = safe_stop_of(|c| c.rt_loop.max_pose_age_ms = 1);
+    assert_eq!(
+        stop.outcome(),
+        Ok(CycleOutcome::StalePose),
+        "{}",
+        stop.reason()
+    );
+    assert_eq!(stop.cycle, 1);
+    let kinds: Vec<_> = seen.commands.iter().map(|c| c.kind().unwrap()).collect();
+    assert_eq!(
+        kinds,
+        vec![MotionKind::Move, MotionKind::Stop],
+        "the second view, then the safe stop"
+    );
+}
+
+#[test]
+fn a_robot_fault_ends_in_the_safe_state() {
+    // The simulated robot's reach ends below the second view (its own check, not the rt-loop's):
+    // it refuses the move with a fault.
+    let (stop, seen) =
+        safe_stop_of(|c| c.sim.as_mut().unwrap().robot = "hsr,reach_z_max=0.8".into());
+    assert_eq!(
+        stop.outcome(),
+        Ok(CycleOutcome::RobotFault),
+        "{}",
+        stop.reason()
+    );
+    assert!(
+        stop.reason().contains("refused command 1"),
+        "{}",
+        stop.reason()
+    );
+    let kinds: Vec<_> = seen.commands.iter().map(|c| c.kind().unwrap()).collect();
+    assert_eq!(kinds, vec![MotionKind::Move, MotionKind::Stop]);
+    let palm = seen
+        .truths
+        .iter()
+        .filter(|t| t.kind() == Ok(TruthKind::Palm))
+        .count();
+    assert!(palm >= 1);
+    assert!(
+        seen.truths.iter().all(|t| t.pose == seen.truths[0].pose),
+        "the robot never moved"
+    );
 }

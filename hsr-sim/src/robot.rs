@@ -69,7 +69,8 @@ impl RobotSpec {
     }
 
     /// Parses `hsr` or `exact`, optionally followed by overrides, e.g.
-    /// `hsr,drift_per_m=0.02,yaw_deg_per_m=1,arm_mm=0,arm_deg=0`.
+    /// `hsr,drift_per_m=0.02,yaw_deg_per_m=1,arm_mm=0,arm_deg=0` (and `reach_z_max=` in m, the
+    /// top of the reach box).
     pub fn parse(arg: &str) -> Result<RobotSpec, String> {
         let mut parts = arg.split(',');
         let mut spec = match parts.next().unwrap_or_default() {
@@ -95,9 +96,10 @@ impl RobotSpec {
                 "yaw_deg_per_m" => spec.drift_yaw_per_m = v.to_radians(),
                 "arm_mm" => spec.arm_sigma_m = v * 1e-3,
                 "arm_deg" => spec.arm_sigma_rad = v.to_radians(),
+                "reach_z_max" => spec.reach_max.z = v,
                 other => {
                     return Err(format!(
-                        "{arg}: unknown key `{other}` (drift_per_m, yaw_deg_per_m, arm_mm, arm_deg)"
+                        "{arg}: unknown key `{other}` (drift_per_m, yaw_deg_per_m, arm_mm, arm_deg, reach_z_max)"
                     ))
                 }
             }
