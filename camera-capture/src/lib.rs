@@ -86,6 +86,13 @@ impl Source for SimSource {
     }
 }
 
+/// Whether `state` asks for a new view: the robot settled after a motion not captured yet
+/// (`captured`: the last command captured after), gripper open, no fault.
+fn view_due(state: &RobotState, captured: Option<u64>) -> bool {
+    let settled = !state.is_moving() && !state.is_gripper_closed() && state.fault == 0;
+    settled && captured.is_none_or(|seq| state.last_done_seq > seq)
+}
+
 /// What the camera did in a run.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct CaptureSummary {
@@ -171,8 +178,7 @@ pub fn serve_recording(
         };
         let state: RobotState = *sample.payload();
         drop(sample);
-        let settled = !state.is_moving() && !state.is_gripper_closed() && state.fault == 0;
-        if !settled || captured.is_some_and(|seq| state.last_done_seq <= seq) {
+        if !view_due(&state, captured) {
             continue;
         }
         captured = Some(state.last_done_seq);
@@ -252,8 +258,7 @@ pub fn serve(config: &GraphConfig, source: &mut dyn Source) -> Result<CaptureSum
         };
         let state: RobotState = *sample.payload();
         drop(sample);
-        let settled = !state.is_moving() && !state.is_gripper_closed() && state.fault == 0;
-        if !settled || captured.is_some_and(|seq| state.last_done_seq <= seq) {
+        if !view_due(&state, captured) {
             continue;
         }
         // The truth was published just before the state; pick it up if it is still in flight.

@@ -35,3 +35,39 @@ pub fn main(name: &str, run: impl FnOnce(&GraphConfig) -> Result<u8, String>) ->
         }
     }
 }
+
+/// Checks, for the tests of every process, that the executable `exe` (node name `name`)
+/// refuses a missing `--graph`, a missing file and an unknown key, each with one stderr line
+/// naming what is wrong and exit status 1. Panics otherwise.
+#[allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+pub fn assert_refuses_bad_invocations(exe: &std::path::Path, name: &str) {
+    let run = |args: &[&std::ffi::OsStr]| {
+        let out = std::process::Command::new(exe)
+            .args(args)
+            .output()
+            .expect("the executable runs");
+        (
+            out.status.code().unwrap_or(-1),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let (code, err) = run(&[]);
+    assert_eq!(code, 1, "{err}");
+    assert!(
+        err.starts_with(&format!("{name}: usage: {name} --graph FILE")),
+        "{err}"
+    );
+    let dir = std::env::temp_dir().join(format!("dlograsp-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let missing = dir.join("missing.toml");
+    let (code, err) = run(&["--graph".as_ref(), missing.as_os_str()]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("missing.toml"), "{err}");
+    let bad = dir.join("graph.toml");
+    std::fs::write(&bad, "[graph]\nprefix = \"p\"\nspeed = 3\n").unwrap();
+    let (code, err) = run(&["--graph".as_ref(), bad.as_os_str()]);
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("graph.toml") && err.contains("speed"), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+}

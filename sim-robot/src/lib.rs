@@ -25,7 +25,7 @@ use hsr_sim::rig::Rig;
 use hsr_sim::robot::{MoveError, RobotSpec, SimRobot};
 use nalgebra::Point3;
 use shm_schema::services;
-use shm_schema::{MotionKind, RobotState, SimTruth, TruthKind, SCHEMA_VERSION};
+use shm_schema::{MotionCommand, MotionKind, RobotState, SimTruth, TruthKind, SCHEMA_VERSION};
 
 /// Fault codes in [`RobotState::fault`].
 pub mod fault {
@@ -59,6 +59,40 @@ pub fn setup(config: &GraphConfig) -> Result<(Scene, RobotSpec, Pose<World, Palm
     );
     let start = Rig::default().initial_palm(centre);
     Ok((scene, robot, start))
+}
+
+/// What a command did.
+enum Done {
+    /// Refused without motion, with a [`fault`] code.
+    Refused(u32),
+    /// Nothing to do: a `Stop`, or anything after the gripper closed.
+    Held,
+    /// Moved, gripper open.
+    Moved,
+    /// Moved and closed the gripper.
+    Closed,
+}
+
+/// Executes `command` on the robot model (no motion unless it is a valid, reachable move).
+fn execute(robot: &mut SimRobot, command: &MotionCommand, closed: bool) -> Done {
+    let kind = match command.kind() {
+        Ok(k) if command.schema_version == SCHEMA_VERSION => k,
+        _ => return Done::Refused(fault::INVALID_COMMAND),
+    };
+    if kind == MotionKind::Stop || closed {
+        return Done::Held;
+    }
+    let Ok(target) =
+        pose_from_wire::<World, Palm>(&command.world_from_palm, "MotionCommand::world_from_palm")
+    else {
+        return Done::Refused(fault::INVALID_COMMAND);
+    };
+    match robot.move_to(&target) {
+        Ok(()) if kind == MotionKind::Grasp => Done::Closed,
+        Ok(()) => Done::Moved,
+        Err(MoveError::OutOfReach { .. }) => Done::Refused(fault::OUT_OF_REACH),
+        Err(_) => Done::Refused(fault::INVALID_COMMAND),
+    }
 }
 
 /// Runs the simulated robot until a stop is requested (SIGINT/SIGTERM).
@@ -128,79 +162,51 @@ pub fn run(config: &GraphConfig) -> Result<RobotSummary, String> {
         let command = *sample.payload();
         drop(sample);
         summary.commands += 1;
-        let seq = command.seq;
-        let kind = match command.kind() {
-            Ok(k) if command.schema_version == SCHEMA_VERSION => k,
-            _ => {
+        match execute(&mut robot, &command, closed) {
+            Done::Refused(code) => {
                 let truth = robot.true_palm();
                 publish(
-                    seq,
+                    command.seq,
                     &reported,
                     (TruthKind::Palm, &truth, 0),
                     closed,
-                    fault::INVALID_COMMAND,
+                    code,
                 )?;
-                continue;
             }
-        };
-        if kind == MotionKind::Stop || closed {
-            // The safe state: nothing moves, the gripper stays as it is, and the state still
-            // names the last executed motion (no new view is due).
-            let truth = robot.true_palm();
-            publish(
-                last_done,
-                &reported,
-                (TruthKind::Palm, &truth, 0),
-                closed,
-                0,
-            )?;
-            continue;
-        }
-        let target = match pose_from_wire::<World, Palm>(
-            &command.world_from_palm,
-            "MotionCommand::world_from_palm",
-        ) {
-            Ok(t) => t,
-            Err(_) => {
+            Done::Held => {
+                // The safe state: nothing moves, the gripper stays as it is, and the state
+                // still names the last executed motion (no new view is due).
                 let truth = robot.true_palm();
                 publish(
-                    seq,
+                    last_done,
                     &reported,
                     (TruthKind::Palm, &truth, 0),
                     closed,
-                    fault::INVALID_COMMAND,
+                    0,
                 )?;
-                continue;
             }
-        };
-        match robot.move_to(&target) {
-            Ok(()) => {
+            Done::Moved => {
                 summary.moves += 1;
-                last_done = seq;
+                last_done = command.seq;
+                reported = robot.report_palm();
                 let truth = robot.true_palm();
-                if kind == MotionKind::Grasp {
-                    let outcome = gripper.close(&truth, &scene);
-                    closed = true;
-                    summary.grasp_code = Some(outcome.code());
-                    publish(
-                        seq,
-                        &reported,
-                        (TruthKind::Grasp, &truth, outcome.code()),
-                        true,
-                        0,
-                    )?;
-                } else {
-                    reported = robot.report_palm();
-                    publish(seq, &reported, (TruthKind::Palm, &truth, 0), false, 0)?;
-                }
+                publish(
+                    command.seq,
+                    &reported,
+                    (TruthKind::Palm, &truth, 0),
+                    false,
+                    0,
+                )?;
             }
-            Err(err) => {
-                let code = match err {
-                    MoveError::OutOfReach { .. } => fault::OUT_OF_REACH,
-                    _ => fault::INVALID_COMMAND,
-                };
+            Done::Closed => {
+                summary.moves += 1;
+                last_done = command.seq;
                 let truth = robot.true_palm();
-                publish(seq, &reported, (TruthKind::Palm, &truth, 0), closed, code)?;
+                let outcome = gripper.close(&truth, &scene);
+                closed = true;
+                summary.grasp_code = Some(outcome.code());
+                let t = (TruthKind::Grasp, &truth, outcome.code());
+                publish(command.seq, &reported, t, true, 0)?;
             }
         }
     }
