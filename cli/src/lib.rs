@@ -151,7 +151,7 @@ pub enum Command {
     /// Run one simulated episode as the process graph (every process its own executable,
     /// talking over iceoryx2 shared memory) and record it.
     Run {
-        /// Scene id: <dlo>-<texture>-<layout>-s<seed>.
+        /// Scene id: `<dlo>-<texture>-<layout>-s<seed>`, e.g. `cable-black-s-curve-s1`.
         #[arg(long, default_value = "cable-black-s-curve-s1")]
         scene: String,
         /// `thesis`, `default` or a TOML file.

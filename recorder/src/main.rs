@@ -15,7 +15,7 @@ use clap::Parser;
     about = "Record every shared-memory service of a DLOGrasp process graph into an MCAP file"
 )]
 struct Args {
-    /// The run's graph.toml (its [graph] prefix and [record] path).
+    /// The run's graph.toml (its `[graph]` prefix and `[record]` path).
     #[arg(long, conflicts_with_all = ["prefix", "out"])]
     graph: Option<PathBuf>,
     /// iceoryx2 prefix of the graph (the run).
