@@ -12,8 +12,11 @@ use dlo_recorder::{Profile, Recording};
 
 use crate::plots::{latency_png, LatencySeries};
 
-/// Size of `latency.png` in pixels.
-pub const PNG_SIZE: (u32, u32) = (1200, 700);
+/// Size of `latency.png` in pixels for `n` stages: 1200 × 700, wider beyond seven stages so
+/// that the figures under each box do not run into each other.
+pub fn png_size(n: usize) -> (u32, u32) {
+    ((n as u32).saturating_mul(165).max(1200), 700)
+}
 
 /// What [`run`] computed and wrote.
 #[derive(Debug)]
@@ -83,7 +86,12 @@ pub fn run(recording: &Path, out_dir: Option<&Path>) -> anyhow::Result<ProfileRe
         || recording.display().to_string(),
         |n| n.to_string_lossy().into_owned(),
     );
-    latency_png(&png, &format!("Stage latency: {name}"), &series, PNG_SIZE)?;
+    latency_png(
+        &png,
+        &format!("Stage latency: {name}"),
+        &series,
+        png_size(series.len()),
+    )?;
     Ok(ProfileReport {
         profile,
         messages: read.messages.len(),

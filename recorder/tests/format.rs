@@ -304,7 +304,7 @@ fn assert_flip_outcome(
 /// Flips byte `at` of `bytes` (one bit or the whole byte, alternating).
 fn flipped(bytes: &[u8], at: usize) -> Vec<u8> {
     let mut copy = bytes.to_vec();
-    copy[at] ^= if at % 2 == 0 { 0xFF } else { 1 << (at % 8) };
+    copy[at] ^= if at.is_multiple_of(2) { 0xFF } else { 1 << (at % 8) };
     copy
 }
 

@@ -61,7 +61,7 @@ pub fn mask(
     let header = MaskHeader::new(kind, frame_id, stamp_ns, source_stamp_ns, width, height);
     let pixels = (0..header.payload_len())
         .map(|i| {
-            if (i as u64 + frame_id) % 5 == 0 {
+            if (i as u64 + frame_id).is_multiple_of(5) {
                 255
             } else {
                 0
