@@ -304,7 +304,11 @@ fn assert_flip_outcome(
 /// Flips byte `at` of `bytes` (one bit or the whole byte, alternating).
 fn flipped(bytes: &[u8], at: usize) -> Vec<u8> {
     let mut copy = bytes.to_vec();
-    copy[at] ^= if at.is_multiple_of(2) { 0xFF } else { 1 << (at % 8) };
+    copy[at] ^= if at.is_multiple_of(2) {
+        0xFF
+    } else {
+        1 << (at % 8)
+    };
     copy
 }
 
