@@ -22,6 +22,9 @@ use dlo_ipc::{monotonic_ns, GraphNode};
 use hsr_sim::layout::{Scene, SceneSpec};
 use hsr_sim::render::Renderer;
 use hsr_sim::rig::{hand_camera_scaled, Rig};
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::service::ipc;
 use shm_schema::services::{self, CAMERA_FRAMES};
 use shm_schema::{FrameHeader, ImageEncoding, RobotState, SimTruth, TruthKind};
 
@@ -152,54 +155,21 @@ pub fn serve_recording(
         ));
     }
     let node = GraphNode::new(&config.graph.prefix, "camera-capture").map_err(|e| e.to_string())?;
-    let publisher = services::open_or_create_camera_frames(&node.node)
-        .map_err(|e| e.to_string())?
-        .publisher_builder()
-        .initial_max_slice_len(CAMERA_FRAMES.max_slice_len)
-        .create()
-        .map_err(|e| err("frame publisher", e))?;
-    let camera_truths = services::open_or_create_sim_camera_truth(&node.node)
-        .map_err(|e| e.to_string())?
-        .publisher_builder()
-        .create()
-        .map_err(|e| err("camera truth publisher", e))?;
-    let states = services::open_or_create_robot_state(&node.node)
-        .map_err(|e| e.to_string())?
-        .subscriber_builder()
-        .create()
-        .map_err(|e| err("robot state subscriber", e))?;
+    let mut ports = Ports::open(&node)?;
     dlo_ipc::graph::announce_ready("camera-capture");
-    let mut captured: Option<u64> = None;
     let mut summary = CaptureSummary::default();
     while !dlo_ipc::stop::requested() {
-        let Some(sample) = states.receive().map_err(|e| err("robot state", e))? else {
+        let Some(_state) = ports.view_due()? else {
             std::thread::sleep(Duration::from_micros(200));
             continue;
         };
-        let state: RobotState = *sample.payload();
-        drop(sample);
-        if !view_due(&state, captured) {
-            continue;
-        }
-        captured = Some(state.last_done_seq);
         let Some(frame) = frames.get(summary.frames as usize) else {
             eprintln!("camera-capture: the recording has no further frame");
             continue;
         };
-        if let Some(mut truth) = frame.truth {
-            truth.stamp_ns = monotonic_ns();
-            camera_truths
-                .send_copy(truth)
-                .map_err(|e| err("camera truth", e))?;
-        }
-        let mut loan = publisher
-            .loan_slice_uninit(frame.pixels.len())
-            .map_err(|e| err("frame loan", e))?;
         let mut header = frame.header;
         header.stamp_ns = monotonic_ns();
-        *loan.user_header_mut() = header;
-        let loan = loan.write_from_fn(|i| frame.pixels[i]);
-        loan.send().map_err(|e| err("frame send", e))?;
+        ports.publish(header, frame.truth, frame.pixels.len(), |i| frame.pixels[i])?;
         summary.frames += 1;
     }
     Ok(summary)
@@ -209,31 +179,86 @@ fn err(what: &str, e: impl std::fmt::Debug) -> String {
     format!("{what}: {e:?}")
 }
 
+/// How many of the robot's truths the simulated camera keeps (it needs the latest one).
+const TRUTHS_KEPT: usize = 16;
+
+/// The ports both sources publish and listen on, and the last motion captured after.
+struct Ports {
+    frames: Publisher<ipc::Service, [u8], FrameHeader>,
+    camera_truths: Publisher<ipc::Service, SimTruth, ()>,
+    states: Subscriber<ipc::Service, RobotState, ()>,
+    captured: Option<u64>,
+}
+
+impl Ports {
+    fn open(node: &GraphNode) -> Result<Self, String> {
+        let n = &node.node;
+        Ok(Ports {
+            frames: services::open_or_create_camera_frames(n)
+                .map_err(|e| e.to_string())?
+                .publisher_builder()
+                .initial_max_slice_len(CAMERA_FRAMES.max_slice_len)
+                .create()
+                .map_err(|e| err("frame publisher", e))?,
+            camera_truths: services::open_or_create_sim_camera_truth(n)
+                .map_err(|e| e.to_string())?
+                .publisher_builder()
+                .create()
+                .map_err(|e| err("camera truth publisher", e))?,
+            states: services::open_or_create_robot_state(n)
+                .map_err(|e| e.to_string())?
+                .subscriber_builder()
+                .create()
+                .map_err(|e| err("robot state subscriber", e))?,
+            captured: None,
+        })
+    }
+
+    /// The next robot state, if one arrived and asks for a view; marks it captured.
+    fn view_due(&mut self) -> Result<Option<RobotState>, String> {
+        while let Some(sample) = self.states.receive().map_err(|e| err("robot state", e))? {
+            let state = *sample.payload();
+            if view_due(&state, self.captured) {
+                self.captured = Some(state.last_done_seq);
+                return Ok(Some(state));
+            }
+        }
+        Ok(None)
+    }
+
+    /// Publishes the camera truth (if any) and then the frame, its `len` pixel bytes written
+    /// straight into the loan by `pixel`.
+    fn publish(
+        &self,
+        header: FrameHeader,
+        truth: Option<SimTruth>,
+        len: usize,
+        pixel: impl Fn(usize) -> u8,
+    ) -> Result<(), String> {
+        if let Some(mut truth) = truth {
+            truth.stamp_ns = monotonic_ns();
+            self.camera_truths
+                .send_copy(truth)
+                .map_err(|e| err("camera truth", e))?;
+        }
+        let mut loan = self
+            .frames
+            .loan_slice_uninit(len)
+            .map_err(|e| err("frame loan", e))?;
+        *loan.user_header_mut() = header;
+        loan.write_from_fn(pixel)
+            .send()
+            .map_err(|e| err("frame send", e))?;
+        Ok(())
+    }
+}
+
 /// Publishes a frame of `source` for every settled robot state, until a stop is requested.
 pub fn serve(config: &GraphConfig, source: &mut dyn Source) -> Result<CaptureSummary, String> {
     let node = GraphNode::new(&config.graph.prefix, "camera-capture").map_err(|e| e.to_string())?;
-    let frames_service =
-        services::open_or_create_camera_frames(&node.node).map_err(|e| e.to_string())?;
-    let truth_service =
-        services::open_or_create_sim_camera_truth(&node.node).map_err(|e| e.to_string())?;
-    let state_service =
-        services::open_or_create_robot_state(&node.node).map_err(|e| e.to_string())?;
-    let robot_truth_service =
-        services::open_or_create_sim_robot_truth(&node.node).map_err(|e| e.to_string())?;
-    let frames = frames_service
-        .publisher_builder()
-        .initial_max_slice_len(CAMERA_FRAMES.max_slice_len)
-        .create()
-        .map_err(|e| err("frame publisher", e))?;
-    let camera_truths = truth_service
-        .publisher_builder()
-        .create()
-        .map_err(|e| err("camera truth publisher", e))?;
-    let states = state_service
-        .subscriber_builder()
-        .create()
-        .map_err(|e| err("robot state subscriber", e))?;
-    let robot_truths = robot_truth_service
+    let mut ports = Ports::open(&node)?;
+    let robot_truths = services::open_or_create_sim_robot_truth(&node.node)
+        .map_err(|e| e.to_string())?
         .subscriber_builder()
         .create()
         .map_err(|e| err("robot truth subscriber", e))?;
@@ -242,29 +267,21 @@ pub fn serve(config: &GraphConfig, source: &mut dyn Source) -> Result<CaptureSum
     let camera = source.camera().clone();
     let intrinsics = camera_to_wire(&camera);
     let rig = Rig::default();
-    let mut truths: VecDeque<SimTruth> = VecDeque::with_capacity(16);
-    let mut captured: Option<u64> = None;
+    let mut truths: VecDeque<SimTruth> = VecDeque::with_capacity(TRUTHS_KEPT);
     let mut summary = CaptureSummary::default();
     while !dlo_ipc::stop::requested() {
+        let state = ports.view_due()?;
+        // The truth is published just before its state: drain it after the state arrived.
         while let Some(t) = robot_truths.receive().map_err(|e| err("robot truth", e))? {
-            if truths.len() == 16 {
+            if truths.len() == TRUTHS_KEPT {
                 truths.pop_front();
             }
             truths.push_back(*t.payload());
         }
-        let Some(sample) = states.receive().map_err(|e| err("robot state", e))? else {
+        let Some(state) = state else {
             std::thread::sleep(Duration::from_micros(200));
             continue;
         };
-        let state: RobotState = *sample.payload();
-        drop(sample);
-        if !view_due(&state, captured) {
-            continue;
-        }
-        // The truth was published just before the state; pick it up if it is still in flight.
-        while let Some(t) = robot_truths.receive().map_err(|e| err("robot truth", e))? {
-            truths.push_back(*t.payload());
-        }
         let truth = truths
             .iter()
             .rev()
@@ -287,28 +304,20 @@ pub fn serve(config: &GraphConfig, source: &mut dyn Source) -> Result<CaptureSum
             pose_to_wire(&world_from_camera),
             intrinsics,
         );
-        if let Some(true_camera) = capture.true_world_from_camera {
-            let t = SimTruth::new(
+        let camera_truth = capture.true_world_from_camera.map(|true_camera| {
+            SimTruth::new(
                 TruthKind::Camera,
                 frame_id,
                 monotonic_ns(),
                 pose_to_wire(&true_camera),
                 0,
-            );
-            camera_truths
-                .send_copy(t)
-                .map_err(|e| err("camera truth", e))?;
-        }
+            )
+        });
         let pixels = capture.rgb.data();
-        let len = pixels.len() * 3;
-        let mut loan = frames
-            .loan_slice_uninit(len)
-            .map_err(|e| err("frame loan", e))?;
-        *loan.user_header_mut() = header;
-        let loan = loan.write_from_fn(|i| pixels[i / 3][i % 3]);
-        loan.send().map_err(|e| err("frame send", e))?;
+        ports.publish(header, camera_truth, pixels.len() * 3, |i| {
+            pixels[i / 3][i % 3]
+        })?;
         summary.frames += 1;
-        captured = Some(state.last_done_seq);
     }
     Ok(summary)
 }

@@ -11,14 +11,14 @@ use anyhow::Context;
 use dlo_capture::write_atomic;
 use dlo_core::bspline::BSpline;
 use dlo_core::camera::Camera;
-use dlo_core::metrics::{evaluate, Metrics};
+use dlo_core::metrics::Metrics;
 use dlo_core::pose::{CameraOptical, Pose, World};
 use dlo_graph::GraphConfig;
 use dlo_ipc::convert::{camera_from_wire, pose_from_wire, spline_from_state};
 use dlo_recorder::Recording;
+use hsr_sim::episode::{best_match, references};
 use hsr_sim::gripper::GraspOutcome;
 use hsr_sim::layout::{Scene, SceneSpec};
-use hsr_sim::synth::reference_spline;
 use image::{Rgb, RgbImage};
 use shm_schema::services::{
     CAMERA_FRAMES, CYCLE_EVENTS, SIM_CAMERA_TRUTH, SIM_ROBOT_TRUTH, SPLINE_STATES,
@@ -59,18 +59,6 @@ fn draw(
     }
 }
 
-/// The best-matching strand's metrics.
-fn against_truth(
-    spline: &BSpline,
-    references: &[BSpline],
-    grasp: Option<nalgebra::Point3<f64>>,
-) -> Option<Metrics> {
-    references
-        .iter()
-        .map(|r| evaluate(spline, r, grasp))
-        .min_by(|a, b| a.error.median.total_cmp(&b.error.median))
-}
-
 /// Writes the report of the run in `run_dir` (its graph.toml and recording) into `run_dir`.
 pub fn write(run_dir: &Path) -> anyhow::Result<GraphReport> {
     let config = GraphConfig::load(&run_dir.join("graph.toml"))?;
@@ -85,11 +73,7 @@ pub fn write(run_dir: &Path) -> anyhow::Result<GraphReport> {
         .map_err(anyhow::Error::msg)?
         .clone();
     let scene = Scene::generate(SceneSpec::parse_id(&sim.scene).map_err(anyhow::Error::msg)?);
-    let references: Vec<BSpline> = scene
-        .strands
-        .iter()
-        .filter_map(|s| reference_spline(s).ok())
-        .collect();
+    let references = references(&scene);
 
     let states: Vec<SplineState> = recording
         .messages_on(SPLINE_STATES.name)
@@ -159,11 +143,12 @@ pub fn write(run_dir: &Path) -> anyhow::Result<GraphReport> {
     let mut last_metrics = None;
     for (state, spline) in states.iter().zip(&splines) {
         let g = state.grasp.position;
-        let m = against_truth(
+        let m = best_match(
             spline,
             &references,
             Some(nalgebra::Point3::new(g[0], g[1], g[2])),
-        );
+        )
+        .map(|(m, _)| m);
         if let Some(m) = &m {
             let ge = m.grasp.as_ref().map_or("—".to_string(), |e| {
                 format!(

@@ -1,7 +1,6 @@
 //! The configuration file of a run of the process graph.
 
 use std::path::{Path, PathBuf};
-use std::time::Duration;
 
 use dlo_core::config::Config;
 use serde::{Deserialize, Serialize};
@@ -163,11 +162,6 @@ impl Deadlines {
             move_ms: 10_000,
             grasp_ms: 10_000,
         }
-    }
-
-    /// A deadline as a duration.
-    pub fn of(ms: u64) -> Duration {
-        Duration::from_millis(ms)
     }
 }
 

@@ -229,6 +229,29 @@ impl Simulator {
     }
 }
 
+/// The ground truth of `scene`: one reference spline per strand (the main strand first).
+pub fn references(scene: &Scene) -> Vec<BSpline> {
+    scene
+        .strands
+        .iter()
+        .filter_map(|s| reference_spline(s).ok())
+        .collect()
+}
+
+/// `spline` against the reference it matches best (lowest median error), with that
+/// reference's index; `grasp` is the grasp point to judge, if any.
+pub fn best_match(
+    spline: &BSpline,
+    references: &[BSpline],
+    grasp: Option<Point3<f64>>,
+) -> Option<(Metrics, usize)> {
+    references
+        .iter()
+        .enumerate()
+        .map(|(k, r)| (evaluate(spline, r, grasp), k))
+        .min_by(|a, b| a.0.error.median.total_cmp(&b.0.error.median))
+}
+
 /// The random stream of the simulated robot's errors ([`stream_seed`]).
 pub const ROBOT_STREAM: u64 = 1;
 /// The random stream of the emulated perception's errors ([`stream_seed`]).
@@ -358,12 +381,7 @@ impl<'a> Run<'a> {
 
     fn go(mut self) -> Episode {
         let mut splines = Vec::new();
-        let references: Vec<BSpline> = self
-            .scene
-            .strands
-            .iter()
-            .filter_map(|s| reference_spline(s).ok())
-            .collect();
+        let references = references(self.scene);
         let (values, affine) = self
             .capture(true)
             .unwrap_or_else(|| (Grid::filled(1, 1, 0.0), (0.0, 0.0)));
@@ -377,18 +395,10 @@ impl<'a> Run<'a> {
             Ok((grasp, palm, outcome)) => (Some(grasp), Some(palm), EpisodeEnd::Grasped(outcome)),
             Err(stopped) => (None, None, stopped),
         };
-        let (metrics, matched_strand) = match splines.last() {
-            Some(spline) => {
-                let gp = grasp.as_ref().map(|g| g.position);
-                references
-                    .iter()
-                    .enumerate()
-                    .map(|(k, r)| (evaluate(spline, r, gp), k))
-                    .min_by(|a, b| a.0.error.median.total_cmp(&b.0.error.median))
-                    .map_or((None, 0), |(m, k)| (Some(m), k))
-            }
-            None => (None, 0),
-        };
+        let (metrics, matched_strand) = splines
+            .last()
+            .and_then(|spline| best_match(spline, &references, grasp.as_ref().map(|g| g.position)))
+            .map_or((None, 0), |(m, k)| (Some(m), k));
         Episode {
             camera: self.sim.camera().clone(),
             views: self.views,

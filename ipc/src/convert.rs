@@ -152,13 +152,6 @@ pub fn grasp_to_wire<A: Frame, B: Frame>(grasp: &Grasp, hover: &Pose<A, B>) -> G
     )
 }
 
-/// Writes `mask` as the 0/255 bytes of a mask payload into `out` (`width * height` bytes).
-pub fn mask_to_bytes(mask: &Mask, out: &mut [u8]) {
-    for (o, m) in out.iter_mut().zip(mask.data()) {
-        *o = if *m { 255 } else { 0 };
-    }
-}
-
 /// The mask of a payload (non-zero = DLO).
 pub fn mask_from_bytes(width: usize, height: usize, bytes: &[u8]) -> Result<Mask, ConvertError> {
     if bytes.len() != width * height {
@@ -235,11 +228,9 @@ mod tests {
     }
 
     #[test]
-    fn masks_round_trip() {
+    fn masks_read_non_zero_as_dlo() {
         let mask = Grid::from_vec(3, 2, vec![true, false, false, true, true, false]).unwrap();
-        let mut bytes = [7u8; 6];
-        mask_to_bytes(&mask, &mut bytes);
-        assert_eq!(bytes, [255, 0, 0, 255, 255, 0]);
+        let bytes = [255u8, 0, 0, 7, 1, 0];
         assert_eq!(mask_from_bytes(3, 2, &bytes).unwrap(), mask);
         assert!(mask_from_bytes(3, 3, &bytes).is_err());
     }

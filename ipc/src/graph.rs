@@ -88,6 +88,13 @@ pub fn announce_ready(name: &str) {
     let _ = out.flush();
 }
 
+/// A node's name from its details (`?` when they cannot be read).
+fn name_of(details: &Option<iceoryx2::node::NodeDetails>) -> String {
+    details
+        .as_ref()
+        .map_or_else(|| "?".to_string(), |d| d.name().to_string())
+}
+
 /// What [`nodes`] found on a prefix.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct NodeCensus {
@@ -102,11 +109,6 @@ pub struct NodeCensus {
 pub fn nodes(prefix: &str) -> Result<NodeCensus, GraphError> {
     let config = config(prefix)?;
     let mut census = NodeCensus::default();
-    let name_of = |details: &Option<iceoryx2::node::NodeDetails>| {
-        details
-            .as_ref()
-            .map_or_else(|| "?".to_string(), |d| d.name().to_string())
-    };
     let _ = Node::<ipc::Service>::list(&config, |state| {
         match state {
             NodeState::Alive(view) => census.alive.push(name_of(view.details())),
@@ -130,10 +132,7 @@ pub fn cleanup(prefix: &str) -> Result<Vec<String>, GraphError> {
     let _ = Node::<ipc::Service>::list(&config, |state| {
         match state {
             NodeState::Dead(view) => {
-                let name = view
-                    .details()
-                    .as_ref()
-                    .map_or_else(|| "?".to_string(), |d| d.name().to_string());
+                let name = name_of(view.details());
                 if view
                     .blocking_remove_stale_resources(std::time::Duration::from_secs(1))
                     .is_ok()

@@ -77,14 +77,15 @@ impl Optimiser {
         }
     }
 
-    /// Takes the relative depth of a frame.
-    pub fn depth(&mut self, frame_index: usize, kind: DepthKind, values: Grid<f32>) {
+    /// Takes the relative depth of the episode's first frame (the perception-worker computes
+    /// it for that frame only).
+    pub fn depth(&mut self, kind: DepthKind, values: Grid<f32>) {
         let kind = match kind {
             DepthKind::Disparity => CoreDepthKind::Disparity,
             DepthKind::Depth => CoreDepthKind::Depth,
         };
         self.depth = Some(RelativeDepth {
-            frame: frame_index,
+            frame: 0,
             kind,
             values,
         });
@@ -260,7 +261,7 @@ pub fn run(config: &GraphConfig) -> Result<OptimiserSummary, String> {
                 .map_err(|e| format!("depth of frame {}: {e}", h.frame_id))?;
             let values = Grid::from_vec(h.width as usize, h.height as usize, d.payload().to_vec())
                 .ok_or_else(|| format!("depth of frame {}: size does not match", h.frame_id))?;
-            optimiser.depth(0, kind, values);
+            optimiser.depth(kind, values);
         }
         let Some(m) = masks.receive().map_err(|e| err("masks", e))? else {
             std::thread::sleep(Duration::from_micros(200));
