@@ -10,7 +10,6 @@
 //! settled robot state, for replay. On the robot, frames come from the ros-adapter instead.
 
 use std::collections::VecDeque;
-use std::time::Duration;
 
 use dlo_core::camera::Camera;
 use dlo_core::grid::Grid;
@@ -18,7 +17,8 @@ use dlo_core::pose::{CameraOptical, Palm, Pose, World};
 use dlo_graph::config::CameraSection;
 use dlo_graph::GraphConfig;
 use dlo_ipc::convert::{camera_to_wire, pose_from_wire, pose_to_wire};
-use dlo_ipc::{monotonic_ns, GraphNode};
+use dlo_ipc::wake::TICK;
+use dlo_ipc::{monotonic_ns, GraphNode, Wake};
 use hsr_sim::layout::{Scene, SceneSpec};
 use hsr_sim::render::Renderer;
 use hsr_sim::rig::{hand_camera_scaled, Rig};
@@ -160,7 +160,7 @@ pub fn serve_recording(
     let mut summary = CaptureSummary::default();
     while !dlo_ipc::stop::requested() {
         let Some(_state) = ports.view_due()? else {
-            std::thread::sleep(Duration::from_micros(200));
+            ports.wake.wait(TICK)?;
             continue;
         };
         let Some(frame) = frames.get(summary.frames as usize) else {
@@ -188,6 +188,7 @@ struct Ports {
     camera_truths: Publisher<ipc::Service, SimTruth, ()>,
     states: Subscriber<ipc::Service, RobotState, ()>,
     captured: Option<u64>,
+    wake: Wake,
 }
 
 impl Ports {
@@ -211,6 +212,7 @@ impl Ports {
                 .create()
                 .map_err(|e| err("robot state subscriber", e))?,
             captured: None,
+            wake: Wake::new(node)?,
         })
     }
 
@@ -249,6 +251,7 @@ impl Ports {
         loan.write_from_fn(pixel)
             .send()
             .map_err(|e| err("frame send", e))?;
+        self.wake.notify();
         Ok(())
     }
 }
@@ -279,7 +282,7 @@ pub fn serve(config: &GraphConfig, source: &mut dyn Source) -> Result<CaptureSum
             truths.push_back(*t.payload());
         }
         let Some(state) = state else {
-            std::thread::sleep(Duration::from_micros(200));
+            ports.wake.wait(TICK)?;
             continue;
         };
         let truth = truths

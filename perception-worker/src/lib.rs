@@ -12,14 +12,14 @@
 //! which initialises on the second mask, always has it.
 
 use std::collections::VecDeque;
-use std::time::Duration;
 
 use dlo_core::grid::{Grid, Mask};
 use dlo_core::pose::{CameraOptical, Pose, World};
 use dlo_graph::config::PerceptionSection;
 use dlo_graph::GraphConfig;
 use dlo_ipc::convert::pose_from_wire;
-use dlo_ipc::{monotonic_ns, GraphNode};
+use dlo_ipc::wake::TICK;
+use dlo_ipc::{monotonic_ns, GraphNode, Wake};
 use hsr_sim::emulate::{disparity, segment, PerceptionSpec};
 use hsr_sim::episode::{stream_seed, Perception as SimPerception, PERCEPTION_STREAM};
 use hsr_sim::layout::{Scene, SceneSpec};
@@ -171,12 +171,13 @@ fn serve(config: &GraphConfig, mut backend: Emulated) -> Result<PerceptionSummar
         .initial_max_slice_len(DEPTH.max_slice_len)
         .create()
         .map_err(|e| err("depth publisher", e))?;
+    let wake = Wake::new(&node)?;
     dlo_ipc::graph::announce_ready("perception-worker");
 
     let mut summary = PerceptionSummary::default();
     while !dlo_ipc::stop::requested() {
         let Some(sample) = frames.receive().map_err(|e| err("camera frames", e))? else {
-            std::thread::sleep(Duration::from_micros(200));
+            wake.wait(TICK)?;
             continue;
         };
         while let Some(t) = truths.receive().map_err(|e| err("camera truth", e))? {
@@ -218,6 +219,7 @@ fn serve(config: &GraphConfig, mut backend: Emulated) -> Result<PerceptionSummar
             );
             let loan = loan.write_from_fn(|i| values[i]);
             loan.send().map_err(|e| err("depth send", e))?;
+            wake.notify();
             summary.depths += 1;
         }
         let mut loan = masks
@@ -234,6 +236,7 @@ fn serve(config: &GraphConfig, mut backend: Emulated) -> Result<PerceptionSummar
         let pixels = out.mask.data();
         let loan = loan.write_from_fn(|i| if pixels[i] { 255 } else { 0 });
         loan.send().map_err(|e| err("mask send", e))?;
+        wake.notify();
         summary.masks += 1;
     }
     Ok(summary)

@@ -1,19 +1,21 @@
 //! The record loop: one subscriber per service of the graph, every sample into the recording.
 //!
-//! The loop polls all subscribers in turn and writes what each holds, then sleeps 100 µs when a
-//! whole pass found nothing. Polling (rather than waiting on an iceoryx2 event) keeps the
-//! recorder passive: publishers need not notify anyone, and the recorder cannot slow them down.
+//! The loop polls all subscribers in turn and writes what each holds; when a whole pass found
+//! nothing it waits on the graph's wake-up ([`dlo_ipc::wake`]), which every publisher of the
+//! graph notifies, for [`TICK`] at most. The recorder stays passive: it never notifies, it
+//! does not depend on being notified (a publisher that does not notify is recorded a tick
+//! later), and it cannot slow a publisher down.
 //! The camera service buffers only two frames per subscriber, so the loop must return to it
 //! within two frame periods (66 ms at 30 Hz); writing one 640×480 RGB frame takes about a
 //! millisecond (1.1 ms measured in a debug build), and a pass takes at most each service's buffer
 //! of samples, so a burst on one service cannot starve the others.
 
 use std::path::Path;
-use std::time::Duration;
 
 use core::fmt::Debug;
 
-use dlo_ipc::{monotonic_ns, stop, GraphNode};
+use dlo_ipc::wake::TICK;
+use dlo_ipc::{monotonic_ns, stop, GraphNode, Wake};
 use iceoryx2::node::Node;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::ZeroCopySend;
@@ -27,9 +29,6 @@ use shm_schema::Payload;
 
 use crate::catalog::PublishStamp;
 use crate::{RecordError, RecordSummary, RecordingWriter};
-
-/// Sleep of a pass that found nothing.
-const IDLE: Duration = Duration::from_micros(100);
 
 /// Passes over all subscribers after a stop request, to take what was already sent; bounded so
 /// that a publisher that keeps sending cannot hold the recorder.
@@ -224,11 +223,17 @@ pub fn record(
 ) -> Result<RecordSummary, RecordError> {
     let graph = GraphNode::new(prefix, "recorder")?;
     let mut taps = subscribe_all(&graph.node)?;
+    let wake_error = |action, detail| RecordError::Port {
+        action,
+        service: services::WAKE.name,
+        detail,
+    };
+    let wake = Wake::new(&graph).map_err(|e| wake_error("listen", e))?;
     let mut writer = RecordingWriter::create(path)?;
     ready();
     while !stop::requested() {
         if drain_all(&mut taps, &mut writer)? == 0 {
-            std::thread::sleep(IDLE);
+            wake.wait(TICK).map_err(|e| wake_error("wait", e))?;
         }
     }
     for _ in 0..DRAIN_PASSES {

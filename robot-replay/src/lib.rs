@@ -7,11 +7,10 @@
 //! against the recorded one (everything but the stamps): a replay that commands something else
 //! has diverged, which it reports (exit status 3).
 
-use std::time::Duration;
-
 use dlo_graph::config::RobotSection;
 use dlo_graph::GraphConfig;
-use dlo_ipc::{monotonic_ns, GraphNode};
+use dlo_ipc::wake::TICK;
+use dlo_ipc::{monotonic_ns, GraphNode, Wake};
 use dlo_recorder::Recording;
 use shm_schema::services::{self, MOTION_COMMANDS, ROBOT_STATE};
 use shm_schema::{MotionCommand, Payload, RobotState};
@@ -69,15 +68,15 @@ pub fn run(config: &GraphConfig) -> Result<ReplaySummary, String> {
         .subscriber_builder()
         .create()
         .map_err(|e| err("motion command subscriber", e))?;
+    let wake = Wake::new(&node)?;
     dlo_ipc::graph::announce_ready("robot-replay");
 
     let send = |state: &RobotState| {
         let mut s = *state;
         s.stamp_ns = monotonic_ns();
-        publisher
-            .send_copy(s)
-            .map(|_| ())
-            .map_err(|e| err("robot state", e))
+        publisher.send_copy(s).map_err(|e| err("robot state", e))?;
+        wake.notify();
+        Ok::<(), String>(())
     };
     send(&states[0])?;
     let mut summary = ReplaySummary::default();
@@ -86,7 +85,7 @@ pub fn run(config: &GraphConfig) -> Result<ReplaySummary, String> {
             .receive()
             .map_err(|e| err("motion commands", e))?
         else {
-            std::thread::sleep(Duration::from_micros(200));
+            wake.wait(TICK)?;
             continue;
         };
         let command = *sample.payload();

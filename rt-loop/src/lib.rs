@@ -42,9 +42,10 @@ use dlo_core::pose::{Palm, Pose, World};
 use dlo_graph::config::RtLoopSection;
 use dlo_graph::GraphConfig;
 use dlo_ipc::convert::{pose_from_wire, pose_to_wire};
-use dlo_ipc::{monotonic_ns, Deadline, GraphNode};
+use dlo_ipc::{monotonic_ns, Deadline, GraphNode, Wake};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::ReceiveError;
 use iceoryx2::service::ipc;
 use shm_schema::services;
 use shm_schema::{
@@ -115,6 +116,7 @@ pub struct Ports {
     robot: Subscriber<ipc::Service, RobotState, ()>,
     commands: Publisher<ipc::Service, MotionCommand, ()>,
     events: Publisher<ipc::Service, CycleEvent, ()>,
+    wake: Wake,
 }
 
 fn err(what: &str, e: impl std::fmt::Debug) -> String {
@@ -157,6 +159,7 @@ impl Ports {
                 .publisher_builder()
                 .create()
                 .map_err(|e| err("cycle event publisher", e))?,
+            wake: Wake::new(node)?,
         })
     }
 }
@@ -359,8 +362,25 @@ impl<'a> Scheduler<'a> {
             if deadline.passed() {
                 return Err(self.timeout(phase, deadline_ms, what));
             }
-            std::thread::sleep(Duration::from_micros(50));
+            let left = Duration::from_nanos(deadline.remaining_ns());
+            if let Err(e) = self.ports.wake.wait(left) {
+                return Err(self.stop(
+                    phase,
+                    CycleOutcome::PeerLost,
+                    format_args!("while waiting for {what}: {e}"),
+                ));
+            }
         }
+    }
+
+    /// The failure path of a receive error: the connection to the service's publisher is
+    /// broken (iceoryx2 could not map its data segment or reach it).
+    fn lost(&self, phase: CyclePhase, service: &str, e: ReceiveError) -> SafeStop {
+        self.stop(
+            phase,
+            CycleOutcome::PeerLost,
+            format_args!("cannot receive {service}: {e:?}"),
+        )
     }
 
     /// The failure path of a deadline: a dead or missing peer, or a slow one.
@@ -397,7 +417,12 @@ impl<'a> Scheduler<'a> {
         &mut self,
         mut accept: impl FnMut(&RobotState) -> bool,
     ) -> Result<Option<RobotState>, SafeStop> {
-        while let Ok(Some(sample)) = self.ports.robot.receive() {
+        while let Some(sample) = self
+            .ports
+            .robot
+            .receive()
+            .map_err(|e| self.lost(CyclePhase::Move, "robot state", e))?
+        {
             let state = *sample.payload();
             drop(sample);
             if state.schema_version != SCHEMA_VERSION {
@@ -422,7 +447,13 @@ impl<'a> Scheduler<'a> {
             self.cfg.deadlines.capture_ms,
             "camera frame",
             |s| {
-                while let Ok(Some(sample)) = s.ports.frames.receive() {
+                let phase = CyclePhase::Capture;
+                while let Some(sample) = s
+                    .ports
+                    .frames
+                    .receive()
+                    .map_err(|e| s.lost(phase, "camera frames", e))?
+                {
                     let h = *sample.user_header();
                     if after.is_none_or(|a| h.frame_id > a) {
                         return Ok(Some(h));
@@ -451,7 +482,13 @@ impl<'a> Scheduler<'a> {
             self.cfg.deadlines.perceive_ms,
             "mask of the frame",
             |s| {
-                while let Ok(Some(sample)) = s.ports.masks.receive() {
+                let phase = CyclePhase::Perceive;
+                while let Some(sample) = s
+                    .ports
+                    .masks
+                    .receive()
+                    .map_err(|e| s.lost(phase, "masks", e))?
+                {
                     if sample.user_header().frame_id == id {
                         return Ok(Some(()));
                     }
@@ -471,7 +508,13 @@ impl<'a> Scheduler<'a> {
             self.cfg.deadlines.optimise_ms,
             "spline state of the frame",
             |s| {
-                while let Ok(Some(sample)) = s.ports.splines.receive() {
+                let phase = CyclePhase::Optimise;
+                while let Some(sample) = s
+                    .ports
+                    .splines
+                    .receive()
+                    .map_err(|e| s.lost(phase, "spline states", e))?
+                {
                     let state = *sample.payload();
                     if state.frame_ids().last() == Some(&id) {
                         return Ok(Some(state));
@@ -655,6 +698,7 @@ impl<'a> Scheduler<'a> {
                 format_args!("cannot send motion command {seq}"),
             ));
         }
+        self.ports.wake.notify();
         let (state, t0, t1) =
             self.wait(phase, deadline_ms, "robot state for the command", |s| {
                 s.poll_robot(|r| r.last_done_seq >= seq || r.fault != 0)
@@ -705,6 +749,7 @@ impl<'a> Scheduler<'a> {
         e.frame_id = frame_id;
         self.published.set(self.published.get() + 1);
         let _ = self.ports.events.send_copy(e);
+        self.ports.wake.notify();
     }
 
     /// The safe state: `Stop` to the robot, the reason published and printed.
@@ -725,6 +770,7 @@ impl<'a> Scheduler<'a> {
         e.frame_id = self.frame_id();
         e.set_reason_truncated(&stop.reason);
         let _ = self.ports.events.send_copy(e);
+        self.ports.wake.notify();
         let mut line: heapless::String<200> = heapless::String::new();
         let _ = write!(
             line,

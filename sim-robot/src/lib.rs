@@ -12,12 +12,11 @@
 //! It draws its random errors from the same stream, in the same order, as the in-process
 //! episode runner (`hsr_sim::episode`), so both runs move the robot identically.
 
-use std::time::Duration;
-
 use dlo_core::pose::{Palm, Pose, World};
 use dlo_graph::GraphConfig;
 use dlo_ipc::convert::{pose_from_wire, pose_to_wire};
-use dlo_ipc::{monotonic_ns, GraphNode};
+use dlo_ipc::wake::TICK;
+use dlo_ipc::{monotonic_ns, GraphNode, Wake};
 use hsr_sim::episode::{stream_seed, ROBOT_STREAM};
 use hsr_sim::gripper::Gripper;
 use hsr_sim::layout::{Scene, SceneSpec};
@@ -120,6 +119,7 @@ pub fn run(config: &GraphConfig) -> Result<RobotSummary, String> {
         .subscriber_builder()
         .create()
         .map_err(|x| e("motion command subscriber", &x))?;
+    let wake = Wake::new(&node)?;
     dlo_ipc::graph::announce_ready("sim-robot");
 
     let publish = |seq: u64,
@@ -140,6 +140,7 @@ pub fn run(config: &GraphConfig) -> Result<RobotSummary, String> {
             fault,
         );
         states.send_copy(s).map_err(|x| e("robot state", &x))?;
+        wake.notify();
         Ok(())
     };
 
@@ -156,7 +157,7 @@ pub fn run(config: &GraphConfig) -> Result<RobotSummary, String> {
     )?;
     while !dlo_ipc::stop::requested() {
         let Some(sample) = commands.receive().map_err(|x| e("motion commands", &x))? else {
-            std::thread::sleep(Duration::from_micros(200));
+            wake.wait(TICK)?;
             continue;
         };
         let command = *sample.payload();

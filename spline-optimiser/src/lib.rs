@@ -18,7 +18,6 @@
 //! the rt-loop then stops safely.
 
 use std::collections::VecDeque;
-use std::time::Duration;
 
 use dlo_core::bspline::BSpline;
 use dlo_core::grasp::hover_pose;
@@ -30,7 +29,8 @@ use dlo_graph::GraphConfig;
 use dlo_ipc::convert::{
     camera_from_wire, grasp_to_wire, mask_from_bytes, pose_from_wire, spline_to_state,
 };
-use dlo_ipc::{monotonic_ns, GraphNode};
+use dlo_ipc::wake::TICK;
+use dlo_ipc::{monotonic_ns, GraphNode, Wake};
 use shm_schema::services;
 use shm_schema::{DepthKind, FrameHeader, SplineState, SplineStatus, MAX_FRAMES};
 
@@ -242,6 +242,7 @@ pub fn run(config: &GraphConfig) -> Result<OptimiserSummary, String> {
         .publisher_builder()
         .create()
         .map_err(|e| err("spline state publisher", e))?;
+    let wake = Wake::new(&node)?;
     dlo_ipc::graph::announce_ready("spline-optimiser");
 
     let mut optimiser = Optimiser::new(method, config.graph.episode);
@@ -264,7 +265,7 @@ pub fn run(config: &GraphConfig) -> Result<OptimiserSummary, String> {
             optimiser.depth(kind, values);
         }
         let Some(m) = masks.receive().map_err(|e| err("masks", e))? else {
-            std::thread::sleep(Duration::from_micros(200));
+            wake.wait(TICK)?;
             continue;
         };
         let mask_header = *m.user_header();
@@ -290,6 +291,7 @@ pub fn run(config: &GraphConfig) -> Result<OptimiserSummary, String> {
             states
                 .send_copy(*state)
                 .map_err(|e| err("spline state", e))?;
+            wake.notify();
             summary.states += 1;
         }
     }
