@@ -257,4 +257,6 @@ fn what_is_not_a_recording_is_one_error_line_and_exit_1() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(stderr.lines().count(), 1, "{stderr}");
     assert!(stderr.contains("missing.mcap: cannot open"), "{stderr}");
+    // The OS's reason once: it is in the message, not again as the error's source.
+    assert_eq!(stderr.matches("os error 2").count(), 1, "{stderr}");
 }

@@ -213,24 +213,22 @@ pub enum PlotError {
         message: String,
     },
     /// PNG encoding failed.
-    #[error("encoding {path} as PNG failed: {source}")]
+    #[error("encoding {path} as PNG failed: {error}")]
     Encode {
         /// The file that was to be written.
         path: PathBuf,
-        /// The encoder's error.
-        #[source]
-        source: image::ImageError,
+        /// The encoder's error (in the message, not as a `source`: a chain prints it once).
+        error: image::ImageError,
     },
     /// Writing the PNG file failed (missing directory, permissions, disk full).
     #[error(
-        "cannot write plot to {path}: {source}; check that the directory exists and is writable"
+        "cannot write plot to {path}: {error}; check that the directory exists and is writable"
     )]
     Io {
         /// The file that could not be written.
         path: PathBuf,
-        /// The underlying I/O error.
-        #[source]
-        source: std::io::Error,
+        /// The underlying I/O error (in the message, not as a `source`: a chain prints it once).
+        error: std::io::Error,
     },
 }
 
@@ -936,13 +934,13 @@ fn write_png(path: &Path, rgb: &[u8], (w, h): (u32, u32)) -> Result<(), PlotErro
     let mut png = Vec::new();
     image::codecs::png::PngEncoder::new(&mut png)
         .write_image(rgb, w, h, image::ExtendedColorType::Rgb8)
-        .map_err(|source| PlotError::Encode {
+        .map_err(|error| PlotError::Encode {
             path: path.to_path_buf(),
-            source,
+            error,
         })?;
-    std::fs::write(path, &png).map_err(|source| PlotError::Io {
+    std::fs::write(path, &png).map_err(|error| PlotError::Io {
         path: path.to_path_buf(),
-        source,
+        error,
     })
 }
 

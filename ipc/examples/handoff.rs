@@ -1,6 +1,6 @@
 //! The frame hand-off benchmark: how long it takes to hand a camera frame (RGB8 pixels behind a
 //! real [`FrameHeader`]) from the camera process to the perception-worker, for frame sizes from
-//! 64×48 to 1920×1080, over three transports, in one run:
+//! 64×48 to 1920×1080, over three transports (iceoryx2 polled and woken), in one run:
 //!
 //! ```text
 //! cargo run --release -p dlo-ipc --example handoff -- [--out DIR] [--iterations N] [--warmup N]
@@ -29,6 +29,12 @@
 //!   the header and every pixel into the loan, and `send()`. Grows with the frame: the write is
 //!   the copy a camera pays on any transport.
 //! * `iceoryx2_loan_send` — the same without the write: `loan_slice_uninit` plus `send()`.
+//! * `iceoryx2_woken` — the hand-off as the graph's processes do it: the consumer does not spin
+//!   but blocks on the graph's wake-up event ([`dlo_ipc::Wake`]) between `receive()`s, and the
+//!   producer notifies it after `send()`. From the stamp right before `send()` to the stamp right
+//!   after `receive()`: the send, the notification (a datagram to each listener), the kernel
+//!   waking the consumer and the receive. Measured after the `iceoryx2` frames of each size, on
+//!   the same service and consumer process.
 //! * `crossbeam` — two threads of one process and a bounded `crossbeam-channel` carrying the
 //!   header and a `Box<[u8]>` frame from a pool of two, recycled through a return channel (no
 //!   allocation in the loop). From the stamp right before `send()` to the stamp right after the
@@ -71,7 +77,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 use anyhow::{anyhow, bail, ensure, Context as _};
-use dlo_ipc::{graph, monotonic_ns, stop, Deadline, GraphNode};
+use dlo_ipc::{graph, monotonic_ns, stop, Deadline, GraphNode, Wake};
 use hdrhistogram::Histogram;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -177,12 +183,14 @@ enum Transport {
     Iceoryx2,
     Iceoryx2Producer,
     Iceoryx2LoanSend,
+    Iceoryx2Woken,
     Crossbeam,
     Memcpy,
 }
 
-const TRANSPORTS: [Transport; 5] = [
+const TRANSPORTS: [Transport; 6] = [
     Transport::Iceoryx2,
+    Transport::Iceoryx2Woken,
     Transport::Iceoryx2Producer,
     Transport::Iceoryx2LoanSend,
     Transport::Crossbeam,
@@ -195,6 +203,7 @@ impl Transport {
             Transport::Iceoryx2 => "iceoryx2",
             Transport::Iceoryx2Producer => "iceoryx2_producer",
             Transport::Iceoryx2LoanSend => "iceoryx2_loan_send",
+            Transport::Iceoryx2Woken => "iceoryx2_woken",
             Transport::Crossbeam => "crossbeam",
             Transport::Memcpy => "memcpy",
         }
@@ -422,10 +431,13 @@ fn run_consumer(plan: &ConsumerPlan) -> anyhow::Result<()> {
             .map_err(|e| anyhow!("consumer: cannot subscribe to {}: {e:?}", size.service))?;
         subscribers.push((service, subscriber));
     }
+    let wake = Wake::new(&node).map_err(|e| anyhow!("consumer: {e}"))?;
     send_ack(&ack_publisher, Ack::new(AckStatus::Ready, 0, 0))?;
 
     for ((size, count), (_, subscriber)) in plan.frames.iter().zip(&subscribers) {
         for frame_id in 0..*count as u64 {
+            // The second half of each size's frames is waited for on the wake-up event.
+            let woken = frame_id >= *count as u64 / 2;
             let deadline = Deadline::after(PEER_TIMEOUT);
             let mut polls = 0u32;
             let sample = loop {
@@ -434,6 +446,11 @@ fn run_consumer(plan: &ConsumerPlan) -> anyhow::Result<()> {
                     .map_err(|e| anyhow!("consumer: receive on {}: {e:?}", size.service))?
                 {
                     break sample;
+                }
+                if woken {
+                    wake.wait(PEER_TIMEOUT)
+                        .map_err(|e| anyhow!("consumer: {e}"))?;
+                    polls = POLLS_PER_CHECK - 1;
                 }
                 polls += 1;
                 if polls == POLLS_PER_CHECK {
@@ -559,14 +576,16 @@ fn wait_ack(
 type ConsumerCommand<'a> = &'a dyn Fn(&[String]) -> Command;
 
 /// Measures the iceoryx2 hand-off for every size of `plan`, with the consumer process started
-/// by `command`: three measurements per size (`iceoryx2`, `iceoryx2_producer`,
-/// `iceoryx2_loan_send`).
+/// by `command`: four measurements per size (`iceoryx2`, `iceoryx2_producer`,
+/// `iceoryx2_loan_send` from the first `plan.frames()` frames, the consumer spinning;
+/// `iceoryx2_woken` from as many more, the consumer blocked on the wake-up event).
 fn measure_iceoryx2(
     plan: &Plan,
     prefix: &str,
     command: ConsumerCommand<'_>,
 ) -> anyhow::Result<Vec<Measurement>> {
     let node = GraphNode::new(prefix, "handoff-producer")?;
+    let wake = Wake::new(&node).map_err(|e| anyhow!(e))?;
     let acks = services::create_fixed::<Ack, _>(&node.node, &ACKS, SCHEMA_VERSION)?;
     let ack_subscriber: AckSubscriber = acks
         .subscriber_builder()
@@ -588,7 +607,7 @@ fn measure_iceoryx2(
 
     let consumer_plan = ConsumerPlan {
         prefix: prefix.to_string(),
-        frames: plan.sizes.iter().map(|s| (*s, plan.frames())).collect(),
+        frames: plan.sizes.iter().map(|s| (*s, 2 * plan.frames())).collect(),
     };
     let child = command(&consumer_plan.to_args())
         .stdin(Stdio::null())
@@ -606,14 +625,16 @@ fn measure_iceoryx2(
         ready.status
     );
 
-    let mut results = Vec::with_capacity(3 * plan.sizes.len());
+    let mut results = Vec::with_capacity(4 * plan.sizes.len());
     for (size, _service, publisher) in &frames {
         let mut handoff = Measurement::new(Transport::Iceoryx2, *size)?;
         let mut producer = Measurement::new(Transport::Iceoryx2Producer, *size)?;
         let mut loan_send = Measurement::new(Transport::Iceoryx2LoanSend, *size)?;
+        let mut woken = Measurement::new(Transport::Iceoryx2Woken, *size)?;
         let bytes = size.bytes();
-        for index in 0..plan.frames() {
-            let frame_id = index as u64;
+        for frame in 0..2 * plan.frames() {
+            let frame_id = frame as u64;
+            let (notify, index) = (frame >= plan.frames(), frame % plan.frames());
             let loan_ns = monotonic_ns();
             let mut sample = publisher
                 .loan_slice_uninit(bytes)
@@ -624,6 +645,9 @@ fn measure_iceoryx2(
             let stamp_ns = monotonic_ns();
             sample.user_header_mut().stamp_ns = stamp_ns;
             sample.send().map_err(|e| anyhow!("send: {e:?}"))?;
+            if notify {
+                wake.notify();
+            }
             let sent_ns = monotonic_ns();
 
             let ack = wait_ack(&ack_subscriber, &mut consumer, &|| {
@@ -647,6 +671,10 @@ fn measure_iceoryx2(
                 ),
                 s => bail!("unexpected ack status {s}"),
             }
+            if notify {
+                woken.record(index, plan.warmup, ack.latency_ns);
+                continue;
+            }
             handoff.record(index, plan.warmup, ack.latency_ns);
             producer.record(index, plan.warmup, sent_ns - loan_ns);
             loan_send.record(
@@ -655,7 +683,7 @@ fn measure_iceoryx2(
                 (loaned_ns - loan_ns) + (sent_ns - stamp_ns),
             );
         }
-        results.extend([handoff, producer, loan_send]);
+        results.extend([handoff, producer, loan_send, woken]);
     }
     consumer.finish()?;
     Ok(results)

@@ -8,15 +8,15 @@ use std::path::{Path, PathBuf};
 pub enum RecordError {
     /// The file could not be opened, created, read or written: check the path, its folder and
     /// the permissions (and, when writing, the free space).
-    #[error("{}: {action}: {source}", path.display())]
+    #[error("{}: {action}: {error}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
         /// What was attempted (`cannot open`, `cannot create`, …).
         action: &'static str,
-        /// The operating system's reason.
-        #[source]
-        source: std::io::Error,
+        /// The operating system's reason (in the message, not as a `source`, so that an error
+        /// chain does not print it twice).
+        error: std::io::Error,
     },
     /// The file is not an MCAP file at all (empty, or it does not start with the MCAP magic
     /// bytes): pass a recording written by the `recorder`.
@@ -76,7 +76,7 @@ impl RecordError {
         RecordError::Io {
             path: path.to_path_buf(),
             action,
-            source,
+            error: source,
         }
     }
 }

@@ -110,13 +110,13 @@ pub enum ProfileError {
     #[error("cannot create a latency histogram ({LOWEST_NS} ns to {HIGHEST_NS} ns, {SIGNIFICANT_DIGITS} digits): {0}")]
     Histogram(String),
     /// The CSV file could not be written: check that the folder exists and is writable.
-    #[error("{}: cannot write: {source}", path.display())]
+    #[error("{}: cannot write: {error}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
-        /// The operating system's reason.
-        #[source]
-        source: std::io::Error,
+        /// The operating system's reason (in the message, not as a `source`, so that an error
+        /// chain does not print it twice).
+        error: std::io::Error,
     },
 }
 
@@ -390,9 +390,9 @@ impl Profile {
 
     /// Writes [`csv`](Self::csv) to `path`.
     pub fn write_csv(&self, path: &Path) -> Result<(), ProfileError> {
-        std::fs::write(path, self.csv()).map_err(|source| ProfileError::Io {
+        std::fs::write(path, self.csv()).map_err(|error| ProfileError::Io {
             path: path.to_path_buf(),
-            source,
+            error,
         })
     }
 

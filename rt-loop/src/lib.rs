@@ -22,8 +22,9 @@
 //! Determinism: the rt-loop takes no decision from the clock except deadlines; the commands
 //! depend only on the robot states and spline states it receives, so a replay reproduces them.
 //!
-//! No allocation inside a cycle: waiting polls the subscribers (no heap), reasons and progress
-//! lines are formatted into fixed-capacity `heapless` strings, payloads are copied into loans.
+//! No allocation inside a cycle: waiting polls the subscribers and, between polls, blocks on the
+//! graph's wake-up event ([`dlo_ipc::wake`]; neither allocates), reasons and progress lines are
+//! formatted into fixed-capacity `heapless` strings, payloads are copied into loans.
 //! The rt-loop's own code allocates nothing in a cycle; iceoryx2 0.10 itself makes one small
 //! allocation per published sample (the shared state of each loan,
 //! `ChunkMutSharedState::new`), which `tests/no_alloc.rs` counts exactly: allocations in a
