@@ -2,15 +2,16 @@
 # Idle CPU of the process graph: what the processes burn while the robot is moving.
 #
 # Runs the default scene as the graph, stalls the simulated robot (SIGSTOP) after its first
-# report so that every other process waits for it, and reads each process's CPU time
+# cycle so that every other process waits for it, and reads each process's CPU time
 # (utime + stime from /proc/PID/stat) over a window of WINDOW_S seconds. Then it lets the robot
 # go on and the episode finish.
 #
 #   cargo build --release --workspace && tools/idle-cpu.sh [WINDOW_S]
+# (BIN=DIR takes the binaries from DIR instead of target/release.)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 window=${1:-10}
-bin=target/release
+bin=${BIN:-target/release}
 out=$(mktemp -d /tmp/dlograsp-idle.XXXXXX)
 trap 'rm -rf "$out"' EXIT
 

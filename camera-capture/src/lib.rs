@@ -18,14 +18,14 @@ use dlo_graph::config::CameraSection;
 use dlo_graph::GraphConfig;
 use dlo_ipc::convert::{camera_to_wire, pose_from_wire, pose_to_wire};
 use dlo_ipc::wake::TICK;
-use dlo_ipc::{monotonic_ns, GraphNode, Wake};
+use dlo_ipc::{monotonic_ns, GraphNode, Notify, WakeOn};
 use hsr_sim::layout::{Scene, SceneSpec};
 use hsr_sim::render::Renderer;
 use hsr_sim::rig::{hand_camera_scaled, Rig};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::service::ipc;
-use shm_schema::services::{self, CAMERA_FRAMES};
+use shm_schema::services::{self, CAMERA_FRAMES, ROBOT_STATE, SIM_CAMERA_TRUTH};
 use shm_schema::{FrameHeader, ImageEncoding, RobotState, SimTruth, TruthKind};
 
 /// A captured image and what the source knows about it.
@@ -160,7 +160,7 @@ pub fn serve_recording(
     let mut summary = CaptureSummary::default();
     while !dlo_ipc::stop::requested() {
         let Some(_state) = ports.view_due()? else {
-            ports.wake.wait(TICK)?;
+            ports.on_states.wait(TICK)?;
             continue;
         };
         let Some(frame) = frames.get(summary.frames as usize) else {
@@ -188,7 +188,9 @@ struct Ports {
     camera_truths: Publisher<ipc::Service, SimTruth, ()>,
     states: Subscriber<ipc::Service, RobotState, ()>,
     captured: Option<u64>,
-    wake: Wake,
+    on_states: WakeOn,
+    frames_sent: Notify,
+    truths_sent: Notify,
 }
 
 impl Ports {
@@ -212,7 +214,9 @@ impl Ports {
                 .create()
                 .map_err(|e| err("robot state subscriber", e))?,
             captured: None,
-            wake: Wake::new(node)?,
+            on_states: WakeOn::new(node, &ROBOT_STATE)?,
+            frames_sent: Notify::new(node, &CAMERA_FRAMES)?,
+            truths_sent: Notify::new(node, &SIM_CAMERA_TRUTH)?,
         })
     }
 
@@ -242,6 +246,7 @@ impl Ports {
             self.camera_truths
                 .send_copy(truth)
                 .map_err(|e| err("camera truth", e))?;
+            self.truths_sent.notify();
         }
         let mut loan = self
             .frames
@@ -251,7 +256,7 @@ impl Ports {
         loan.write_from_fn(pixel)
             .send()
             .map_err(|e| err("frame send", e))?;
-        self.wake.notify();
+        self.frames_sent.notify();
         Ok(())
     }
 }
@@ -282,7 +287,7 @@ pub fn serve(config: &GraphConfig, source: &mut dyn Source) -> Result<CaptureSum
             truths.push_back(*t.payload());
         }
         let Some(state) = state else {
-            ports.wake.wait(TICK)?;
+            ports.on_states.wait(TICK)?;
             continue;
         };
         let truth = truths

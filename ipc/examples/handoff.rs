@@ -30,7 +30,7 @@
 //!   the copy a camera pays on any transport.
 //! * `iceoryx2_loan_send` — the same without the write: `loan_slice_uninit` plus `send()`.
 //! * `iceoryx2_woken` — the hand-off as the graph's processes do it: the consumer does not spin
-//!   but blocks on the graph's wake-up event ([`dlo_ipc::Wake`]) between `receive()`s, and the
+//!   but blocks on the service's wake-up event ([`dlo_ipc::WakeOn`]) between `receive()`s, and the
 //!   producer notifies it after `send()`. From the stamp right before `send()` to the stamp right
 //!   after `receive()`: the send, the notification (a datagram to each listener), the kernel
 //!   waking the consumer and the receive. Measured after the `iceoryx2` frames of each size, on
@@ -77,7 +77,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 use anyhow::{anyhow, bail, ensure, Context as _};
-use dlo_ipc::{graph, monotonic_ns, stop, Deadline, GraphNode, Wake};
+use dlo_ipc::{graph, monotonic_ns, stop, Deadline, GraphNode, Notify, WakeOn};
 use hdrhistogram::Histogram;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -429,12 +429,12 @@ fn run_consumer(plan: &ConsumerPlan) -> anyhow::Result<()> {
             .subscriber_builder()
             .create()
             .map_err(|e| anyhow!("consumer: cannot subscribe to {}: {e:?}", size.service))?;
-        subscribers.push((service, subscriber));
+        let wake = WakeOn::new(&node, &size.spec()).map_err(|e| anyhow!("consumer: {e}"))?;
+        subscribers.push((service, subscriber, wake));
     }
-    let wake = Wake::new(&node).map_err(|e| anyhow!("consumer: {e}"))?;
     send_ack(&ack_publisher, Ack::new(AckStatus::Ready, 0, 0))?;
 
-    for ((size, count), (_, subscriber)) in plan.frames.iter().zip(&subscribers) {
+    for ((size, count), (_, subscriber, wake)) in plan.frames.iter().zip(&subscribers) {
         for frame_id in 0..*count as u64 {
             // The second half of each size's frames is waited for on the wake-up event.
             let woken = frame_id >= *count as u64 / 2;
@@ -585,7 +585,6 @@ fn measure_iceoryx2(
     command: ConsumerCommand<'_>,
 ) -> anyhow::Result<Vec<Measurement>> {
     let node = GraphNode::new(prefix, "handoff-producer")?;
-    let wake = Wake::new(&node).map_err(|e| anyhow!(e))?;
     let acks = services::create_fixed::<Ack, _>(&node.node, &ACKS, SCHEMA_VERSION)?;
     let ack_subscriber: AckSubscriber = acks
         .subscriber_builder()
@@ -602,7 +601,8 @@ fn measure_iceoryx2(
             .initial_max_slice_len(spec.max_slice_len)
             .create()
             .map_err(|e| anyhow!("cannot create the publisher of {}: {e:?}", size.service))?;
-        frames.push((*size, service, publisher));
+        let notify = Notify::new(&node, &spec).map_err(|e| anyhow!(e))?;
+        frames.push((*size, service, publisher, notify));
     }
 
     let consumer_plan = ConsumerPlan {
@@ -626,7 +626,7 @@ fn measure_iceoryx2(
     );
 
     let mut results = Vec::with_capacity(4 * plan.sizes.len());
-    for (size, _service, publisher) in &frames {
+    for (size, _service, publisher, notify) in &frames {
         let mut handoff = Measurement::new(Transport::Iceoryx2, *size)?;
         let mut producer = Measurement::new(Transport::Iceoryx2Producer, *size)?;
         let mut loan_send = Measurement::new(Transport::Iceoryx2LoanSend, *size)?;
@@ -634,7 +634,7 @@ fn measure_iceoryx2(
         let bytes = size.bytes();
         for frame in 0..2 * plan.frames() {
             let frame_id = frame as u64;
-            let (notify, index) = (frame >= plan.frames(), frame % plan.frames());
+            let (woken_half, index) = (frame >= plan.frames(), frame % plan.frames());
             let loan_ns = monotonic_ns();
             let mut sample = publisher
                 .loan_slice_uninit(bytes)
@@ -645,8 +645,8 @@ fn measure_iceoryx2(
             let stamp_ns = monotonic_ns();
             sample.user_header_mut().stamp_ns = stamp_ns;
             sample.send().map_err(|e| anyhow!("send: {e:?}"))?;
-            if notify {
-                wake.notify();
+            if woken_half {
+                notify.notify();
             }
             let sent_ns = monotonic_ns();
 
@@ -671,7 +671,7 @@ fn measure_iceoryx2(
                 ),
                 s => bail!("unexpected ack status {s}"),
             }
-            if notify {
+            if woken_half {
                 woken.record(index, plan.warmup, ack.latency_ns);
                 continue;
             }

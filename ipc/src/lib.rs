@@ -6,8 +6,8 @@
 //!   two runs never share a service and a crashed run leaves nothing a new one trips over), the
 //!   clean-up of a prefix, and the readiness line a launcher waits for.
 //! * [`stop`]: one flag set by SIGINT/SIGTERM, polled by every loop.
-//! * [`wake`]: the graph's wake-up event: a process waits on it between polls instead of
-//!   sleeping, and notifies it after it publishes.
+//! * [`wake`]: the wake-up event of each service: a publisher notifies it after it sends, a
+//!   reader waits on it between polls instead of sleeping.
 //! * [`convert`]: exact conversions between `dlo-core` types and the `shm-schema` payloads — a
 //!   pose or spline that travels through shared memory comes out bit for bit as it went in.
 #![warn(missing_docs)]
@@ -20,4 +20,4 @@ pub mod wake;
 
 pub use clock::{monotonic_ns, Deadline};
 pub use graph::{GraphError, GraphNode};
-pub use wake::Wake;
+pub use wake::{Notify, WakeOn, WakeOnAny, WakeSet};

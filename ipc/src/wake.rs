@@ -1,76 +1,192 @@
-//! Waiting for the graph without spinning: the wake-up event.
+//! Waiting for a service without spinning: the wake-up events.
 //!
-//! Every process of the graph holds one [`Wake`]: after it publishes, it calls
-//! [`Wake::notify`]; where it used to sleep between polls of its subscribers, it calls
-//! [`Wake::wait`], which returns as soon as any process of the graph has published (or after
-//! the timeout). The wake-up carries no data and correctness never depends on it: a woken
-//! process polls its subscribers as before, and a notification that is lost (or a publisher
-//! that never notifies, such as a test harness) only delays a reader until its wait times out,
-//! [`TICK`] at most. The stop flag is looked at once per wait, so Ctrl-C is seen within a tick.
+//! Every data service of the graph has a wake-up event of the same name
+//! ([`shm_schema::services::open_or_create_wake`]). A publisher calls [`Notify::notify`] after it
+//! sends; a reader that found nothing calls [`WakeOn::wait`] (one service) or
+//! [`WakeOnAny::wait`] (several, the recorder) instead of sleeping, and returns as soon as a
+//! publisher of that service has sent (or after the timeout). Only the readers of a service
+//! wake when it is published.
+//!
+//! The wake-up carries no data and correctness never depends on it: a woken reader polls its
+//! subscribers as before, and a notification that is lost (or a publisher that never notifies,
+//! such as a test harness) only delays a reader until its wait times out, [`TICK`] at most. The
+//! stop flag is looked at once per wait, so Ctrl-C is seen within a tick.
 //!
 //! A wait consumes every notification that has arrived, and a notification sent between a
-//! process's last poll and its wait is kept until that wait, so the pattern
-//! `loop { poll; wait }` never misses a publication.
+//! reader's last poll and its wait is kept until that wait, so the pattern
+//! `loop { poll; wait }` never misses a publication. A process that reads a service only
+//! after another (the optimiser reads a frame's pose before its mask) waits on the later one.
+//!
+//! Neither [`Notify::notify`] nor [`WakeOn::wait`] allocates (the rt-loop's no-allocation test
+//! covers both); [`WakeOnAny::wait`] does (iceoryx2's `WaitSet` collects the ready descriptors in
+//! a vector), which is why the rt-loop holds one [`WakeOn`] per phase instead.
 
 use std::time::Duration;
 
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
+use iceoryx2::prelude::{
+    CallbackProgression, SignalHandlingMode, WaitSet, WaitSetBuilder, WaitSetGuard,
+};
 use iceoryx2::service::ipc;
+use shm_schema::services::{self, ServiceSpec};
 
 use crate::GraphNode;
 
-/// The longest a [`Wake::wait`] blocks: the bound on how late a reader sees a publication that
-/// was not notified, and on how late a loop sees a stop request.
+/// The longest a wait blocks: the bound on how late a reader sees a publication that was not
+/// notified, and on how late a loop sees a stop request.
 pub const TICK: Duration = Duration::from_millis(10);
 
-/// The wake-up event of a process: one notifier and one listener on
-/// [`shm_schema::services::WAKE`].
+/// The notifier of one service's wake-up event: held by a publisher of the service.
 #[derive(Debug)]
-pub struct Wake {
+pub struct Notify {
     notifier: Notifier<ipc::Service>,
-    listener: Listener<ipc::Service>,
 }
 
-impl Wake {
-    /// Opens (or creates) the graph's wake-up service on `node`'s prefix, with one notifier and
-    /// one listener.
-    pub fn new(node: &GraphNode) -> Result<Self, String> {
-        let service =
-            shm_schema::services::open_or_create_wake(&node.node).map_err(|e| e.to_string())?;
-        let name = shm_schema::services::WAKE.name;
-        let notifier = service
+impl Notify {
+    /// Opens (or creates) the wake-up event of `spec` on `node`'s prefix and its notifier.
+    pub fn new(node: &GraphNode, spec: &ServiceSpec) -> Result<Self, String> {
+        let notifier = services::open_or_create_wake(&node.node, spec)
+            .map_err(|e| e.to_string())?
             .notifier_builder()
             .create()
-            .map_err(|e| format!("{name}: cannot create a notifier: {e:?}"))?;
-        let listener = service
-            .listener_builder()
-            .create()
-            .map_err(|e| format!("{name}: cannot create a listener: {e:?}"))?;
-        Ok(Wake { notifier, listener })
+            .map_err(|e| format!("{}: cannot create a wake-up notifier: {e:?}", spec.name))?;
+        Ok(Notify { notifier })
     }
 
-    /// Tells every process of the graph that something was published. A failure is not an
-    /// error of the publication: readers see the sample at their next timeout instead.
+    /// Wakes the readers of the service. A failure is not an error of the publication: readers
+    /// see the sample at their next timeout instead.
     pub fn notify(&self) {
         // Ignored on purpose, see above: the wake-up is a latency hint, never the data path.
         let _ = self.notifier.notify();
     }
+}
 
-    /// Blocks until some process notifies, `timeout` passes, or [`TICK`] passes, whichever is
-    /// first, and consumes every notification that has arrived. An interrupting signal ends the
-    /// wait early (the caller looks at the stop flag). `true`: woken by a notification. The
-    /// error is the listener's failure.
+/// The listener of one service's wake-up event: held by a reader of the service.
+#[derive(Debug)]
+pub struct WakeOn {
+    listener: Listener<ipc::Service>,
+    service: &'static str,
+}
+
+impl WakeOn {
+    /// Opens (or creates) the wake-up event of `spec` on `node`'s prefix and its listener.
+    pub fn new(node: &GraphNode, spec: &ServiceSpec) -> Result<Self, String> {
+        let listener = services::open_or_create_wake(&node.node, spec)
+            .map_err(|e| e.to_string())?
+            .listener_builder()
+            .create()
+            .map_err(|e| format!("{}: cannot create a wake-up listener: {e:?}", spec.name))?;
+        Ok(WakeOn {
+            listener,
+            service: spec.name,
+        })
+    }
+
+    /// Blocks until a publisher of the service notifies, `timeout` passes, or [`TICK`] passes,
+    /// whichever is first, and consumes every notification that has arrived. An interrupting
+    /// signal ends the wait early (the caller looks at the stop flag). `true`: woken by a
+    /// notification. The error is the listener's failure.
     pub fn wait(&self, timeout: Duration) -> Result<bool, String> {
-        let timeout = timeout.min(TICK);
-        match self.listener.timed_wait(|_| {}, timeout) {
+        match self.listener.timed_wait(|_| {}, timeout.min(TICK)) {
             Ok(n) => Ok(n > 0),
             Err(ListenerWaitError::InterruptSignal) => Ok(false),
-            Err(e) => Err(format!(
-                "{}: waiting for a wake-up failed: {e:?}",
-                shm_schema::services::WAKE.name
-            )),
+            Err(e) => Err(self.failed(e)),
         }
+    }
+
+    /// Consumes the notifications that have arrived, without blocking; `true` if there were any.
+    fn drain(&self) -> Result<bool, String> {
+        match self.listener.try_wait(|_| {}) {
+            Ok(n) => Ok(n > 0),
+            Err(ListenerWaitError::InterruptSignal) => Ok(false),
+            Err(e) => Err(self.failed(e)),
+        }
+    }
+
+    fn failed(&self, e: ListenerWaitError) -> String {
+        format!(
+            "{}: waiting for its wake-up event failed: {e:?}",
+            self.service
+        )
+    }
+}
+
+/// The listeners of several services' wake-up events and the wait set they are waited on in;
+/// [`WakeSet::attach`] gives the [`WakeOnAny`] that waits.
+pub struct WakeSet {
+    listeners: Vec<WakeOn>,
+    waitset: WaitSet<ipc::Service>,
+}
+
+impl std::fmt::Debug for WakeSet {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("WakeSet")
+            .field("listeners", &self.listeners)
+            .finish_non_exhaustive()
+    }
+}
+
+impl WakeSet {
+    /// A listener on the wake-up event of each of `specs`, and a wait set.
+    pub fn new(node: &GraphNode, specs: &[ServiceSpec]) -> Result<Self, String> {
+        let listeners = specs
+            .iter()
+            .map(|spec| WakeOn::new(node, spec))
+            .collect::<Result<Vec<_>, _>>()?;
+        let waitset = WaitSetBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| format!("cannot create an iceoryx2 wait set: {e:?}"))?;
+        Ok(WakeSet { listeners, waitset })
+    }
+
+    /// Attaches every listener to the wait set, for as long as the returned waiter lives.
+    pub fn attach(&self) -> Result<WakeOnAny<'_>, String> {
+        let guards = self
+            .listeners
+            .iter()
+            .map(|l| self.waitset.attach_notification(&l.listener))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| format!("cannot attach a wake-up listener to the wait set: {e:?}"))?;
+        Ok(WakeOnAny {
+            set: self,
+            _guards: guards,
+        })
+    }
+}
+
+/// Waits on the wake-up events of a [`WakeSet`] together.
+pub struct WakeOnAny<'a> {
+    set: &'a WakeSet,
+    _guards: Vec<WaitSetGuard<'a, 'a, ipc::Service>>,
+}
+
+impl std::fmt::Debug for WakeOnAny<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("WakeOnAny")
+            .field("set", self.set)
+            .finish_non_exhaustive()
+    }
+}
+
+impl WakeOnAny<'_> {
+    /// Blocks until a publisher of any of the services notifies, `timeout` passes, or [`TICK`]
+    /// passes, whichever is first, and consumes every notification that has arrived on any of
+    /// them. `true`: woken by a notification.
+    pub fn wait(&self, timeout: Duration) -> Result<bool, String> {
+        self.set
+            .waitset
+            .wait_and_process_once_with_timeout(
+                |_| CallbackProgression::Continue,
+                timeout.min(TICK),
+            )
+            .map_err(|e| format!("waiting for a wake-up event failed: {e:?}"))?;
+        let mut woken = false;
+        for l in &self.set.listeners {
+            woken |= l.drain()?;
+        }
+        Ok(woken)
     }
 }
 
@@ -78,6 +194,7 @@ impl Wake {
 mod tests {
     use super::*;
     use crate::monotonic_ns;
+    use shm_schema::services::{CAMERA_FRAMES, MASKS, SPLINE_STATES};
 
     fn prefix(tag: &str) -> String {
         format!("dlo_wake_{tag}_{}_", std::process::id())
@@ -88,33 +205,45 @@ mod tests {
         let p = prefix("notify");
         let a = GraphNode::new(&p, "a").unwrap();
         let b = GraphNode::new(&p, "b").unwrap();
-        let wa = Wake::new(&a).unwrap();
-        let wb = Wake::new(&b).unwrap();
+        let notify = Notify::new(&a, &CAMERA_FRAMES).unwrap();
+        let wake = WakeOn::new(&b, &CAMERA_FRAMES).unwrap();
         assert!(
-            !wb.wait(Duration::from_millis(1)).unwrap(),
+            !wake.wait(Duration::from_millis(1)).unwrap(),
             "nothing was sent"
         );
         // Sent before the wait (between a poll and the wait, in a process's loop): kept.
-        wa.notify();
-        assert!(wb.wait(Duration::from_secs(5)).unwrap());
+        notify.notify();
+        assert!(wake.wait(Duration::from_secs(5)).unwrap());
         // Consumed by that wait.
-        assert!(!wb.wait(Duration::from_millis(1)).unwrap());
+        assert!(!wake.wait(Duration::from_millis(1)).unwrap());
         // Several notifications before one wait are one wake-up.
-        wa.notify();
-        wa.notify();
-        assert!(wb.wait(Duration::from_secs(5)).unwrap());
-        assert!(!wb.wait(Duration::from_millis(1)).unwrap());
-        // Every listener of the graph is woken, the notifier's own included.
-        wb.notify();
-        assert!(wa.wait(Duration::from_secs(5)).unwrap());
-        assert!(wb.wait(Duration::from_secs(5)).unwrap());
+        notify.notify();
+        notify.notify();
+        assert!(wake.wait(Duration::from_secs(5)).unwrap());
+        assert!(!wake.wait(Duration::from_millis(1)).unwrap());
+    }
+
+    #[test]
+    fn only_the_readers_of_the_published_service_wake() {
+        let p = prefix("only");
+        let a = GraphNode::new(&p, "a").unwrap();
+        let b = GraphNode::new(&p, "b").unwrap();
+        let frames = Notify::new(&a, &CAMERA_FRAMES).unwrap();
+        let on_frames = WakeOn::new(&b, &CAMERA_FRAMES).unwrap();
+        let on_masks = WakeOn::new(&b, &MASKS).unwrap();
+        let on_frames_too = WakeOn::new(&a, &CAMERA_FRAMES).unwrap();
+        frames.notify();
+        assert!(!on_masks.wait(Duration::from_millis(1)).unwrap());
+        // Every reader of the service, in any node.
+        assert!(on_frames.wait(Duration::from_secs(5)).unwrap());
+        assert!(on_frames_too.wait(Duration::from_secs(5)).unwrap());
     }
 
     #[test]
     fn a_wait_without_notification_lasts_the_shorter_of_timeout_and_tick() {
         let p = prefix("tick");
         let a = GraphNode::new(&p, "a").unwrap();
-        let w = Wake::new(&a).unwrap();
+        let w = WakeOn::new(&a, &CAMERA_FRAMES).unwrap();
         let t0 = monotonic_ns();
         assert!(!w.wait(Duration::from_secs(60)).unwrap());
         let waited = monotonic_ns() - t0;
@@ -125,27 +254,59 @@ mod tests {
         let t0 = monotonic_ns();
         assert!(!w.wait(Duration::from_millis(2)).unwrap());
         assert!(monotonic_ns() - t0 >= 2_000_000);
+
+        let set = WakeSet::new(&a, &[MASKS, SPLINE_STATES]).unwrap();
+        let any = set.attach().unwrap();
+        let t0 = monotonic_ns();
+        assert!(!any.wait(Duration::from_secs(60)).unwrap());
+        let waited = monotonic_ns() - t0;
+        assert!(
+            waited >= TICK.as_nanos() as u64,
+            "returned after {waited} ns"
+        );
+    }
+
+    #[test]
+    fn a_wait_on_several_services_wakes_on_each_and_consumes_all() {
+        let p = prefix("any");
+        let a = GraphNode::new(&p, "a").unwrap();
+        let b = GraphNode::new(&p, "b").unwrap();
+        let masks = Notify::new(&a, &MASKS).unwrap();
+        let splines = Notify::new(&a, &SPLINE_STATES).unwrap();
+        let set = WakeSet::new(&b, &[CAMERA_FRAMES, MASKS, SPLINE_STATES]).unwrap();
+        let any = set.attach().unwrap();
+        assert!(!any.wait(Duration::from_millis(1)).unwrap());
+        masks.notify();
+        assert!(any.wait(Duration::from_secs(5)).unwrap());
+        assert!(!any.wait(Duration::from_millis(1)).unwrap());
+        splines.notify();
+        assert!(any.wait(Duration::from_secs(5)).unwrap());
+        // Both at once: one wait takes both.
+        masks.notify();
+        splines.notify();
+        assert!(any.wait(Duration::from_secs(5)).unwrap());
+        assert!(!any.wait(Duration::from_millis(1)).unwrap());
     }
 
     #[test]
     fn a_notification_from_another_thread_wakes_a_blocked_wait() {
         let p = prefix("thread");
         let b = GraphNode::new(&p, "b").unwrap();
-        let wb = Wake::new(&b).unwrap();
+        let wake = WakeOn::new(&b, &SPLINE_STATES).unwrap();
         let (tx, rx) = std::sync::mpsc::channel::<()>();
         let p2 = p.clone();
         let notifier = std::thread::spawn(move || {
             let a = GraphNode::new(&p2, "a").unwrap();
-            let wa = Wake::new(&a).unwrap();
+            let notify = Notify::new(&a, &SPLINE_STATES).unwrap();
             tx.send(()).unwrap();
             // Give the listener time to block, then wake it.
             std::thread::sleep(Duration::from_millis(3));
-            wa.notify();
+            notify.notify();
         });
         rx.recv().unwrap();
         let mut woken = false;
         for _ in 0..100 {
-            if wb.wait(Duration::from_secs(1)).unwrap() {
+            if wake.wait(Duration::from_secs(1)).unwrap() {
                 woken = true;
                 break;
             }

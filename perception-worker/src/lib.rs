@@ -19,7 +19,7 @@ use dlo_graph::config::PerceptionSection;
 use dlo_graph::GraphConfig;
 use dlo_ipc::convert::pose_from_wire;
 use dlo_ipc::wake::TICK;
-use dlo_ipc::{monotonic_ns, GraphNode, Wake};
+use dlo_ipc::{monotonic_ns, GraphNode, Notify, WakeOn};
 use hsr_sim::emulate::{disparity, segment, PerceptionSpec};
 use hsr_sim::episode::{stream_seed, Perception as SimPerception, PERCEPTION_STREAM};
 use hsr_sim::layout::{Scene, SceneSpec};
@@ -27,7 +27,7 @@ use hsr_sim::render::Renderer;
 use hsr_sim::rig::hand_camera_scaled;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use shm_schema::services::{self, DEPTH, MASKS};
+use shm_schema::services::{self, CAMERA_FRAMES, DEPTH, MASKS};
 use shm_schema::{DepthHeader, DepthKind, FrameHeader, MaskHeader, MaskKind, SimTruth, TruthKind};
 
 /// A camera frame as the perception sees it.
@@ -171,13 +171,15 @@ fn serve(config: &GraphConfig, mut backend: Emulated) -> Result<PerceptionSummar
         .initial_max_slice_len(DEPTH.max_slice_len)
         .create()
         .map_err(|e| err("depth publisher", e))?;
-    let wake = Wake::new(&node)?;
+    let on_frames = WakeOn::new(&node, &CAMERA_FRAMES)?;
+    let masks_sent = Notify::new(&node, &MASKS)?;
+    let depth_sent = Notify::new(&node, &DEPTH)?;
     dlo_ipc::graph::announce_ready("perception-worker");
 
     let mut summary = PerceptionSummary::default();
     while !dlo_ipc::stop::requested() {
         let Some(sample) = frames.receive().map_err(|e| err("camera frames", e))? else {
-            wake.wait(TICK)?;
+            on_frames.wait(TICK)?;
             continue;
         };
         while let Some(t) = truths.receive().map_err(|e| err("camera truth", e))? {
@@ -219,7 +221,7 @@ fn serve(config: &GraphConfig, mut backend: Emulated) -> Result<PerceptionSummar
             );
             let loan = loan.write_from_fn(|i| values[i]);
             loan.send().map_err(|e| err("depth send", e))?;
-            wake.notify();
+            depth_sent.notify();
             summary.depths += 1;
         }
         let mut loan = masks
@@ -236,7 +238,7 @@ fn serve(config: &GraphConfig, mut backend: Emulated) -> Result<PerceptionSummar
         let pixels = out.mask.data();
         let loan = loan.write_from_fn(|i| if pixels[i] { 255 } else { 0 });
         loan.send().map_err(|e| err("mask send", e))?;
-        wake.notify();
+        masks_sent.notify();
         summary.masks += 1;
     }
     Ok(summary)

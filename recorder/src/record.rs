@@ -1,8 +1,8 @@
 //! The record loop: one subscriber per service of the graph, every sample into the recording.
 //!
 //! The loop polls all subscribers in turn and writes what each holds; when a whole pass found
-//! nothing it waits on the graph's wake-up ([`dlo_ipc::wake`]), which every publisher of the
-//! graph notifies, for [`TICK`] at most. The recorder stays passive: it never notifies, it
+//! nothing it waits on the wake-up events of all of them ([`dlo_ipc::wake`]), which their
+//! publishers notify, for [`TICK`] at most. The recorder stays passive: it never notifies, it
 //! does not depend on being notified (a publisher that does not notify is recorded a tick
 //! later), and it cannot slow a publisher down.
 //! The camera service buffers only two frames per subscriber, so the loop must return to it
@@ -15,7 +15,7 @@ use std::path::Path;
 use core::fmt::Debug;
 
 use dlo_ipc::wake::TICK;
-use dlo_ipc::{monotonic_ns, stop, GraphNode, Wake};
+use dlo_ipc::{monotonic_ns, stop, GraphNode, WakeSet};
 use iceoryx2::node::Node;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::ZeroCopySend;
@@ -225,10 +225,11 @@ pub fn record(
     let mut taps = subscribe_all(&graph.node)?;
     let wake_error = |action, detail| RecordError::Port {
         action,
-        service: services::WAKE.name,
+        service: "every service's wake-up event",
         detail,
     };
-    let wake = Wake::new(&graph).map_err(|e| wake_error("listen", e))?;
+    let listeners = WakeSet::new(&graph, ALL).map_err(|e| wake_error("listen", e))?;
+    let wake = listeners.attach().map_err(|e| wake_error("listen", e))?;
     let mut writer = RecordingWriter::create(path)?;
     ready();
     while !stop::requested() {

@@ -10,7 +10,7 @@
 use dlo_graph::config::RobotSection;
 use dlo_graph::GraphConfig;
 use dlo_ipc::wake::TICK;
-use dlo_ipc::{monotonic_ns, GraphNode, Wake};
+use dlo_ipc::{monotonic_ns, GraphNode, Notify, WakeOn};
 use dlo_recorder::Recording;
 use shm_schema::services::{self, MOTION_COMMANDS, ROBOT_STATE};
 use shm_schema::{MotionCommand, Payload, RobotState};
@@ -68,14 +68,15 @@ pub fn run(config: &GraphConfig) -> Result<ReplaySummary, String> {
         .subscriber_builder()
         .create()
         .map_err(|e| err("motion command subscriber", e))?;
-    let wake = Wake::new(&node)?;
+    let on_commands = WakeOn::new(&node, &MOTION_COMMANDS)?;
+    let states_sent = Notify::new(&node, &ROBOT_STATE)?;
     dlo_ipc::graph::announce_ready("robot-replay");
 
     let send = |state: &RobotState| {
         let mut s = *state;
         s.stamp_ns = monotonic_ns();
         publisher.send_copy(s).map_err(|e| err("robot state", e))?;
-        wake.notify();
+        states_sent.notify();
         Ok::<(), String>(())
     };
     send(&states[0])?;
@@ -85,7 +86,7 @@ pub fn run(config: &GraphConfig) -> Result<ReplaySummary, String> {
             .receive()
             .map_err(|e| err("motion commands", e))?
         else {
-            wake.wait(TICK)?;
+            on_commands.wait(TICK)?;
             continue;
         };
         let command = *sample.payload();

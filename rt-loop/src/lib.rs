@@ -23,8 +23,9 @@
 //! depend only on the robot states and spline states it receives, so a replay reproduces them.
 //!
 //! No allocation inside a cycle: waiting polls the subscribers and, between polls, blocks on the
-//! graph's wake-up event ([`dlo_ipc::wake`]; neither allocates), reasons and progress lines are
-//! formatted into fixed-capacity `heapless` strings, payloads are copied into loans.
+//! wake-up event of the service the phase waits for ([`dlo_ipc::wake`]; neither allocates),
+//! reasons and progress lines are formatted into fixed-capacity `heapless` strings, payloads are
+//! copied into loans.
 //! The rt-loop's own code allocates nothing in a cycle; iceoryx2 0.10 itself makes one small
 //! allocation per published sample (the shared state of each loan,
 //! `ChunkMutSharedState::new`), which `tests/no_alloc.rs` counts exactly: allocations in a
@@ -43,12 +44,14 @@ use dlo_core::pose::{Palm, Pose, World};
 use dlo_graph::config::RtLoopSection;
 use dlo_graph::GraphConfig;
 use dlo_ipc::convert::{pose_from_wire, pose_to_wire};
-use dlo_ipc::{monotonic_ns, Deadline, GraphNode, Wake};
+use dlo_ipc::{monotonic_ns, Deadline, GraphNode, Notify, WakeOn};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::ReceiveError;
 use iceoryx2::service::ipc;
-use shm_schema::services;
+use shm_schema::services::{
+    self, CAMERA_FRAMES, CYCLE_EVENTS, MASKS, MOTION_COMMANDS, ROBOT_STATE, SPLINE_STATES,
+};
 use shm_schema::{
     CycleEvent, CycleOutcome, CyclePhase, FrameHeader, MaskHeader, MotionCommand, MotionKind,
     Pose7, RobotState, SplineState, SplineStatus, REASON_CAPACITY, SCHEMA_VERSION,
@@ -117,7 +120,12 @@ pub struct Ports {
     robot: Subscriber<ipc::Service, RobotState, ()>,
     commands: Publisher<ipc::Service, MotionCommand, ()>,
     events: Publisher<ipc::Service, CycleEvent, ()>,
-    wake: Wake,
+    on_frames: WakeOn,
+    on_masks: WakeOn,
+    on_splines: WakeOn,
+    on_robot: WakeOn,
+    commands_sent: Notify,
+    events_sent: Notify,
 }
 
 fn err(what: &str, e: impl std::fmt::Debug) -> String {
@@ -160,8 +168,23 @@ impl Ports {
                 .publisher_builder()
                 .create()
                 .map_err(|e| err("cycle event publisher", e))?,
-            wake: Wake::new(node)?,
+            on_frames: WakeOn::new(node, &CAMERA_FRAMES)?,
+            on_masks: WakeOn::new(node, &MASKS)?,
+            on_splines: WakeOn::new(node, &SPLINE_STATES)?,
+            on_robot: WakeOn::new(node, &ROBOT_STATE)?,
+            commands_sent: Notify::new(node, &MOTION_COMMANDS)?,
+            events_sent: Notify::new(node, &CYCLE_EVENTS)?,
         })
+    }
+
+    /// The wake-up of the service a phase waits for.
+    fn wake_for(&self, phase: CyclePhase) -> &WakeOn {
+        match phase {
+            CyclePhase::Capture => &self.on_frames,
+            CyclePhase::Perceive => &self.on_masks,
+            CyclePhase::Optimise => &self.on_splines,
+            _ => &self.on_robot,
+        }
     }
 }
 
@@ -364,7 +387,7 @@ impl<'a> Scheduler<'a> {
                 return Err(self.timeout(phase, deadline_ms, what));
             }
             let left = Duration::from_nanos(deadline.remaining_ns());
-            if let Err(e) = self.ports.wake.wait(left) {
+            if let Err(e) = self.ports.wake_for(phase).wait(left) {
                 return Err(self.stop(
                     phase,
                     CycleOutcome::PeerLost,
@@ -699,7 +722,7 @@ impl<'a> Scheduler<'a> {
                 format_args!("cannot send motion command {seq}"),
             ));
         }
-        self.ports.wake.notify();
+        self.ports.commands_sent.notify();
         let (state, t0, t1) =
             self.wait(phase, deadline_ms, "robot state for the command", |s| {
                 s.poll_robot(|r| r.last_done_seq >= seq || r.fault != 0)
@@ -750,7 +773,7 @@ impl<'a> Scheduler<'a> {
         e.frame_id = frame_id;
         self.published.set(self.published.get() + 1);
         let _ = self.ports.events.send_copy(e);
-        self.ports.wake.notify();
+        self.ports.events_sent.notify();
     }
 
     /// The safe state: `Stop` to the robot, the reason published and printed.
@@ -760,6 +783,7 @@ impl<'a> Scheduler<'a> {
         let mut command = MotionCommand::new(self.seq, now, MotionKind::Stop, Pose7::IDENTITY, now);
         command.frame_id = self.frame_id();
         let _ = self.ports.commands.send_copy(command);
+        self.ports.commands_sent.notify();
         let mut e = CycleEvent::new(
             self.settings.episode,
             stop.cycle,
@@ -771,7 +795,7 @@ impl<'a> Scheduler<'a> {
         e.frame_id = self.frame_id();
         e.set_reason_truncated(&stop.reason);
         let _ = self.ports.events.send_copy(e);
-        self.ports.wake.notify();
+        self.ports.events_sent.notify();
         let mut line: heapless::String<200> = heapless::String::new();
         let _ = write!(
             line,

@@ -190,50 +190,23 @@ pub const ALL: &[ServiceSpec] = &[
     SIM_CAMERA_TRUTH,
 ];
 
-/// Name and limits of an event service (iceoryx2's notifier/listener pattern).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct EventSpec {
-    /// iceoryx2 service name.
-    pub name: &'static str,
-    /// Most notifiers at a time.
-    pub max_notifiers: usize,
-    /// Most listeners at a time.
-    pub max_listeners: usize,
-    /// Most nodes that may open the service at a time.
-    pub max_nodes: usize,
-}
-
-/// The graph's wake-up: every process notifies it after it publishes, and every process waits on
-/// it (with a timeout) instead of sleeping between polls of its subscribers. It carries no data
-/// and no promise: a woken process polls its subscribers as before, and a notification that is
-/// lost or never sent only delays a reader until its wait times out. One service for the whole
-/// graph rather than one per data service, so that a process waits on one listener whatever it
-/// reads; a publication wakes every process, which costs each a pass over its subscribers (a
-/// few microseconds, a few dozen times per cycle).
-pub const WAKE: EventSpec = EventSpec {
-    name: "dlograsp/wake",
-    max_notifiers: 16,
-    max_listeners: 16,
-    max_nodes: 32,
-};
-
-/// Opens the graph's wake-up event service ([`WAKE`]) or creates it.
+/// Opens or creates the wake-up event of the data service `spec`: an iceoryx2 event service of
+/// the same name (iceoryx2 tells services apart by name *and* messaging pattern), as many
+/// notifiers as the service has publishers and as many listeners as it has subscribers. Its
+/// publishers notify it after they send; a reader waits on it instead of sleeping between
+/// polls. It carries no data: a woken reader polls its subscriber as before.
 pub fn open_or_create_wake<S: Service>(
     node: &Node<S>,
+    spec: &ServiceSpec,
 ) -> Result<iceoryx2::service::port_factory::event::PortFactory<S>, SchemaError> {
-    let name = ServiceName::new(WAKE.name).map_err(|e| SchemaError::InvalidName {
-        service: WAKE.name,
-        detail: format!("{e:?}"),
-    })?;
-    node.service_builder(&name)
+    node.service_builder(&spec.service_name()?)
         .event()
-        .max_notifiers(WAKE.max_notifiers)
-        .max_listeners(WAKE.max_listeners)
-        .max_nodes(WAKE.max_nodes)
+        .max_notifiers(spec.max_publishers)
+        .max_listeners(spec.max_subscribers)
         .open_or_create()
         .map_err(|e| SchemaError::Service {
-            action: "open or create",
-            service: WAKE.name,
+            action: "open or create the wake-up event of",
+            service: spec.name,
             detail: format!("{e:?}"),
         })
 }

@@ -16,14 +16,14 @@ use dlo_core::pose::{Palm, Pose, World};
 use dlo_graph::GraphConfig;
 use dlo_ipc::convert::{pose_from_wire, pose_to_wire};
 use dlo_ipc::wake::TICK;
-use dlo_ipc::{monotonic_ns, GraphNode, Wake};
+use dlo_ipc::{monotonic_ns, GraphNode, Notify, WakeOn};
 use hsr_sim::episode::{stream_seed, ROBOT_STREAM};
 use hsr_sim::gripper::Gripper;
 use hsr_sim::layout::{Scene, SceneSpec};
 use hsr_sim::rig::Rig;
 use hsr_sim::robot::{MoveError, RobotSpec, SimRobot};
 use nalgebra::Point3;
-use shm_schema::services;
+use shm_schema::services::{self, MOTION_COMMANDS, ROBOT_STATE, SIM_ROBOT_TRUTH};
 use shm_schema::{MotionCommand, MotionKind, RobotState, SimTruth, TruthKind, SCHEMA_VERSION};
 
 /// Fault codes in [`RobotState::fault`].
@@ -119,7 +119,9 @@ pub fn run(config: &GraphConfig) -> Result<RobotSummary, String> {
         .subscriber_builder()
         .create()
         .map_err(|x| e("motion command subscriber", &x))?;
-    let wake = Wake::new(&node)?;
+    let on_commands = WakeOn::new(&node, &MOTION_COMMANDS)?;
+    let states_sent = Notify::new(&node, &ROBOT_STATE)?;
+    let truths_sent = Notify::new(&node, &SIM_ROBOT_TRUTH)?;
     dlo_ipc::graph::announce_ready("sim-robot");
 
     let publish = |seq: u64,
@@ -131,6 +133,7 @@ pub fn run(config: &GraphConfig) -> Result<RobotSummary, String> {
         // Truth first: the camera renders when the state arrives and needs it by then.
         let t = SimTruth::new(truth.0, seq, monotonic_ns(), pose_to_wire(truth.1), truth.2);
         truths.send_copy(t).map_err(|x| e("robot truth", &x))?;
+        truths_sent.notify();
         let s = RobotState::new(
             monotonic_ns(),
             seq,
@@ -140,7 +143,7 @@ pub fn run(config: &GraphConfig) -> Result<RobotSummary, String> {
             fault,
         );
         states.send_copy(s).map_err(|x| e("robot state", &x))?;
-        wake.notify();
+        states_sent.notify();
         Ok(())
     };
 
@@ -157,7 +160,7 @@ pub fn run(config: &GraphConfig) -> Result<RobotSummary, String> {
     )?;
     while !dlo_ipc::stop::requested() {
         let Some(sample) = commands.receive().map_err(|x| e("motion commands", &x))? else {
-            wake.wait(TICK)?;
+            on_commands.wait(TICK)?;
             continue;
         };
         let command = *sample.payload();

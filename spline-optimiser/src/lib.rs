@@ -30,8 +30,8 @@ use dlo_ipc::convert::{
     camera_from_wire, grasp_to_wire, mask_from_bytes, pose_from_wire, spline_to_state,
 };
 use dlo_ipc::wake::TICK;
-use dlo_ipc::{monotonic_ns, GraphNode, Wake};
-use shm_schema::services;
+use dlo_ipc::{monotonic_ns, GraphNode, Notify, WakeOn};
+use shm_schema::services::{self, MASKS, SPLINE_STATES};
 use shm_schema::{DepthKind, FrameHeader, SplineState, SplineStatus, MAX_FRAMES};
 
 /// What the optimiser did in a run.
@@ -242,7 +242,9 @@ pub fn run(config: &GraphConfig) -> Result<OptimiserSummary, String> {
         .publisher_builder()
         .create()
         .map_err(|e| err("spline state publisher", e))?;
-    let wake = Wake::new(&node)?;
+    // Frames and depth come before the mask they go with: the mask is the one to wait for.
+    let on_masks = WakeOn::new(&node, &MASKS)?;
+    let states_sent = Notify::new(&node, &SPLINE_STATES)?;
     dlo_ipc::graph::announce_ready("spline-optimiser");
 
     let mut optimiser = Optimiser::new(method, config.graph.episode);
@@ -265,7 +267,7 @@ pub fn run(config: &GraphConfig) -> Result<OptimiserSummary, String> {
             optimiser.depth(kind, values);
         }
         let Some(m) = masks.receive().map_err(|e| err("masks", e))? else {
-            wake.wait(TICK)?;
+            on_masks.wait(TICK)?;
             continue;
         };
         let mask_header = *m.user_header();
@@ -291,7 +293,7 @@ pub fn run(config: &GraphConfig) -> Result<OptimiserSummary, String> {
             states
                 .send_copy(*state)
                 .map_err(|e| err("spline state", e))?;
-            wake.notify();
+            states_sent.notify();
             summary.states += 1;
         }
     }
