@@ -8,6 +8,9 @@
 //! iceoryx2 inter-process services. A counting global allocator counts the allocations made on
 //! the rt-loop's thread between the start and the end of every cycle (the scheduler's `Mark`s);
 //! the peers allocate freely on their own threads, which are not counted.
+//! Between polls the rt-loop blocks on the wake-up events that the peers notify
+//! (`dlo_ipc::wake`), and notifies its own after it sends: the count covers those waits and
+//! notifications too.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::alloc::{GlobalAlloc, Layout, System};
