@@ -199,37 +199,94 @@ pub fn layout(spec: &ServiceSpec) -> Option<ChannelLayout> {
     })
 }
 
-/// The stamp a message is published under: the MCAP `publish_time` of its record.
+/// The stamp a message is published under (the MCAP `publish_time` of its record), and the
+/// number of a message on a service whose publisher numbers them one by one.
 pub trait PublishStamp {
     /// Monotonic nanoseconds: `stamp_ns`, or `start_ns` for a [`CycleEvent`].
     fn publish_stamp_ns(&self) -> u64;
+
+    /// The message's number where its publisher counts them one by one (camera frames and
+    /// masks by frame id, motion commands by sequence number), so that a gap shows a message
+    /// the recorder did not get; `None` elsewhere.
+    fn sequence(&self) -> Option<u64> {
+        None
+    }
 }
 
 macro_rules! stamp_field {
-    ($($ty:ty => $field:ident),+ $(,)?) => {
+    ($($ty:ty => $field:ident $(numbered by $seq:ident)?),+ $(,)?) => {
         $(impl PublishStamp for $ty {
             fn publish_stamp_ns(&self) -> u64 {
                 self.$field
             }
+            $(fn sequence(&self) -> Option<u64> {
+                Some(self.$seq)
+            })?
         })+
     };
 }
 
 stamp_field!(
-    FrameHeader => stamp_ns,
-    MaskHeader => stamp_ns,
+    FrameHeader => stamp_ns numbered by frame_id,
+    MaskHeader => stamp_ns numbered by frame_id,
     DepthHeader => stamp_ns,
     SplineState => stamp_ns,
-    MotionCommand => stamp_ns,
+    MotionCommand => stamp_ns numbered by seq,
     RobotState => stamp_ns,
     SimTruth => stamp_ns,
     CycleEvent => start_ns,
 );
 
+/// The messages missing between the numbered messages of one service.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Gaps {
+    last: Option<u64>,
+    /// Messages missing so far.
+    pub(crate) missing: u64,
+}
+
+impl Gaps {
+    /// Takes the number of the next message received; returns how many are missing right
+    /// before it. A number not above the last one (a restarted publisher) starts over.
+    pub(crate) fn see(&mut self, n: u64) -> u64 {
+        let gap = match self.last {
+            Some(last) if n > last => n - last - 1,
+            _ => 0,
+        };
+        self.last = Some(n);
+        self.missing += gap;
+        gap
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use shm_schema::services::ALL;
+
+    #[test]
+    fn gaps_count_the_numbers_skipped_between_messages() {
+        let mut g = Gaps::default();
+        assert_eq!(
+            g.see(0),
+            0,
+            "the first message: nothing before it is counted"
+        );
+        assert_eq!(g.see(1), 0);
+        assert_eq!(g.see(4), 2);
+        assert_eq!(g.see(5), 0);
+        assert_eq!(g.missing, 2);
+        // A restarted publisher counts from the start again: no gap, and the next one counts.
+        assert_eq!(g.see(0), 0);
+        assert_eq!(g.see(3), 2);
+        assert_eq!(g.missing, 4);
+        let mut late = Gaps::default();
+        assert_eq!(
+            late.see(7),
+            0,
+            "a recorder that starts late does not count what came before"
+        );
+    }
 
     #[test]
     fn every_service_has_a_layout() {

@@ -27,7 +27,7 @@ use shm_schema::services::{
 };
 use shm_schema::Payload;
 
-use crate::catalog::PublishStamp;
+use crate::catalog::{Gaps, PublishStamp};
 use crate::{RecordError, RecordSummary, RecordingWriter};
 
 /// Passes over all subscribers after a stop request, to take what was already sent; bounded so
@@ -62,6 +62,25 @@ trait Tap {
 
     /// The service.
     fn spec(&self) -> &ServiceSpec;
+
+    /// Messages missing between the numbered ones received (0 for a service whose messages
+    /// are not numbered).
+    fn missing(&self) -> u64;
+}
+
+/// Counts a numbered message's gap and says at once when there is one.
+fn check_sequence(spec: &ServiceSpec, gaps: &mut Gaps, n: Option<u64>) {
+    let Some(n) = n else {
+        return;
+    };
+    let gap = gaps.see(n);
+    if gap > 0 {
+        eprintln!(
+            "recorder: warning: {}: {gap} message(s) before number {n} were not received \
+             (the subscriber's buffer of {} overflowed); they are not in the recording",
+            spec.name, spec.subscriber_max_buffer_size
+        );
+    }
 }
 
 fn port_error(action: &'static str, spec: &ServiceSpec, detail: impl Debug) -> RecordError {
@@ -75,6 +94,7 @@ fn port_error(action: &'static str, spec: &ServiceSpec, detail: impl Debug) -> R
 struct FixedTap<P: Debug + ZeroCopySend + 'static> {
     spec: ServiceSpec,
     subscriber: Subscriber<ipc::Service, P, ()>,
+    gaps: Gaps,
 }
 
 impl<P: Payload + PublishStamp + Debug> Tap for FixedTap<P> {
@@ -90,6 +110,7 @@ impl<P: Payload + PublishStamp + Debug> Tap for FixedTap<P> {
             };
             let received_ns = monotonic_ns();
             let payload = sample.payload();
+            check_sequence(&self.spec, &mut self.gaps, payload.sequence());
             writer.write(
                 &self.spec,
                 received_ns,
@@ -104,11 +125,16 @@ impl<P: Payload + PublishStamp + Debug> Tap for FixedTap<P> {
     fn spec(&self) -> &ServiceSpec {
         &self.spec
     }
+
+    fn missing(&self) -> u64 {
+        self.gaps.missing
+    }
 }
 
 struct SliceTap<E: SliceBytes, H: Debug + ZeroCopySend + 'static> {
     spec: ServiceSpec,
     subscriber: Subscriber<ipc::Service, [E], H>,
+    gaps: Gaps,
 }
 
 impl<E: SliceBytes, H: Payload + PublishStamp + Debug> Tap for SliceTap<E, H> {
@@ -124,6 +150,7 @@ impl<E: SliceBytes, H: Payload + PublishStamp + Debug> Tap for SliceTap<E, H> {
             };
             let received_ns = monotonic_ns();
             let header = *sample.user_header();
+            check_sequence(&self.spec, &mut self.gaps, header.sequence());
             writer.write_with(&self.spec, received_ns, header.publish_stamp_ns(), |out| {
                 out.extend_from_slice(header.as_bytes());
                 E::extend_bytes(sample.payload(), out);
@@ -136,6 +163,10 @@ impl<E: SliceBytes, H: Payload + PublishStamp + Debug> Tap for SliceTap<E, H> {
     fn spec(&self) -> &ServiceSpec {
         &self.spec
     }
+
+    fn missing(&self) -> u64 {
+        self.gaps.missing
+    }
 }
 
 fn fixed<P: Payload + PublishStamp + Debug>(
@@ -146,7 +177,11 @@ fn fixed<P: Payload + PublishStamp + Debug>(
         .subscriber_builder()
         .create()
         .map_err(|e| port_error("create a subscriber", &spec, e))?;
-    Ok(Box::new(FixedTap { spec, subscriber }))
+    Ok(Box::new(FixedTap {
+        spec,
+        subscriber,
+        gaps: Gaps::default(),
+    }))
 }
 
 fn slice<E: SliceBytes, H: Payload + PublishStamp + Debug>(
@@ -157,7 +192,11 @@ fn slice<E: SliceBytes, H: Payload + PublishStamp + Debug>(
         .subscriber_builder()
         .create()
         .map_err(|e| port_error("create a subscriber", &spec, e))?;
-    Ok(Box::new(SliceTap { spec, subscriber }))
+    Ok(Box::new(SliceTap {
+        spec,
+        subscriber,
+        gaps: Gaps::default(),
+    }))
 }
 
 /// Opens (or creates) every service of [`ALL`] and subscribes to it.
@@ -242,5 +281,11 @@ pub fn record(
             break;
         }
     }
-    writer.finish()
+    let mut summary = writer.finish()?;
+    summary.missing = taps
+        .iter()
+        .filter(|t| t.missing() > 0)
+        .map(|t| (t.spec().name, t.missing()))
+        .collect();
+    Ok(summary)
 }

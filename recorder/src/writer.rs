@@ -119,6 +119,11 @@ pub struct RecordSummary {
     pub messages: BTreeMap<&'static str, u64>,
     /// Size of the finished file in bytes.
     pub bytes: u64,
+    /// Messages the recorder did not get, per service whose messages are numbered (camera
+    /// frames, masks, motion commands), counted from the gaps between the numbers it received;
+    /// only services with a gap. Filled by [`crate::record`]; empty from
+    /// [`RecordingWriter::finish`].
+    pub missing: BTreeMap<&'static str, u64>,
 }
 
 impl RecordSummary {
@@ -129,7 +134,8 @@ impl RecordSummary {
 }
 
 impl core::fmt::Display for RecordSummary {
-    /// One line: `recorded 12 messages (1843521 bytes) to run.mcap: dlograsp/camera/frames 2, …`.
+    /// One line: `recorded 12 messages (1843521 bytes) to run.mcap: dlograsp/camera/frames 2, …`,
+    /// and `; not received: dlograsp/camera/frames 3` where numbered messages were missed.
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         write!(
             f,
@@ -140,6 +146,11 @@ impl core::fmt::Display for RecordSummary {
         )?;
         let mut sep = ": ";
         for (topic, n) in self.messages.iter().filter(|(_, n)| **n > 0) {
+            write!(f, "{sep}{topic} {n}")?;
+            sep = ", ";
+        }
+        let mut sep = "; not received: ";
+        for (topic, n) in &self.missing {
             write!(f, "{sep}{topic} {n}")?;
             sep = ", ";
         }
@@ -339,6 +350,7 @@ impl RecordingWriter {
             path,
             messages,
             bytes,
+            missing: BTreeMap::new(),
         })
     }
 }

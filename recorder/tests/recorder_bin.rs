@@ -136,6 +136,94 @@ fn sigterm_finishes_the_recording_and_exits_0() {
     assert_eq!(graph::leftovers(&prefix), Vec::<PathBuf>::new());
 }
 
+/// Waits until the process is stopped (state `T` in `/proc/PID/stat`): a SIGSTOP takes effect
+/// when the kernel next looks at the process, not when `kill` returns.
+fn wait_stopped(pid: u32) {
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap();
+        let state = stat.rsplit(") ").next().unwrap().chars().next().unwrap();
+        if state == 'T' {
+            return;
+        }
+        assert!(Instant::now() < deadline, "process {pid} did not stop");
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
+#[test]
+fn frames_lost_to_a_full_buffer_are_reported_and_the_rest_recorded() {
+    let prefix = format!("dlot_{}_bingap_", std::process::id());
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("gap.mcap");
+    let child = spawn_recorder(&prefix, &out);
+    let graph = GraphNode::new(&prefix, "test-publisher").unwrap();
+    let frames = services::open_camera_frames(&graph.node)
+        .unwrap()
+        .publisher_builder()
+        .initial_max_slice_len(CAMERA_FRAMES.max_slice_len)
+        .create()
+        .unwrap();
+    let send = |id: u64| {
+        let (header, _) = frame(id, monotonic_ns(), 64, 48);
+        let mut sample = frames.loan_slice_uninit(64 * 48 * 3).unwrap();
+        *sample.user_header_mut() = header;
+        sample.write_from_fn(|i| pixel(id, i)).send().unwrap();
+    };
+    send(0);
+    wait_for_messages(&out, 1);
+    // The recorder cannot run: frames 1..=9 meet its buffer of 2, which keeps the last two.
+    // SAFETY: signals to our own child process.
+    assert_eq!(
+        unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGSTOP) },
+        0
+    );
+    wait_stopped(child.id());
+    for id in 1..=9 {
+        send(id);
+    }
+    assert_eq!(CAMERA_FRAMES.subscriber_max_buffer_size, 2);
+    // SAFETY: as above.
+    assert_eq!(
+        unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGCONT) },
+        0
+    );
+    wait_for_messages(&out, 3);
+    send(10);
+    wait_for_messages(&out, 4);
+    // SAFETY: as above.
+    assert_eq!(
+        unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) },
+        0
+    );
+    let output = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(output.status.success(), "{stderr}");
+
+    let recording = Recording::open(&out).unwrap();
+    let ids: Vec<u64> = recording
+        .messages_on(CAMERA_FRAMES.name)
+        .map(|m| m.decode_slice::<FrameHeader>().unwrap().0.frame_id)
+        .collect();
+    assert_eq!(ids, vec![0, 8, 9, 10]);
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(
+        stderr
+            .starts_with("recorder: warning: dlograsp/camera/frames: 7 message(s) before number 8"),
+        "{stderr}"
+    );
+    assert!(
+        stdout.contains("not received: dlograsp/camera/frames 7"),
+        "{stdout}"
+    );
+
+    drop(frames);
+    drop(graph);
+    graph::cleanup(&prefix).unwrap();
+    assert_eq!(graph::leftovers(&prefix), Vec::<PathBuf>::new());
+}
+
 #[test]
 fn sigkill_leaves_a_file_with_every_message_written() {
     let prefix = format!("dlot_{}_binkill_", std::process::id());
