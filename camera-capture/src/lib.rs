@@ -18,7 +18,7 @@ use dlo_graph::config::CameraSection;
 use dlo_graph::GraphConfig;
 use dlo_ipc::convert::{camera_to_wire, pose_from_wire, pose_to_wire};
 use dlo_ipc::wake::TICK;
-use dlo_ipc::{monotonic_ns, GraphNode, Notify, WakeOn};
+use dlo_ipc::{monotonic_ns, port_error as err, GraphNode, Notify, WakeOn};
 use hsr_sim::layout::{Scene, SceneSpec};
 use hsr_sim::render::Renderer;
 use hsr_sim::rig::{hand_camera_scaled, Rig};
@@ -173,10 +173,6 @@ pub fn serve_recording(
         summary.frames += 1;
     }
     Ok(summary)
-}
-
-fn err(what: &str, e: impl std::fmt::Debug) -> String {
-    format!("{what}: {e:?}")
 }
 
 /// How many of the robot's truths the simulated camera keeps (it needs the latest one).

@@ -21,3 +21,9 @@ pub mod wake;
 pub use clock::{monotonic_ns, Deadline};
 pub use graph::{GraphError, GraphNode};
 pub use wake::{Notify, WakeOn, WakeOnAny, WakeSet};
+
+/// The one-line error of a failed iceoryx2 port operation: `what: <iceoryx2's error>`, as every
+/// process reports a port it cannot create or use.
+pub fn port_error(what: &str, e: impl core::fmt::Debug) -> String {
+    format!("{what}: {e:?}")
+}

@@ -19,7 +19,7 @@ use dlo_graph::config::PerceptionSection;
 use dlo_graph::GraphConfig;
 use dlo_ipc::convert::pose_from_wire;
 use dlo_ipc::wake::TICK;
-use dlo_ipc::{monotonic_ns, GraphNode, Notify, WakeOn};
+use dlo_ipc::{monotonic_ns, port_error as err, GraphNode, Notify, WakeOn};
 use hsr_sim::emulate::{disparity, segment, PerceptionSpec};
 use hsr_sim::episode::{stream_seed, Perception as SimPerception, PERCEPTION_STREAM};
 use hsr_sim::layout::{Scene, SceneSpec};
@@ -127,10 +127,6 @@ pub struct PerceptionSummary {
     pub masks: u64,
     /// Depth maps published.
     pub depths: u64,
-}
-
-fn err(what: &str, e: impl std::fmt::Debug) -> String {
-    format!("{what}: {e:?}")
 }
 
 /// Runs the perception-worker with the backend of `config` until a stop is requested.

@@ -10,7 +10,7 @@
 use dlo_graph::config::RobotSection;
 use dlo_graph::GraphConfig;
 use dlo_ipc::wake::TICK;
-use dlo_ipc::{monotonic_ns, GraphNode, Notify, WakeOn};
+use dlo_ipc::{monotonic_ns, port_error as err, GraphNode, Notify, WakeOn};
 use dlo_recorder::Recording;
 use shm_schema::services::{self, MOTION_COMMANDS, ROBOT_STATE};
 use shm_schema::{MotionCommand, Payload, RobotState};
@@ -41,10 +41,6 @@ pub fn recorded(recording: &Recording) -> Result<(Vec<RobotState>, Vec<MotionCom
         ));
     }
     Ok((states, commands))
-}
-
-fn err(what: &str, e: impl std::fmt::Debug) -> String {
-    format!("{what}: {e:?}")
 }
 
 /// Replays the robot of `config`'s `[robot]` recording until a stop is requested.

@@ -44,7 +44,7 @@ use dlo_core::pose::{Palm, Pose, World};
 use dlo_graph::config::RtLoopSection;
 use dlo_graph::GraphConfig;
 use dlo_ipc::convert::{pose_from_wire, pose_to_wire};
-use dlo_ipc::{monotonic_ns, Deadline, GraphNode, Notify, WakeOn};
+use dlo_ipc::{monotonic_ns, port_error as err, Deadline, GraphNode, Notify, WakeOn};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::ReceiveError;
@@ -126,10 +126,6 @@ pub struct Ports {
     on_robot: WakeOn,
     commands_sent: Notify,
     events_sent: Notify,
-}
-
-fn err(what: &str, e: impl std::fmt::Debug) -> String {
-    format!("{what}: {e:?}")
 }
 
 impl Ports {

@@ -16,7 +16,7 @@ use dlo_core::pose::{Palm, Pose, World};
 use dlo_graph::GraphConfig;
 use dlo_ipc::convert::{pose_from_wire, pose_to_wire};
 use dlo_ipc::wake::TICK;
-use dlo_ipc::{monotonic_ns, GraphNode, Notify, WakeOn};
+use dlo_ipc::{monotonic_ns, port_error, GraphNode, Notify, WakeOn};
 use hsr_sim::episode::{stream_seed, ROBOT_STREAM};
 use hsr_sim::gripper::Gripper;
 use hsr_sim::layout::{Scene, SceneSpec};
@@ -100,7 +100,6 @@ pub fn run(config: &GraphConfig) -> Result<RobotSummary, String> {
     let gripper = Gripper::default();
     let mut robot = SimRobot::new(spec, start, stream_seed(&scene, ROBOT_STREAM));
     let node = GraphNode::new(&config.graph.prefix, "sim-robot").map_err(|e| e.to_string())?;
-    let e = |what: &str, err: &dyn std::fmt::Debug| format!("{what}: {err:?}");
     let state_service =
         services::open_or_create_robot_state(&node.node).map_err(|x| x.to_string())?;
     let truth_service =
@@ -110,15 +109,15 @@ pub fn run(config: &GraphConfig) -> Result<RobotSummary, String> {
     let states = state_service
         .publisher_builder()
         .create()
-        .map_err(|x| e("robot state publisher", &x))?;
+        .map_err(|x| port_error("robot state publisher", x))?;
     let truths = truth_service
         .publisher_builder()
         .create()
-        .map_err(|x| e("robot truth publisher", &x))?;
+        .map_err(|x| port_error("robot truth publisher", x))?;
     let commands = command_service
         .subscriber_builder()
         .create()
-        .map_err(|x| e("motion command subscriber", &x))?;
+        .map_err(|x| port_error("motion command subscriber", x))?;
     let on_commands = WakeOn::new(&node, &MOTION_COMMANDS)?;
     let states_sent = Notify::new(&node, &ROBOT_STATE)?;
     let truths_sent = Notify::new(&node, &SIM_ROBOT_TRUTH)?;
@@ -132,7 +131,9 @@ pub fn run(config: &GraphConfig) -> Result<RobotSummary, String> {
      -> Result<(), String> {
         // Truth first: the camera renders when the state arrives and needs it by then.
         let t = SimTruth::new(truth.0, seq, monotonic_ns(), pose_to_wire(truth.1), truth.2);
-        truths.send_copy(t).map_err(|x| e("robot truth", &x))?;
+        truths
+            .send_copy(t)
+            .map_err(|x| port_error("robot truth", x))?;
         truths_sent.notify();
         let s = RobotState::new(
             monotonic_ns(),
@@ -142,7 +143,9 @@ pub fn run(config: &GraphConfig) -> Result<RobotSummary, String> {
             closed,
             fault,
         );
-        states.send_copy(s).map_err(|x| e("robot state", &x))?;
+        states
+            .send_copy(s)
+            .map_err(|x| port_error("robot state", x))?;
         states_sent.notify();
         Ok(())
     };
@@ -159,7 +162,10 @@ pub fn run(config: &GraphConfig) -> Result<RobotSummary, String> {
         0,
     )?;
     while !dlo_ipc::stop::requested() {
-        let Some(sample) = commands.receive().map_err(|x| e("motion commands", &x))? else {
+        let Some(sample) = commands
+            .receive()
+            .map_err(|x| port_error("motion commands", x))?
+        else {
             on_commands.wait(TICK)?;
             continue;
         };

@@ -30,7 +30,7 @@ use dlo_ipc::convert::{
     camera_from_wire, grasp_to_wire, mask_from_bytes, pose_from_wire, spline_to_state,
 };
 use dlo_ipc::wake::TICK;
-use dlo_ipc::{monotonic_ns, GraphNode, Notify, WakeOn};
+use dlo_ipc::{monotonic_ns, port_error as err, GraphNode, Notify, WakeOn};
 use shm_schema::services::{self, MASKS, SPLINE_STATES};
 use shm_schema::{DepthKind, FrameHeader, SplineState, SplineStatus, MAX_FRAMES};
 
@@ -209,10 +209,6 @@ impl Optimiser {
         self.spline = Some(spline);
         Ok(state)
     }
-}
-
-fn err(what: &str, e: impl std::fmt::Debug) -> String {
-    format!("{what}: {e:?}")
 }
 
 /// Runs the spline-optimiser until a stop is requested.
