@@ -387,7 +387,7 @@ impl<'a> Scheduler<'a> {
                 return Err(self.stop(
                     phase,
                     CycleOutcome::PeerLost,
-                    format_args!("while waiting for {what}: {e}"),
+                    format_args!("while waiting for {what} from {}: {e}", self.peer(phase)),
                 ));
             }
         }
@@ -399,18 +399,23 @@ impl<'a> Scheduler<'a> {
         self.stop(
             phase,
             CycleOutcome::PeerLost,
-            format_args!("cannot receive {service}: {e:?}"),
+            format_args!("cannot receive {service} from {}: {e:?}", self.peer(phase)),
         )
     }
 
-    /// The failure path of a deadline: a dead or missing peer, or a slow one.
-    fn timeout(&self, phase: CyclePhase, deadline_ms: u64, what: &str) -> SafeStop {
-        let peer = match phase {
+    /// The process a phase waits for.
+    fn peer(&self, phase: CyclePhase) -> &'a str {
+        match phase {
             CyclePhase::Capture => "camera-capture",
             CyclePhase::Perceive => "perception-worker",
             CyclePhase::Optimise => "spline-optimiser",
             _ => self.settings.robot_node,
-        };
+        }
+    }
+
+    /// The failure path of a deadline: a dead or missing peer, or a slow one.
+    fn timeout(&self, phase: CyclePhase, deadline_ms: u64, what: &str) -> SafeStop {
+        let peer = self.peer(phase);
         let census = dlo_ipc::graph::nodes(self.settings.prefix).unwrap_or_default();
         let alive = census.alive.iter().any(|n| n == peer);
         if !alive {
