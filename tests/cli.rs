@@ -4,19 +4,11 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers panic on failure by design
 
+mod common;
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
-fn dlograsp(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_dlograsp"))
-        .args(args)
-        .output()
-        .expect("run dlograsp")
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
+use common::{dlograsp, s};
 
 fn synth(dir: &Path, seed: u64) -> PathBuf {
     let capture = dir.join(format!("capture-{seed}"));

@@ -483,6 +483,25 @@ fn group_is_gone(pgid: u32) -> bool {
     false
 }
 
+/// Starts `dlograsp run --no-record` in `dir` in a process group of its own, waits for the
+/// progress line starting with `after`, sends `signal` to the whole group and waits for the
+/// launcher. Returns the group, the launcher's exit status and every line it printed.
+fn run_and_signal_the_group(
+    dir: &Path,
+    after: &str,
+    signal: i32,
+) -> (u32, std::process::ExitStatus, Vec<String>) {
+    let (mut child, rx) = spawn_run(dir, &["--no-record"]);
+    let mut lines = Vec::new();
+    wait_for_line(&rx, after, &mut lines);
+    let pgid = child.id();
+    // SAFETY: kill(2) on the group this test created.
+    unsafe { libc::kill(-(pgid as i32), signal) };
+    let status = child.wait().unwrap();
+    lines.extend(rx.iter());
+    (pgid, status, lines)
+}
+
 #[test]
 fn ctrl_c_stops_the_whole_graph_cleanly() {
     let _one = ONE_GRAPH_AT_A_TIME
@@ -490,15 +509,8 @@ fn ctrl_c_stops_the_whole_graph_cleanly() {
         .unwrap_or_else(|e| e.into_inner());
     bin_dir();
     let dir = tempfile::tempdir().unwrap();
-    let (mut child, rx) = spawn_run(dir.path(), &["--no-record"]);
-    let mut lines = Vec::new();
-    wait_for_line(&rx, "cycle 1/4", &mut lines);
-    let pgid = child.id();
     // What Ctrl-C in a terminal does: SIGINT to every process of the foreground group.
-    // SAFETY: kill(2) on the group this test created.
-    unsafe { libc::kill(-(pgid as i32), libc::SIGINT) };
-    let status = child.wait().unwrap();
-    lines.extend(rx.iter());
+    let (pgid, status, lines) = run_and_signal_the_group(dir.path(), "cycle 1/4", libc::SIGINT);
     assert!(status.success(), "{status:?} {lines:?}");
     let verdict = lines.iter().find(|l| l.starts_with("episode:")).unwrap();
     assert!(
@@ -521,14 +533,8 @@ fn a_restart_after_a_crash_works() {
         .unwrap_or_else(|e| e.into_inner());
     bin_dir();
     let dir = tempfile::tempdir().unwrap();
-    let (mut child, rx) = spawn_run(dir.path(), &["--no-record"]);
-    let mut lines = Vec::new();
-    wait_for_line(&rx, "cycle 2/4", &mut lines);
-    let pgid = child.id();
     // A crash of everything, the launcher included: nothing gets to clean up.
-    // SAFETY: kill(2) on the group this test created.
-    unsafe { libc::kill(-(pgid as i32), libc::SIGKILL) };
-    let _ = child.wait();
+    let (pgid, _, _) = run_and_signal_the_group(dir.path(), "cycle 2/4", libc::SIGKILL);
     assert!(group_is_gone(pgid));
     let graph_file = dir.path().join("graph.toml");
     let config = GraphConfig::load(&graph_file).unwrap();

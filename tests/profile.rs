@@ -4,8 +4,11 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers panic on failure by design
 
+mod common;
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+
+use common::{dlograsp, s};
 
 use dlo_recorder::RecordingWriter;
 use shm_schema::services::{ServiceSpec, CYCLE_EVENTS, MASKS, MOTION_COMMANDS, SPLINE_STATES};
@@ -15,17 +18,6 @@ use shm_schema::{
 };
 
 const MS: u64 = 1_000_000;
-
-fn dlograsp(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_dlograsp"))
-        .args(args)
-        .output()
-        .expect("run dlograsp")
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 /// Frames 1..=3: mask after f ms, spline 10·f ms after the mask, command 2 ms after the spline;
 /// cycles of 100, 200, 300 ms. Returns the file and the size after each message.

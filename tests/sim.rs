@@ -4,15 +4,12 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers panic on failure by design
 
-use std::path::Path;
-use std::process::{Command, Output};
+mod common;
 
-fn dlograsp(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_dlograsp"))
-        .args(args)
-        .output()
-        .expect("run dlograsp")
-}
+use std::path::Path;
+use std::process::Output;
+
+use common::{dlograsp, s};
 
 fn ok(out: &Output) -> String {
     assert!(
@@ -21,10 +18,6 @@ fn ok(out: &Output) -> String {
         String::from_utf8_lossy(&out.stderr)
     );
     String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 fn json(path: &Path) -> serde_json::Value {

@@ -35,6 +35,20 @@ pub struct Cli {
     pub command: Command,
 }
 
+/// The method and the simulated errors of one episode (`simulate`, `run`).
+#[derive(Debug, clap::Args)]
+pub struct EpisodeOptions {
+    /// `thesis`, `default` or a TOML file.
+    #[arg(long, default_value = "default")]
+    pub config: String,
+    /// `modelled` or `exact` masks.
+    #[arg(long, default_value = "modelled")]
+    pub perception: String,
+    /// `hsr` or `exact` poses, optionally with overrides (see `bench --help`).
+    #[arg(long, default_value = "hsr")]
+    pub robot: String,
+}
+
 /// The commands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
@@ -138,15 +152,9 @@ pub enum Command {
         /// Scene seed.
         #[arg(long, default_value_t = 1)]
         seed: u64,
-        /// `thesis`, `default` or a TOML file.
-        #[arg(long, default_value = "default")]
-        config: String,
-        /// `modelled` or `exact` masks.
-        #[arg(long, default_value = "modelled")]
-        perception: String,
-        /// `hsr` or `exact` poses, optionally with overrides (see `bench --help`).
-        #[arg(long, default_value = "hsr")]
-        robot: String,
+        /// The method and the simulated errors.
+        #[command(flatten)]
+        episode: EpisodeOptions,
     },
     /// Run one simulated episode as the process graph (every process its own executable,
     /// talking over iceoryx2 shared memory) and record it.
@@ -154,15 +162,9 @@ pub enum Command {
         /// Scene id: `<dlo>-<texture>-<layout>-s<seed>`, e.g. `cable-black-s-curve-s1`.
         #[arg(long, default_value = "cable-black-s-curve-s1")]
         scene: String,
-        /// `thesis`, `default` or a TOML file.
-        #[arg(long, default_value = "default")]
-        config: String,
-        /// `modelled` or `exact` masks.
-        #[arg(long, default_value = "modelled")]
-        perception: String,
-        /// `hsr` or `exact` poses, optionally with overrides (see `bench --help`).
-        #[arg(long, default_value = "hsr")]
-        robot: String,
+        /// The method and the simulated errors.
+        #[command(flatten)]
+        episode: EpisodeOptions,
         /// Output folder: graph.toml, recording.mcap, report.
         #[arg(long, default_value = "out/run")]
         out: PathBuf,
@@ -299,9 +301,12 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Run {
             scene,
-            config,
-            perception,
-            robot,
+            episode:
+                EpisodeOptions {
+                    config,
+                    perception,
+                    robot,
+                },
             out,
             no_record,
             graph,
@@ -345,9 +350,12 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             texture,
             layout,
             seed,
-            config,
-            perception,
-            robot,
+            episode:
+                EpisodeOptions {
+                    config,
+                    perception,
+                    robot,
+                },
         } => {
             let line = simulate::run(
                 &out,

@@ -18,6 +18,7 @@ use dlo_ipc::wake::TICK;
 use dlo_ipc::{monotonic_ns, stop, GraphNode, WakeSet};
 use iceoryx2::node::Node;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::ReceiveError;
 use iceoryx2::prelude::ZeroCopySend;
 use iceoryx2::service::ipc;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
@@ -97,29 +98,49 @@ struct FixedTap<P: Debug + ZeroCopySend + 'static> {
     gaps: Gaps,
 }
 
+/// Writes the samples waiting on one subscriber, one buffer's worth at most: `receive` takes
+/// the next, `stamped` gives what it is published under (its [`PublishStamp`]), `write` puts it
+/// into the file at the receive stamp. Returns how many.
+fn drain_samples<S, M: PublishStamp + ?Sized>(
+    spec: &ServiceSpec,
+    gaps: &mut Gaps,
+    writer: &mut RecordingWriter,
+    mut receive: impl FnMut() -> Result<Option<S>, ReceiveError>,
+    stamped: impl Fn(&S) -> &M,
+    mut write: impl FnMut(&mut RecordingWriter, &S, u64) -> Result<(), RecordError>,
+) -> Result<usize, RecordError> {
+    let mut n = 0;
+    while n < spec.subscriber_max_buffer_size {
+        let Some(sample) = receive().map_err(|e| port_error("receive", spec, e))? else {
+            break;
+        };
+        let received_ns = monotonic_ns();
+        check_sequence(spec, gaps, stamped(&sample).sequence());
+        write(writer, &sample, received_ns)?;
+        n += 1;
+    }
+    Ok(n)
+}
+
 impl<P: Payload + PublishStamp + Debug> Tap for FixedTap<P> {
     fn drain(&mut self, writer: &mut RecordingWriter) -> Result<usize, RecordError> {
-        let mut n = 0;
-        while n < self.spec.subscriber_max_buffer_size {
-            let Some(sample) = self
-                .subscriber
-                .receive()
-                .map_err(|e| port_error("receive", &self.spec, e))?
-            else {
-                break;
-            };
-            let received_ns = monotonic_ns();
-            let payload = sample.payload();
-            check_sequence(&self.spec, &mut self.gaps, payload.sequence());
-            writer.write(
-                &self.spec,
-                received_ns,
-                payload.publish_stamp_ns(),
-                payload.as_bytes(),
-            )?;
-            n += 1;
-        }
-        Ok(n)
+        let spec = self.spec;
+        drain_samples(
+            &spec,
+            &mut self.gaps,
+            writer,
+            || self.subscriber.receive(),
+            |sample| sample.payload(),
+            |writer, sample, received_ns| {
+                let payload = sample.payload();
+                writer.write(
+                    &spec,
+                    received_ns,
+                    payload.publish_stamp_ns(),
+                    payload.as_bytes(),
+                )
+            },
+        )
     }
 
     fn spec(&self) -> &ServiceSpec {
@@ -139,25 +160,21 @@ struct SliceTap<E: SliceBytes, H: Debug + ZeroCopySend + 'static> {
 
 impl<E: SliceBytes, H: Payload + PublishStamp + Debug> Tap for SliceTap<E, H> {
     fn drain(&mut self, writer: &mut RecordingWriter) -> Result<usize, RecordError> {
-        let mut n = 0;
-        while n < self.spec.subscriber_max_buffer_size {
-            let Some(sample) = self
-                .subscriber
-                .receive()
-                .map_err(|e| port_error("receive", &self.spec, e))?
-            else {
-                break;
-            };
-            let received_ns = monotonic_ns();
-            let header = *sample.user_header();
-            check_sequence(&self.spec, &mut self.gaps, header.sequence());
-            writer.write_with(&self.spec, received_ns, header.publish_stamp_ns(), |out| {
-                out.extend_from_slice(header.as_bytes());
-                E::extend_bytes(sample.payload(), out);
-            })?;
-            n += 1;
-        }
-        Ok(n)
+        let spec = self.spec;
+        drain_samples(
+            &spec,
+            &mut self.gaps,
+            writer,
+            || self.subscriber.receive(),
+            |sample| sample.user_header(),
+            |writer, sample, received_ns| {
+                let header = sample.user_header();
+                writer.write_with(&spec, received_ns, header.publish_stamp_ns(), |out| {
+                    out.extend_from_slice(header.as_bytes());
+                    E::extend_bytes(sample.payload(), out);
+                })
+            },
+        )
     }
 
     fn spec(&self) -> &ServiceSpec {

@@ -43,16 +43,23 @@ fn wait_for_messages(path: &Path, n: usize) {
     }
 }
 
-/// Publishes a frame, a spline state and a motion command, each acknowledged by the file.
-/// Returns the node (keep it until the check is done) and what was sent.
-fn publish(prefix: &str, path: &Path) -> (GraphNode, Vec<(&'static str, Vec<u8>)>) {
-    let graph = GraphNode::new(prefix, "test-publisher").unwrap();
-    let frames = services::open_camera_frames(&graph.node)
+type FramePublisher =
+    iceoryx2::port::publisher::Publisher<iceoryx2::service::ipc::Service, [u8], FrameHeader>;
+
+fn frame_publisher(graph: &GraphNode) -> FramePublisher {
+    services::open_camera_frames(&graph.node)
         .unwrap()
         .publisher_builder()
         .initial_max_slice_len(CAMERA_FRAMES.max_slice_len)
         .create()
-        .unwrap();
+        .unwrap()
+}
+
+/// Publishes a frame, a spline state and a motion command, each acknowledged by the file.
+/// Returns the node (keep it until the check is done) and what was sent.
+fn publish(prefix: &str, path: &Path) -> (GraphNode, Vec<(&'static str, Vec<u8>)>) {
+    let graph = GraphNode::new(prefix, "test-publisher").unwrap();
+    let frames = frame_publisher(&graph);
     let states = services::open_spline_states(&graph.node)
         .unwrap()
         .publisher_builder()
@@ -158,12 +165,7 @@ fn frames_lost_to_a_full_buffer_are_reported_and_the_rest_recorded() {
     let out = dir.path().join("gap.mcap");
     let child = spawn_recorder(&prefix, &out);
     let graph = GraphNode::new(&prefix, "test-publisher").unwrap();
-    let frames = services::open_camera_frames(&graph.node)
-        .unwrap()
-        .publisher_builder()
-        .initial_max_slice_len(CAMERA_FRAMES.max_slice_len)
-        .create()
-        .unwrap();
+    let frames = frame_publisher(&graph);
     let send = |id: u64| {
         let (header, _) = frame(id, monotonic_ns(), 64, 48);
         let mut sample = frames.loan_slice_uninit(64 * 48 * 3).unwrap();

@@ -186,21 +186,11 @@ impl Ports {
 
 /// Runs one episode with the graph of `config` and returns how it ended.
 pub fn run(config: &GraphConfig) -> Result<Verdict, String> {
-    let method = config.method_config()?;
+    let settings = Settings::of(config)?;
     let node = GraphNode::new(&config.graph.prefix, "rt-loop").map_err(|e| e.to_string())?;
     let ports = Ports::new(&node)?;
     dlo_ipc::graph::announce_ready("rt-loop");
-    let mut scheduler = Scheduler::new(
-        &ports,
-        &config.rt_loop,
-        Settings {
-            gamma: method.control.gamma,
-            cycles: method.control.cycles as u32,
-            episode: config.graph.episode,
-            prefix: &config.graph.prefix,
-            robot_node: dlo_graph::RobotSection::node_name(config.robot.as_ref()),
-        },
-    );
+    let mut scheduler = Scheduler::new(&ports, &config.rt_loop, settings);
     Ok(scheduler.episode(&mut |_| {}))
 }
 
@@ -217,6 +207,21 @@ pub struct Settings<'a> {
     pub prefix: &'a str,
     /// The node name of the robot's process.
     pub robot_node: &'a str,
+}
+
+impl<'a> Settings<'a> {
+    /// The settings of the graph `config`: the control law of its `[method]`, its episode,
+    /// prefix and robot process.
+    pub fn of(config: &'a GraphConfig) -> Result<Self, String> {
+        let method = config.method_config()?;
+        Ok(Settings {
+            gamma: method.control.gamma,
+            cycles: method.control.cycles as u32,
+            episode: config.graph.episode,
+            prefix: &config.graph.prefix,
+            robot_node: dlo_graph::RobotSection::node_name(config.robot.as_ref()),
+        })
+    }
 }
 
 /// The scheduler of one episode.

@@ -141,18 +141,7 @@ fn no_allocation_inside_a_cycle() {
         let c = config.clone();
         peers.push(std::thread::spawn(move || sim_robot::run(&c).map(|_| ())));
     }
-    let method = config.method_config().unwrap();
-    let mut scheduler = Scheduler::new(
-        &ports,
-        &config.rt_loop,
-        Settings {
-            gamma: method.control.gamma,
-            cycles: method.control.cycles as u32,
-            episode: 7,
-            prefix: &prefix,
-            robot_node: "sim-robot",
-        },
-    );
+    let mut scheduler = Scheduler::new(&ports, &config.rt_loop, Settings::of(&config).unwrap());
     let mut cycles = 0;
     let mut published_in_cycles = 0;
     let mut at_start = 0;
