@@ -30,6 +30,7 @@ pub mod bspline;
 pub mod camera;
 pub mod carve;
 pub mod centreline;
+pub mod clock;
 pub mod config;
 pub mod edt;
 pub mod fit;

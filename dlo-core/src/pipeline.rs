@@ -23,11 +23,7 @@ use crate::skeleton::{branches, extend_ends, longest_branch, Branch, SkeletonPar
 use crate::thinning::zhang_suen;
 use crate::undistort::UndistortMap;
 
-/// A monotonic nanosecond clock.
-pub trait Clock {
-    /// Nanoseconds since an arbitrary fixed origin.
-    fn now_ns(&self) -> u64;
-}
+pub use crate::clock::Clock;
 
 /// One captured view: the DLO mask of the raw image and the camera pose.
 #[derive(Debug, Clone)]
