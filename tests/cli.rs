@@ -113,6 +113,83 @@ fn reconstruct_and_evaluate_a_synthetic_capture() {
     );
 }
 
+#[test]
+fn a_view_without_a_detection_is_skipped_with_the_reason() {
+    let dir = tempfile::tempdir().unwrap();
+    let capture = synth(dir.path(), 2);
+    let d = dir.path();
+    let empty = |c: &Path, frame: usize| {
+        image::GrayImage::new(640, 480)
+            .save(c.join(format!("mask/{frame:03}.png")))
+            .unwrap()
+    };
+    let run = |name: &str, frames: &[usize]| {
+        let broken = d.join(name);
+        copy_dir(&capture, &broken);
+        for &f in frames {
+            empty(&broken, f);
+        }
+        let spline = d.join(format!("{name}.json"));
+        let out = dlograsp(&["reconstruct", s(&broken), "--out", s(&spline)]);
+        assert!(
+            out.status.success(),
+            "{name}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&spline).unwrap()).unwrap();
+        (String::from_utf8_lossy(&out.stdout).into_owned(), v)
+    };
+    // The segmenter found nothing in frame 3: that view is skipped, the others refine.
+    let (stdout, v) = run("frame-3-empty", &[3]);
+    assert!(stdout.contains("3 cycles"), "{stdout}");
+    let views = v["diagnostics"]["views"].as_array().unwrap();
+    let uses: Vec<&str> = views.iter().map(|v| v["use"].as_str().unwrap()).collect();
+    assert_eq!(
+        uses,
+        [
+            "anchor",
+            "initialised",
+            "refined",
+            "skipped",
+            "refined",
+            "refined"
+        ]
+    );
+    let reason = views[3]["reason"].as_str().unwrap();
+    assert!(
+        reason.contains("frame 3") && reason.contains("no DLO pixel"),
+        "{reason}"
+    );
+    // Nothing in frame 1 either: frame 2 is the initialisation's second view.
+    let (_, v) = run("frames-1-3-empty", &[1, 3]);
+    let uses: Vec<&str> = v["diagnostics"]["views"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v["use"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        uses,
+        [
+            "anchor",
+            "skipped",
+            "initialised",
+            "skipped",
+            "refined",
+            "refined"
+        ]
+    );
+    // Nothing anywhere: there is nothing to initialise from, and the error says why per frame.
+    assert_refused(
+        &capture,
+        d,
+        "all-empty",
+        |c| (0..6).for_each(|f| empty(c, f)),
+        &["no initial spline", "frame 0", "frame 5", "no DLO pixel"],
+    );
+}
+
 /// Runs `reconstruct` on a broken copy of `capture` and checks the error line and that nothing
 /// was written.
 fn assert_refused(
@@ -162,17 +239,6 @@ fn bad_input_is_refused_with_a_line_naming_file_and_field() {
                 .unwrap()
         },
         &["002.png", "320x240", "640x480"],
-    );
-    assert_refused(
-        &capture,
-        d,
-        "empty-mask",
-        |c| {
-            image::GrayImage::new(640, 480)
-                .save(c.join("mask/001.png"))
-                .unwrap()
-        },
-        &["001.png", "empty"],
     );
     assert_refused(
         &capture,

@@ -89,6 +89,76 @@ fn a_simulated_episode_replays_offline_exactly_and_carves() {
     assert!(median < 0.012, "carved reference is {median} m off");
 }
 
+/// Simulates every layout of the Tube on the patterned tablecloth (where a quarter of the views
+/// see nothing) for `seeds` with `config`, exports each episode, and replays every one that wrote
+/// a spline offline. Returns how many of those had a skipped view.
+fn tablecloth_tubes_replay_exactly(config: &str, seeds: &[u64]) -> usize {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut replayed, mut with_skips) = (0, 0);
+    for seed in seeds {
+        for layout in ["arc", "s-curve", "wave", "coil", "spiral", "crossing"] {
+            let capture = dir.path().join(format!("{layout}-s{seed}"));
+            ok(&dlograsp(&[
+                "simulate",
+                s(&capture),
+                "--dlo",
+                "tube",
+                "--texture",
+                "tablecloth",
+                "--layout",
+                layout,
+                "--seed",
+                &seed.to_string(),
+                "--config",
+                config,
+            ]));
+            let live = capture.join("spline.json");
+            if !live.exists() {
+                continue; // stopped before the initialisation: nothing to replay
+            }
+            let offline = dir.path().join(format!("{layout}-s{seed}.json"));
+            ok(&dlograsp(&[
+                "reconstruct",
+                s(&capture),
+                "--out",
+                s(&offline),
+                "--config",
+                config,
+            ]));
+            let (live, again) = (json(&live), json(&offline));
+            let id = format!("{config} {layout} seed {seed}");
+            assert_eq!(live["control_points"], again["control_points"], "{id}");
+            assert_eq!(live["knots"], again["knots"], "{id}");
+            assert_eq!(live["grasp"], again["grasp"], "{id}");
+            replayed += 1;
+            let skipped = again["diagnostics"]["views"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .filter(|v| v["use"] == "skipped")
+                .count();
+            with_skips += usize::from(skipped > 0);
+        }
+    }
+    assert!(
+        replayed >= 4,
+        "{config}: only {replayed} episodes wrote a spline"
+    );
+    with_skips
+}
+
+#[test]
+fn tablecloth_tube_episodes_with_skipped_views_replay_exactly_default() {
+    let with_skips = tablecloth_tubes_replay_exactly("default", &[1, 2]);
+    assert!(with_skips >= 2, "{with_skips} episodes had a skipped view");
+}
+
+#[test]
+fn tablecloth_tube_episodes_with_skipped_views_replay_exactly_thesis() {
+    let with_skips = tablecloth_tubes_replay_exactly("thesis", &[1]);
+    assert!(with_skips >= 1, "{with_skips} episodes had a skipped view");
+}
+
 #[test]
 fn bench_writes_its_report() {
     let dir = tempfile::tempdir().unwrap();

@@ -213,6 +213,7 @@ pub fn load_capture(dir: &Path) -> Result<Capture, CaptureError> {
 }
 
 /// Reads an 8-bit mask PNG (any colour type, converted to luma; non-zero = DLO) of the camera's size.
+/// A mask without any DLO pixel is read as it is.
 pub fn read_mask(path: &Path, width: usize, height: usize) -> Result<Mask, CaptureError> {
     let img = image::open(path).map_err(|e| CaptureError::Image {
         path: path.to_path_buf(),
@@ -231,12 +232,8 @@ pub fn read_mask(path: &Path, width: usize, height: usize) -> Result<Mask, Captu
             path: path.to_path_buf(),
             reason: "pixel buffer does not match the size".into(),
         })?;
-    if mask.count() == 0 {
-        return Err(CaptureError::Image {
-            path: path.to_path_buf(),
-            reason: "mask is empty (no DLO pixel); the DLO was not segmented in this frame".into(),
-        });
-    }
+    // An empty mask is a valid observation (the segmenter found nothing in this frame): the
+    // estimator skips the view and says so, as it did live.
     Ok(mask)
 }
 

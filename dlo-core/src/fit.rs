@@ -87,7 +87,7 @@ pub struct FitReport {
 }
 
 /// Why [`fit_smoothing`] could not fit.
-#[derive(Debug, thiserror::Error, PartialEq)]
+#[derive(Debug, Clone, thiserror::Error, PartialEq)]
 pub enum FitError {
     /// A cubic spline needs at least 4 control points; ask for more.
     #[error("a cubic B-spline needs at least 4 control points, got {got}")]

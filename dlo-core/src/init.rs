@@ -57,7 +57,7 @@ impl DepthAffine {
 }
 
 /// Why the depth affine could not be recovered.
-#[derive(Debug, thiserror::Error, PartialEq)]
+#[derive(Debug, Clone, thiserror::Error, PartialEq)]
 pub enum AffineError {
     /// Frame 0's mask has no pixel with a finite relative depth value; check the depth file and mask.
     #[error("no masked pixel of frame 0 has a finite relative depth value")]

@@ -16,7 +16,8 @@
 //! | [`refine`] | 4.4 refinement |
 //! | [`grasp`] | 4.2, 4.3, 4.5 grasp and control law |
 //! | [`metrics`] | 5.5 evaluation |
-//! | [`pipeline`] | the offline episode |
+//! | [`estimator`] | the episode: initialisation, one refinement per view, skipped views, the grasp |
+//! | [`pipeline`] | the method's steps ([`pipeline::Reconstructor`]) and the offline reconstruction |
 //!
 //! ```
 //! use dlo_core::bspline::BSpline;
@@ -33,6 +34,7 @@ pub mod centreline;
 pub mod clock;
 pub mod config;
 pub mod edt;
+pub mod estimator;
 pub mod fit;
 pub mod grasp;
 pub mod grid;

@@ -5,6 +5,8 @@
 //! [`Clock`] the caller passes (a monotonic clock in the CLI, a logical one in replay), so that
 //! the result never depends on the wall clock.
 
+use std::sync::Arc;
+
 use nalgebra::Point3;
 
 use crate::align::{align_view, AlignPrior, ViewCorrection};
@@ -13,6 +15,7 @@ use crate::camera::Camera;
 use crate::centreline::{chain_branches, majority_filter, prune_spurs};
 use crate::config::{AffineModel, Config};
 use crate::edt::{distance_to_background, distance_to_foreground};
+use crate::estimator::{Estimator, ViewRecord};
 use crate::fit::{fit_smoothing, FitError, FitParams};
 use crate::grasp::{plan_grasp, Grasp};
 use crate::grid::{Grid, Mask};
@@ -45,8 +48,8 @@ pub struct RelativeDepth {
     pub values: Grid<f32>,
 }
 
-/// Why a reconstruction failed. Each names the frame concerned.
-#[derive(Debug, thiserror::Error, PartialEq)]
+/// Why a reconstruction failed, or why a view could not be used. Each names the frame concerned.
+#[derive(Debug, Clone, thiserror::Error, PartialEq)]
 pub enum ReconstructError {
     /// Initialisation needs frames 0 and 1.
     #[error("need at least 2 frames (0 and 1 initialise), got {got}")]
@@ -78,15 +81,17 @@ pub enum ReconstructError {
         /// Depth size.
         got: (usize, usize),
     },
-    /// The depth belongs to another frame than 0.
-    #[error("depth: given for frame {frame}, but initialisation needs the depth of frame 0")]
+    /// The depth is named for a frame it did not come with (or that does not exist).
+    #[error("depth: given for frame {frame}, which is not the frame it came with")]
     DepthFrame {
         /// The frame it was given for.
         frame: usize,
     },
-    /// The frame-0 skeleton has no branch long enough.
-    #[error("frame 0: the skeleton has no branch of at least {min_px} px")]
+    /// The first view's skeleton has no branch long enough.
+    #[error("frame {frame}: the skeleton has no branch of at least {min_px} px")]
     NoBranch {
+        /// The frame (the initialisation's first view).
+        frame: usize,
         /// The configured minimum.
         min_px: usize,
     },
@@ -96,6 +101,28 @@ pub enum ReconstructError {
     /// Too few valid 3D points to fit the initial spline.
     #[error("initial fit: {0}")]
     Fit(#[from] FitError),
+    /// A view before the initialisation came without the relative depth that starts it.
+    #[error("frame {frame}: no relative depth, and the initialisation needs the depth of its first view")]
+    NoDepth {
+        /// Frame index.
+        frame: usize,
+    },
+    /// The caller could not decode the view.
+    #[error("frame {frame}: {reason}")]
+    Unusable {
+        /// Frame index.
+        frame: usize,
+        /// What was wrong with it.
+        reason: String,
+    },
+    /// No two usable views came, so there is no spline.
+    #[error("no initial spline from {views} views (skipped: {skipped})")]
+    NotInitialised {
+        /// Views pushed.
+        views: usize,
+        /// The skipped views' reasons, `; `-separated.
+        skipped: String,
+    },
 }
 
 /// A frame made ready for the method: rectified mask, skeleton, distance maps.
@@ -165,8 +192,10 @@ pub struct Reconstruction {
     pub init: Initialisation,
     /// One per refined frame.
     pub cycles: Vec<Cycle>,
-    /// All prepared views, in frame order.
+    /// The usable prepared views, in frame order.
     pub views: Vec<PreparedView>,
+    /// Every frame and what became of it (skipped frames with the reason).
+    pub records: Vec<ViewRecord>,
     /// Per-stage timings.
     pub timings: Vec<StageTiming>,
 }
@@ -188,14 +217,15 @@ const MAX_COVERAGE_PIXELS: usize = 80;
 pub struct Reconstructor {
     camera: Camera,
     rectified: Camera,
-    map: UndistortMap,
+    /// Shared: a clone of the method (one per episode) does not copy the map.
+    map: Arc<UndistortMap>,
     config: Config,
 }
 
 impl Reconstructor {
     /// Builds the undistortion map once for `camera` (the raw camera of the capture).
     pub fn new(camera: Camera, config: Config) -> Self {
-        let map = UndistortMap::new(&camera);
+        let map = Arc::new(UndistortMap::new(&camera));
         let rectified = camera.rectified();
         Self {
             camera,
@@ -328,6 +358,7 @@ impl Reconstructor {
         };
         let inside = distance_to_background(&view0.mask);
         let no_branch = ReconstructError::NoBranch {
+            frame: view0.frame,
             min_px: sk.min_branch_px,
         };
         let branch = if sk.join_gap_px > 0.0 {
@@ -422,8 +453,14 @@ impl Reconstructor {
     }
 }
 
-/// Runs the whole offline reconstruction over `frames` in order: 0 and 1 initialise, every
-/// further frame is one refinement cycle.
+/// Runs the whole offline reconstruction over `frames` in order through one [`Estimator`], exactly
+/// as the robot's spline-optimiser does live: `depth` goes with its frame, the first two usable
+/// frames initialise, every further usable frame is one refinement cycle, an unusable frame is
+/// skipped (see [`Reconstruction::records`]).
+///
+/// # Errors
+/// Fewer than two frames, input of the wrong size, a depth map for a frame that does not exist,
+/// or no two usable frames.
 pub fn reconstruct(
     camera: Camera,
     frames: &[Frame],
@@ -434,48 +471,22 @@ pub fn reconstruct(
     if frames.len() < 2 {
         return Err(ReconstructError::TooFewFrames { got: frames.len() });
     }
-    let mut timings = Vec::new();
-    let mut timed = |stage: String, start: u64| {
-        timings.push(StageTiming {
-            stage,
-            ns: clock.now_ns().saturating_sub(start),
-        });
-    };
+    if depth.frame >= frames.len() {
+        return Err(ReconstructError::DepthFrame { frame: depth.frame });
+    }
     let t = clock.now_ns();
-    let reconstructor = Reconstructor::new(camera, config);
-    timed("undistort_map".into(), t);
-    let mut views = Vec::with_capacity(frames.len());
+    let mut estimator = Estimator::new(Reconstructor::new(camera, config));
+    let map_ns = clock.now_ns().saturating_sub(t);
     for (i, frame) in frames.iter().enumerate() {
-        let t = clock.now_ns();
-        views.push(reconstructor.prepare(i, frame)?);
-        timed(format!("prepare[{i}]"), t);
+        estimator.push(frame, (i == depth.frame).then_some(depth), clock)?;
     }
-    let t = clock.now_ns();
-    let init = reconstructor.initialise(&views[0], &views[1], depth)?;
-    timed("initialise".into(), t);
-    let mut spline = init.spline.clone();
-    let mut cycles = Vec::new();
-    for i in 2..views.len() {
-        let t = clock.now_ns();
-        let (refined, report) = reconstructor.refine(&spline, &mut views[..=i]);
-        timed(format!("refine[{i}]"), t);
-        spline = refined;
-        cycles.push(Cycle {
-            frame: i,
-            refine: report,
-            spline: spline.clone(),
-        });
-    }
-    let t = clock.now_ns();
-    let grasp = reconstructor.grasp(&reconstructor.in_current_frame(&spline, &views));
-    timed("grasp".into(), t);
-    Ok(Reconstruction {
-        camera: reconstructor.rectified_camera().clone(),
-        spline,
-        grasp,
-        init,
-        cycles,
-        views,
-        timings,
-    })
+    let mut r = estimator.finish(clock)?;
+    r.timings.insert(
+        0,
+        StageTiming {
+            stage: "undistort_map".into(),
+            ns: map_ns,
+        },
+    );
+    Ok(r)
 }

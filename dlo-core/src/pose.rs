@@ -40,6 +40,10 @@ use std::ops::Mul;
 
 /// Accepted deviation of `|q|` from 1 in [`Pose::from_translation_xyzw`].
 const UNIT_QUATERNION_TOLERANCE: f64 = 1e-3;
+
+/// How far from 1 the norm of a quaternion may be for it to count as unit to rounding: a few ulp,
+/// what normalising in f64 leaves.
+pub const UNIT_TO_ROUNDING: f64 = 4.0 * f64::EPSILON;
 /// Below this `|sin(θ/2)|` of the relative rotation, [`slerp`] uses the small-angle series.
 const SLERP_SMALL_ANGLE: f64 = 1e-8;
 
@@ -123,9 +127,10 @@ impl<To: Frame, From: Frame> Pose<To, From> {
         ))
     }
 
-    /// The same pose with its rotation renormalised to a fixed point of normalisation, so that
-    /// writing it as xyzw and reading it back with [`Pose::from_translation_xyzw`] gives it bit for
-    /// bit (a replayed capture then reproduces a live run exactly).
+    /// The same pose with its rotation renormalised (towards a fixed point of normalisation where
+    /// one exists; normalisation can also alternate between two neighbouring values). Its norm is
+    /// then 1 to rounding, so writing it as xyzw and reading it back with
+    /// [`Pose::from_translation_xyzw`] gives it bit for bit.
     pub fn canonical(&self) -> Self {
         let mut q = self.rotation();
         for _ in 0..8 {
@@ -138,8 +143,10 @@ impl<To: Frame, From: Frame> Pose<To, From> {
         Self::from_parts(self.translation(), q)
     }
 
-    /// From a translation and a quaternion in ROS order `[x, y, z, w]`. A quaternion whose norm
-    /// is within 1e-3 of 1 is normalised; otherwise [`PoseError::NotUnitQuaternion`]. Non-finite
+    /// From a translation and a quaternion in ROS order `[x, y, z, w]`. A quaternion that is unit
+    /// to rounding (norm within [`UNIT_TO_ROUNDING`] of 1) is taken bit for bit, so that a pose
+    /// written as xyzw reads back identical (a replayed capture reproduces a live run exactly); one
+    /// whose norm is within 1e-3 of 1 is normalised; otherwise [`PoseError::NotUnitQuaternion`]. Non-finite
     /// components give [`PoseError::NonFinite`] (translation checked first).
     pub fn from_translation_xyzw(
         translation: [f64; 3],
@@ -161,10 +168,12 @@ impl<To: Frame, From: Frame> Pose<To, From> {
         if (norm - 1.0).abs() > UNIT_QUATERNION_TOLERANCE {
             return Err(PoseError::NotUnitQuaternion { norm });
         }
-        Ok(Self::from_parts(
-            Vector3::from(translation),
-            UnitQuaternion::new_normalize(q),
-        ))
+        let rotation = if (norm - 1.0).abs() <= UNIT_TO_ROUNDING {
+            UnitQuaternion::new_unchecked(q)
+        } else {
+            UnitQuaternion::new_normalize(q)
+        };
+        Ok(Self::from_parts(Vector3::from(translation), rotation))
     }
 
     /// The translation `[x, y, z]` (metres): `From`'s origin in `To`.
@@ -502,5 +511,29 @@ mod tests {
             prop_assert!((a.inverse().transform_point(&a.transform_point(&p)) - p).norm() < 1e-9);
             prop_assert!(close(&a.inverse().inverse(), &a, 1e-12));
         }
+    }
+
+    #[test]
+    fn a_canonical_pose_reads_back_bit_for_bit() {
+        // Normalisation does not always reach a fixed point (it can alternate between two
+        // neighbours), so reading back must not renormalise what is unit to rounding.
+        let mut renormalised = 0;
+        for i in 0..2000 {
+            let a = i as f64 * 0.0137;
+            let q =
+                UnitQuaternion::from_euler_angles(a.sin() * 3.0, a * 0.7, (a * 1.3).cos() * 2.0);
+            let pose: Pose<World, CameraOptical> =
+                Pose::from_parts(Vector3::new(a, -a, 0.5 * a), q).canonical();
+            let xyzw = pose.rotation_xyzw();
+            let back =
+                Pose::<World, CameraOptical>::from_translation_xyzw(pose.translation_array(), xyzw)
+                    .unwrap();
+            assert_eq!(back, pose, "rotation {i}");
+            let [x, y, z, w] = xyzw;
+            let again = UnitQuaternion::new_normalize(Quaternion::new(w, x, y, z));
+            renormalised += usize::from(again != pose.rotation());
+        }
+        // The case this guards against occurs among these rotations.
+        assert!(renormalised > 0);
     }
 }

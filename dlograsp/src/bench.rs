@@ -16,7 +16,7 @@ use hsr_sim::{
 };
 use serde::Serialize;
 
-use crate::reconstruct::MonotonicClock;
+use dlo_core::clock::MonotonicClock;
 
 /// What to run.
 #[derive(Debug, Clone)]

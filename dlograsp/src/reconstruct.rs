@@ -1,35 +1,15 @@
 //! `dlograsp reconstruct CAPTURE --out spline.json [--config ..] [--report DIR]`.
 
 use std::path::Path;
-use std::time::Instant;
 
 use anyhow::Context;
 use dlo_capture::{load_capture, SplineFile};
+use dlo_core::clock::Clock;
+use dlo_core::clock::MonotonicClock;
 use dlo_core::config::Config;
-use dlo_core::pipeline::{reconstruct, Clock, Reconstruction};
+use dlo_core::estimator::ViewUse;
+use dlo_core::pipeline::{reconstruct, Reconstruction};
 use serde_json::json;
-
-/// The process's monotonic clock.
-pub struct MonotonicClock(Instant);
-
-impl MonotonicClock {
-    /// A clock whose origin is now.
-    pub fn new() -> Self {
-        Self(Instant::now())
-    }
-}
-
-impl Default for MonotonicClock {
-    fn default() -> Self {
-        Self::new()
-    }
-}
-
-impl Clock for MonotonicClock {
-    fn now_ns(&self) -> u64 {
-        u64::try_from(self.0.elapsed().as_nanos()).unwrap_or(u64::MAX)
-    }
-}
 
 /// What a reconstruction produced, for the command's one-line answer.
 #[derive(Debug, Clone)]
@@ -82,6 +62,12 @@ pub fn diagnostics(r: &Reconstruction, config: &Config) -> serde_json::Value {
             "fit_residual_ss_m2": r.init.fit_residual_ss,
             "length_m": r.init.spline.arc_length(),
         },
+        "views": r.records.iter().map(|v| match &v.used {
+            ViewUse::Skipped { stage, reason } => json!({
+                "frame": v.frame, "use": v.used.name(), "stage": stage, "reason": reason.to_string(),
+            }),
+            used => json!({"frame": v.frame, "use": used.name()}),
+        }).collect::<Vec<_>>(),
         "cycles": r.cycles.iter().map(|c| json!({
             "frame": c.frame,
             "chamfer_before_px": c.refine.chamfer_before_px,

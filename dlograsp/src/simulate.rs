@@ -13,7 +13,7 @@ use hsr_sim::{
     SceneSpec, Simulator, Texture,
 };
 
-use crate::reconstruct::MonotonicClock;
+use dlo_core::clock::MonotonicClock;
 
 /// The scene and how to run it.
 #[derive(Debug, Clone)]

@@ -16,11 +16,12 @@
 
 use dlo_core::bspline::BSpline;
 use dlo_core::camera::Camera;
+use dlo_core::estimator::{Estimator, ViewUse};
 use dlo_core::grasp::{control_step, hover_pose, Grasp};
 use dlo_core::grid::{Grid, Mask};
 use dlo_core::init::DepthKind;
 use dlo_core::metrics::{evaluate, Metrics};
-use dlo_core::pipeline::{Clock, Frame, PreparedView, Reconstructor, RelativeDepth, StageTiming};
+use dlo_core::pipeline::{Clock, Frame, Reconstructor, RelativeDepth, StageTiming};
 use dlo_core::pose::{CameraOptical, Palm, Pose, World};
 use nalgebra::Point3;
 use rand::SeedableRng;
@@ -149,6 +150,8 @@ pub struct Episode {
     /// Per-stage timings of the method (`prepare[i]`, `initialise`, `refine[i]`, `grasp`) and of
     /// the simulation (`render[i]`, `perceive[i]`).
     pub timings: Vec<StageTiming>,
+    /// The views the method skipped, with the reason (`frame i: ...`).
+    pub skipped: Vec<String>,
 }
 
 impl Episode {
@@ -217,7 +220,8 @@ impl Simulator {
         &self.rig
     }
 
-    /// Runs one episode of `scene` with `method` (set up for [`Simulator::camera`]).
+    /// Runs one episode of `scene` with `method` (set up for [`Simulator::camera`]): its views go
+    /// through one [`Estimator`], as on the robot.
     pub fn run_episode(
         &self,
         scene: &Scene,
@@ -272,7 +276,7 @@ pub fn stream_seed(scene: &Scene, stream: u64) -> u64 {
 struct Run<'a> {
     sim: &'a Simulator,
     scene: &'a Scene,
-    method: &'a Reconstructor,
+    estimator: Estimator,
     settings: &'a EpisodeSettings,
     clock: &'a dyn Clock,
     perception: PerceptionSpec,
@@ -282,7 +286,6 @@ struct Run<'a> {
     reported: Pose<World, Palm>,
     perception_rng: ChaCha8Rng,
     views: Vec<EpisodeView>,
-    prepared: Vec<PreparedView>,
     timings: Vec<StageTiming>,
 }
 
@@ -306,7 +309,7 @@ impl<'a> Run<'a> {
         Self {
             sim,
             scene,
-            method,
+            estimator: Estimator::new(method.clone()),
             settings,
             clock,
             perception,
@@ -314,7 +317,6 @@ impl<'a> Run<'a> {
             reported,
             perception_rng: ChaCha8Rng::seed_from_u64(stream_seed(scene, PERCEPTION_STREAM)),
             views: Vec::new(),
-            prepared: Vec::new(),
             timings: Vec::new(),
         }
     }
@@ -365,17 +367,23 @@ impl<'a> Run<'a> {
         Ok(())
     }
 
-    fn prepare_last(&mut self) -> Result<(), String> {
+    /// Gives the newest view (and frame 0's depth) to the estimator; `Err` with the stage and the
+    /// reason when the estimator could not use it.
+    fn push_last(&mut self, depth: Option<&RelativeDepth>) -> Result<(), (String, String)> {
         let i = self.views.len() - 1;
-        let prepared = self.timed(format!("prepare[{i}]"), |r| {
-            r.method.prepare(i, &r.views[i].frame)
-        });
-        match prepared {
-            Ok(p) => {
-                self.prepared.push(p);
-                Ok(())
+        let record = self
+            .estimator
+            .push(&self.views[i].frame, depth, self.clock)
+            .map_err(|e| (format!("prepare[{i}]"), e.to_string()))?;
+        match &record.used {
+            ViewUse::Skipped { stage, reason } => {
+                let stage = match *stage {
+                    "initialise" => "initialise".to_string(),
+                    other => format!("{other}[{i}]"),
+                };
+                Err((stage, reason.to_string()))
             }
-            Err(e) => Err(e.to_string()),
+            _ => Ok(()),
         }
     }
 
@@ -391,6 +399,16 @@ impl<'a> Run<'a> {
             values,
         };
         let end = self.episode(&depth, &mut splines);
+        self.timings.extend_from_slice(self.estimator.timings());
+        let skipped = self
+            .estimator
+            .records()
+            .iter()
+            .filter_map(|r| match &r.used {
+                ViewUse::Skipped { reason, .. } => Some(reason.to_string()),
+                _ => None,
+            })
+            .collect();
         let (grasp, true_grasp_palm, end) = match end {
             Ok((grasp, palm, outcome)) => (Some(grasp), Some(palm), EpisodeEnd::Grasped(outcome)),
             Err(stopped) => (None, None, stopped),
@@ -412,6 +430,7 @@ impl<'a> Run<'a> {
             metrics,
             matched_strand,
             timings: self.timings,
+            skipped,
         }
     }
 
@@ -430,41 +449,45 @@ impl<'a> Run<'a> {
             self.scene.table.centre.y,
             self.scene.table.height_m,
         );
-        self.prepare_last().map_err(|e| stop("prepare[0]", e))?;
+        let stopped = |(stage, reason): (String, String)| stop(&stage, reason);
+        // Frame 0 carries the depth: without it usable, nothing can initialise.
+        self.push_last(Some(depth)).map_err(stopped)?;
         self.move_to(&self.sim.rig.second_palm(centre))
             .map_err(|e| stop("move[1]", e))?;
         self.capture(false);
-        self.prepare_last().map_err(|e| stop("prepare[1]", e))?;
-        let init = self.timed("initialise".into(), |r| {
-            r.method.initialise(&r.prepared[0], &r.prepared[1], depth)
-        });
-        let mut spline = init.map_err(|e| stop("initialise", e.to_string()))?.spline;
+        self.push_last(None).map_err(stopped)?;
+        let Some(spline) = self.estimator.spline() else {
+            return Err(stop(
+                "initialise",
+                self.estimator.why_no_spline().to_string(),
+            ));
+        };
         splines.push(spline.clone());
-        let config = self.method.config().clone();
-        for cycle in 0..config.control.cycles {
+        let config = self.estimator.method().config().clone();
+        for _ in 0..config.control.cycles {
             let i = self.views.len();
-            let target = hover_pose(
-                &self.method.in_current_frame(&spline, &self.prepared),
-                &config.grasp,
-            );
+            let current = self
+                .estimator
+                .current_spline()
+                .ok_or_else(|| stop("plan", "no spline".into()))?;
+            let target = hover_pose(&current, &config.grasp);
             let command = control_step(&self.reported, &target, config.control.gamma);
             self.move_to(&command)
                 .map_err(|e| stop(&format!("move[{i}]"), e))?;
             self.capture(false);
-            // A view without a usable mask is skipped: the cycle refines against the others.
-            if self.prepare_last().is_ok() {
-                let (refined, _) = self.timed(format!("refine[{i}]"), |r| {
-                    r.method.refine(&spline, &mut r.prepared)
-                });
-                spline = refined;
+            // A view the estimator cannot use is skipped: the spline stands.
+            let _ = self.push_last(None);
+            if let Some(spline) = self.estimator.spline() {
+                splines.push(spline.clone());
             }
-            splines.push(spline.clone());
-            let _ = cycle;
         }
-        let grasp = self.timed("grasp".into(), |r| {
-            r.method
-                .grasp(&r.method.in_current_frame(&spline, &r.prepared))
+        let t = self.clock.now_ns();
+        let grasp = self.estimator.grasp();
+        self.timings.push(StageTiming {
+            stage: "grasp".into(),
+            ns: self.clock.now_ns().saturating_sub(t),
         });
+        let grasp = grasp.ok_or_else(|| stop("grasp", "no spline".into()))?;
         self.robot
             .move_to(&grasp.world_from_palm)
             .map_err(|e| stop("grasp", e.to_string()))?;

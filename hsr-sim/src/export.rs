@@ -103,6 +103,7 @@ pub fn write_episode(dir: &Path, scene: &Scene, episode: &Episode) -> Result<(),
         "grasp": episode.grasp.as_ref().map(GraspRecord::from_grasp),
         "outcome": outcome,
         "stopped": stop,
+        "skipped_views": episode.skipped,
         "matched_strand": episode.matched_strand,
     });
     let mut bytes = serde_json::to_vec_pretty(&truth).unwrap_or_default();

@@ -1,29 +1,31 @@
 //! The spline-optimiser: turns masks into spline states.
 //!
 //! It reads the camera frames' headers (their reported poses and intrinsics), the masks and the
-//! first frame's relative depth, and runs the method of `dlo-core` ([`Reconstructor`]) exactly as
-//! the offline pipeline and the simulator's episode runner do:
+//! first frame's relative depth, and pushes every view into `dlo-core`'s [`Estimator`] — the same
+//! type, and so the same rules, as the offline `reconstruct` and the simulator's episode runner:
 //!
-//! * mask 0: prepared (undistorted, skeletonised, distance transform) and kept;
-//! * mask 1: prepared, then the spline is initialised from frames 0 and 1 and the depth
-//!   (thesis 4.1) and published with status `Initialised`;
-//! * every further mask: prepared and the spline refined against all views so far (thesis 4.4),
-//!   published with status `Refined` (a view without a usable mask is skipped: the state repeats
-//!   the previous spline with no iterations, as the episode runner does).
+//! * mask 0 (with the depth): the anchor of the initialisation; nothing is published yet;
+//! * mask 1: the spline is initialised from frames 0 and 1 and the depth (thesis 4.1) and
+//!   published with status `Initialised`;
+//! * every further mask: the spline refined against all usable views so far (thesis 4.4),
+//!   published with status `Refined`. A view the estimator cannot use (no DLO pixel, an
+//!   undecodable mask or pose) is skipped: the state repeats the current spline with no
+//!   iterations and a NaN cost.
 //!
 //! Each state carries the spline (in `map`), the frames it stems from, the final grasp of the
 //! current estimate and the control law's hover target (both in the robot's current belief,
-//! i.e. after the view alignment of `default`). A failure that leaves no usable spline (no DLO
-//! in frame 0 or 1, an initialisation that cannot be made) is published as an `Invalid` state:
-//! the rt-loop then stops safely.
+//! i.e. after the view alignment of `default`). When there is no usable spline after the first
+//! two views (no DLO in frame 0 or 1, an initialisation that cannot be made) the state is
+//! `Invalid`: the rt-loop then stops safely.
 
 use std::collections::VecDeque;
 
-use dlo_core::bspline::BSpline;
+use dlo_core::clock::MonotonicClock;
+use dlo_core::estimator::{Estimator, ViewUse};
 use dlo_core::grasp::hover_pose;
 use dlo_core::grid::Grid;
 use dlo_core::init::DepthKind as CoreDepthKind;
-use dlo_core::pipeline::{Frame, PreparedView, Reconstructor, RelativeDepth};
+use dlo_core::pipeline::{Frame, ReconstructError, Reconstructor, RelativeDepth};
 use dlo_core::pose::{CameraOptical, Pose, World};
 use dlo_graph::GraphConfig;
 use dlo_ipc::convert::{
@@ -41,22 +43,57 @@ pub struct OptimiserSummary {
     pub states: u64,
 }
 
-/// The method's state over an episode.
+/// Why a mask could not be processed at all (the episode cannot go on; an unusable view is not
+/// an error but a skipped view).
+#[derive(Debug, thiserror::Error)]
+pub enum MaskError {
+    /// More views than a spline state can name.
+    #[error("frame {frame}: more than {MAX_FRAMES} views in one episode; start a new episode")]
+    TooManyViews {
+        /// The frame id.
+        frame: u64,
+    },
+    /// The frame header's intrinsics are not a valid camera.
+    #[error("frame {frame}: the header's camera is invalid ({reason}); check the camera source's intrinsics")]
+    Camera {
+        /// The frame id.
+        frame: u64,
+        /// Why.
+        reason: String,
+    },
+    /// The mask or depth does not fit the camera the episode started with.
+    #[error("frame {frame}: {source}")]
+    Input {
+        /// The frame id.
+        frame: u64,
+        /// What the estimator refused.
+        #[source]
+        source: ReconstructError,
+    },
+    /// The state could not be encoded (a spline larger than the payload holds).
+    #[error("frame {frame}: the spline state cannot be encoded: {reason}")]
+    Encode {
+        /// The frame id.
+        frame: u64,
+        /// Why.
+        reason: String,
+    },
+}
+
+/// The method's state over an episode: an [`Estimator`] and the frame ids of its views.
 pub struct Optimiser {
     config: dlo_core::config::Config,
-    method: Option<Reconstructor>,
-    views: Vec<PreparedView>,
+    estimator: Option<Estimator>,
     frame_ids: Vec<u64>,
     depth: Option<RelativeDepth>,
-    spline: Option<BSpline>,
-    masks: usize,
     episode: u64,
+    clock: MonotonicClock,
 }
 
 /// The result of one mask.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Step {
-    /// Nothing to publish yet (frame 0).
+    /// Nothing to publish yet (the anchor of the initialisation).
     Kept,
     /// A state to publish.
     State(Box<SplineState>),
@@ -67,18 +104,16 @@ impl Optimiser {
     pub fn new(config: dlo_core::config::Config, episode: u64) -> Self {
         Optimiser {
             config,
-            method: None,
-            views: Vec::with_capacity(MAX_FRAMES),
+            estimator: None,
             frame_ids: Vec::with_capacity(MAX_FRAMES),
             depth: None,
-            spline: None,
-            masks: 0,
             episode,
+            clock: MonotonicClock::new(),
         }
     }
 
     /// Takes the relative depth of the episode's first frame (the perception-worker computes
-    /// it for that frame only).
+    /// it for that frame only); it goes into the estimator with the first mask.
     pub fn depth(&mut self, kind: DepthKind, values: Grid<f32>) {
         let kind = match kind {
             DepthKind::Disparity => CoreDepthKind::Disparity,
@@ -91,13 +126,17 @@ impl Optimiser {
         });
     }
 
-    fn invalid(&self, frame_id: u64) -> SplineState {
+    /// The views so far and what became of each (skipped ones with the reason).
+    pub fn estimator(&self) -> Option<&Estimator> {
+        self.estimator.as_ref()
+    }
+
+    fn invalid(&self) -> SplineState {
         let mut state = SplineState::EMPTY;
         state.status = SplineStatus::Invalid.as_u32();
         state.episode = self.episode;
-        state.cycle = self.masks.saturating_sub(2) as u32;
+        state.cycle = self.frame_ids.len().saturating_sub(2) as u32;
         let mut ids = self.frame_ids.clone();
-        ids.push(frame_id);
         ids.truncate(MAX_FRAMES);
         let _ = state.set_frame_ids(&ids);
         state.stamp_ns = monotonic_ns();
@@ -105,109 +144,116 @@ impl Optimiser {
     }
 
     /// Processes the mask of the frame `header` describes.
-    pub fn mask(&mut self, header: &FrameHeader, mask_bytes: &[u8]) -> Result<Step, String> {
-        let id = header.frame_id;
-        if self.masks >= MAX_FRAMES {
-            return Err(format!(
-                "frame {id}: more than {MAX_FRAMES} views in one episode"
-            ));
+    ///
+    /// # Errors
+    /// Input that no view of this episode can fit ([`MaskError`]); an unusable view is skipped.
+    pub fn mask(&mut self, header: &FrameHeader, mask_bytes: &[u8]) -> Result<Step, MaskError> {
+        let frame = header.frame_id;
+        if self.frame_ids.len() >= MAX_FRAMES {
+            return Err(MaskError::TooManyViews { frame });
         }
-        if self.method.is_none() {
-            let camera =
-                camera_from_wire(&header.camera).map_err(|e| format!("frame {id}: {e}"))?;
-            self.method = Some(Reconstructor::new(camera, self.config.clone()));
+        if self.estimator.is_none() {
+            let camera = camera_from_wire(&header.camera).map_err(|e| MaskError::Camera {
+                frame,
+                reason: e.to_string(),
+            })?;
+            self.estimator = Some(Estimator::new(Reconstructor::new(
+                camera,
+                self.config.clone(),
+            )));
         }
-        let Some(method) = self.method.as_ref() else {
-            return Err("no method".into());
+        let Some(estimator) = self.estimator.as_mut() else {
+            return Err(MaskError::TooManyViews { frame });
         };
-        let index = self.masks;
-        self.masks += 1;
+        let index = estimator.len();
         let pose: Result<Pose<World, CameraOptical>, _> =
             pose_from_wire(&header.world_from_camera, "FrameHeader::world_from_camera");
         let mask = mask_from_bytes(header.width as usize, header.height as usize, mask_bytes);
-        let prepared = match (pose, mask) {
-            (Ok(world_from_camera), Ok(mask)) => method
-                .prepare(
-                    index,
-                    &Frame {
-                        mask,
-                        world_from_camera,
-                    },
-                )
-                .map_err(|e| e.to_string()),
-            (Err(e), _) | (_, Err(e)) => Err(e.to_string()),
+        let depth = if index == 0 { self.depth.take() } else { None };
+        let used = match (pose, mask) {
+            (Ok(world_from_camera), Ok(mask)) => {
+                let view = Frame {
+                    mask,
+                    world_from_camera,
+                };
+                estimator
+                    .push(&view, depth.as_ref(), &self.clock)
+                    .map_err(|source| MaskError::Input { frame, source })?
+                    .used
+                    .clone()
+            }
+            (Err(e), _) | (_, Err(e)) => estimator.skip(e.to_string()).used.clone(),
         };
-        match (index, prepared) {
-            (0, Ok(view)) => {
-                self.views.push(view);
-                self.frame_ids.push(id);
-                Ok(Step::Kept)
+        self.frame_ids.push(frame);
+        let Some(estimator) = self.estimator.as_ref() else {
+            return Ok(Step::State(Box::new(self.invalid())));
+        };
+        let (status, iterations, cost) = match &used {
+            ViewUse::Anchor => return Ok(Step::Kept),
+            ViewUse::Initialised => (SplineStatus::Initialised, 0, f64::NAN),
+            ViewUse::Refined => {
+                let report = estimator.cycles().last().map(|c| &c.refine);
+                let iterations: u64 =
+                    report.map_or(0, |r| r.stages.iter().map(|s| s.iterations).sum());
+                let cost = report
+                    .and_then(|r| r.stages.last())
+                    .map_or(f64::NAN, |s| s.cost_end);
+                (SplineStatus::Refined, iterations, cost)
             }
-            (1, Ok(view)) => {
-                self.views.push(view);
-                self.frame_ids.push(id);
-                let Some(depth) = self.depth.as_ref() else {
-                    return Ok(Step::State(Box::new(self.invalid(id))));
-                };
-                match method.initialise(&self.views[0], &self.views[1], depth) {
-                    Ok(init) => {
-                        let state =
-                            self.state(init.spline, SplineStatus::Initialised, 0, f64::NAN)?;
-                        Ok(Step::State(Box::new(state)))
-                    }
-                    Err(_) => Ok(Step::State(Box::new(self.invalid(id)))),
-                }
-            }
-            (0 | 1, Err(_)) => Ok(Step::State(Box::new(self.invalid(id)))),
-            (_, Ok(view)) => {
-                self.views.push(view);
-                self.frame_ids.push(id);
-                let Some(spline) = self.spline.clone() else {
-                    return Ok(Step::State(Box::new(self.invalid(id))));
-                };
-                let (refined, report) = method.refine(&spline, &mut self.views);
-                let iterations: u64 = report.stages.iter().map(|s| s.iterations).sum();
-                let cost = report.stages.last().map_or(f64::NAN, |s| s.cost_end);
-                let state = self.state(refined, SplineStatus::Refined, iterations, cost)?;
-                Ok(Step::State(Box::new(state)))
-            }
-            (_, Err(_)) => {
-                // The view is skipped; the spline stands.
-                let Some(spline) = self.spline.clone() else {
-                    return Ok(Step::State(Box::new(self.invalid(id))));
-                };
-                let state = self.state(spline, SplineStatus::Refined, 0, f64::NAN)?;
-                Ok(Step::State(Box::new(state)))
-            }
-        }
+            ViewUse::Skipped { .. } => (SplineStatus::Refined, 0, f64::NAN),
+        };
+        let state = self
+            .state(status, iterations, cost)?
+            .unwrap_or_else(|| self.invalid());
+        Ok(Step::State(Box::new(state)))
     }
 
+    /// The state of the current estimate; `None` when there is no spline.
     fn state(
-        &mut self,
-        spline: BSpline,
+        &self,
         status: SplineStatus,
         iterations: u64,
         cost: f64,
-    ) -> Result<SplineState, String> {
-        let Some(method) = self.method.as_ref() else {
-            return Err("no method".into());
+    ) -> Result<Option<SplineState>, MaskError> {
+        let Some(estimator) = self.estimator.as_ref() else {
+            return Ok(None);
         };
-        let current = method.in_current_frame(&spline, &self.views);
-        let grasp = method.grasp(&current);
-        let hover = hover_pose(&current, &method.config().grasp);
-        let mut state = spline_to_state(&spline).map_err(|e| e.to_string())?;
+        let (Some(spline), Some(current), Some(grasp)) = (
+            estimator.spline(),
+            estimator.current_spline(),
+            estimator.grasp(),
+        ) else {
+            return Ok(None);
+        };
+        let hover = hover_pose(&current, &estimator.method().config().grasp);
+        let frame = self.frame_ids.last().copied().unwrap_or_default();
+        let encode = |reason: String| MaskError::Encode { frame, reason };
+        let mut state = spline_to_state(spline).map_err(|e| encode(e.to_string()))?;
         state.status = status.as_u32();
         state.episode = self.episode;
-        state.cycle = self.masks.saturating_sub(2) as u32;
+        state.cycle = self.frame_ids.len().saturating_sub(2) as u32;
         state
-            .set_frame_ids(&self.frame_ids)
-            .map_err(|e| e.to_string())?;
+            .set_frame_ids(&self.frame_ids_used())
+            .map_err(|e| encode(e.to_string()))?;
         state.iterations = iterations.min(u32::MAX as u64) as u32;
         state.cost = cost;
         state.grasp = grasp_to_wire(&grasp, &hover);
         state.stamp_ns = monotonic_ns();
-        self.spline = Some(spline);
-        Ok(state)
+        Ok(Some(state))
+    }
+
+    /// The frame ids of the views the estimate stems from (the skipped ones left out).
+    fn frame_ids_used(&self) -> Vec<u64> {
+        let Some(estimator) = self.estimator.as_ref() else {
+            return Vec::new();
+        };
+        estimator
+            .records()
+            .iter()
+            .zip(&self.frame_ids)
+            .filter(|(r, _)| !matches!(r.used, ViewUse::Skipped { .. }))
+            .map(|(_, id)| *id)
+            .collect()
     }
 }
 
@@ -283,7 +329,9 @@ pub fn run(config: &GraphConfig) -> Result<OptimiserSummary, String> {
                 header.frame_id, mask_header.width, mask_header.height, header.width, header.height
             ));
         }
-        let step = optimiser.mask(&header, m.payload())?;
+        let step = optimiser
+            .mask(&header, m.payload())
+            .map_err(|e| e.to_string())?;
         drop(m);
         if let Step::State(state) = step {
             states

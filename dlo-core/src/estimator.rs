@@ -1,0 +1,351 @@
+//! The one estimator of an episode: views go in one at a time, the estimate comes out after each.
+//!
+//! Every driver of the method — the offline `reconstruct` of a capture folder, the simulator's
+//! closed-loop episode runner and the spline-optimiser process of the graph — pushes its views into
+//! an [`Estimator`] and nothing else, so that an episode recorded live replays offline to the
+//! bit-identical spline. The estimator owns every rule of the episode:
+//!
+//! * **Initialisation** (thesis 4.1) from the first two usable views: the first usable view that
+//!   carries a relative depth map is the *anchor*; the next usable view initialises the spline with
+//!   it. A view before the anchor without depth cannot start the episode and is skipped.
+//! * **Refinement** (thesis 4.4): every further usable view is one look-and-move cycle, a
+//!   refinement against all usable views so far.
+//! * **An unusable view is skipped**, never fatal: a mask with no DLO pixel, an initialisation
+//!   that fails with that view, or a view the caller could not decode ([`Estimator::skip`]). The
+//!   reason is kept in [`Estimator::records`] and the spline stands.
+//! * **The view corrections** of `refine.align_views` stay inside the estimator: the spline is in
+//!   the frame of the first views ([`Estimator::spline`]); the control law and the grasp use it in
+//!   the robot's current belief ([`Estimator::current_spline`], [`Estimator::grasp`]).
+//!
+//! Input the estimator cannot take at all — a mask or depth map of another size than the camera,
+//! a depth map named for another view — is an error of the caller and changes nothing.
+//!
+//! ```
+//! use dlo_core::camera::{Camera, Distortion};
+//! use dlo_core::clock::StepClock;
+//! use dlo_core::config::Config;
+//! use dlo_core::estimator::{Estimator, ViewUse};
+//! use dlo_core::grid::Grid;
+//! use dlo_core::pipeline::{Frame, Reconstructor};
+//! use dlo_core::pose::Pose;
+//!
+//! let camera = Camera::new(64, 48, 50.0, 50.0, 32.0, 24.0, Distortion::default()).unwrap();
+//! let mut estimator = Estimator::new(Reconstructor::new(camera, Config::default_config()));
+//! // The segmenter found nothing in this view: it is skipped, with the reason.
+//! let frame = Frame { mask: Grid::filled(64, 48, false), world_from_camera: Pose::identity() };
+//! let record = estimator.push(&frame, None, &StepClock::new(0)).unwrap();
+//! assert!(matches!(&record.used, ViewUse::Skipped { stage: "prepare", .. }));
+//! assert!(estimator.spline().is_none());
+//! ```
+
+use crate::bspline::BSpline;
+use crate::clock::Clock;
+use crate::grasp::Grasp;
+use crate::pipeline::{
+    Cycle, Frame, Initialisation, PreparedView, ReconstructError, Reconstruction, Reconstructor,
+    RelativeDepth, StageTiming,
+};
+
+/// What became of one pushed view.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ViewUse {
+    /// The anchor of the initialisation (it carries the depth); no spline yet.
+    Anchor,
+    /// With the anchor, it made the initial spline.
+    Initialised,
+    /// It refined the spline (one look-and-move cycle).
+    Refined,
+    /// Not used; the estimate stands as it was.
+    Skipped {
+        /// Where it failed: `input` (the caller could not decode it), `prepare`, `initialise`.
+        stage: &'static str,
+        /// Why.
+        reason: ReconstructError,
+    },
+}
+
+impl ViewUse {
+    /// A one-word name for diagnostics: `anchor`, `initialised`, `refined`, `skipped`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            ViewUse::Anchor => "anchor",
+            ViewUse::Initialised => "initialised",
+            ViewUse::Refined => "refined",
+            ViewUse::Skipped { .. } => "skipped",
+        }
+    }
+}
+
+/// One pushed view and what became of it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ViewRecord {
+    /// The view's index in push order (the frame number).
+    pub frame: usize,
+    /// What it did.
+    pub used: ViewUse,
+}
+
+/// The method's state over one episode. See the [module documentation](self) for its rules.
+#[derive(Debug, Clone)]
+pub struct Estimator {
+    method: Reconstructor,
+    /// The usable views, in push order (the anchor first).
+    views: Vec<PreparedView>,
+    /// The anchor's depth, until the initialisation.
+    anchor_depth: Option<RelativeDepth>,
+    init: Option<Initialisation>,
+    spline: Option<BSpline>,
+    cycles: Vec<Cycle>,
+    records: Vec<ViewRecord>,
+    timings: Vec<StageTiming>,
+}
+
+impl Estimator {
+    /// A new episode for `method` (cloning a [`Reconstructor`] is cheap: the undistortion map is
+    /// shared).
+    pub fn new(method: Reconstructor) -> Self {
+        Estimator {
+            method,
+            views: Vec::new(),
+            anchor_depth: None,
+            init: None,
+            spline: None,
+            cycles: Vec::new(),
+            records: Vec::new(),
+            timings: Vec::new(),
+        }
+    }
+
+    /// The method.
+    pub fn method(&self) -> &Reconstructor {
+        &self.method
+    }
+
+    /// Adds the next view: its mask and reported pose, and the relative depth if the perception
+    /// computed one for it (only the anchor's depth is used). Returns what became of the view.
+    ///
+    /// # Errors
+    /// A mask or depth map whose size differs from the camera's, or a depth map named for another
+    /// view: the estimator is unchanged.
+    pub fn push(
+        &mut self,
+        frame: &Frame,
+        depth: Option<&RelativeDepth>,
+        clock: &dyn Clock,
+    ) -> Result<&ViewRecord, ReconstructError> {
+        let index = self.records.len();
+        if let Some(d) = depth {
+            if d.frame != index {
+                return Err(ReconstructError::DepthFrame { frame: d.frame });
+            }
+            let expected = (
+                self.method.rectified_camera().width(),
+                self.method.rectified_camera().height(),
+            );
+            let got = (d.values.width(), d.values.height());
+            if got != expected {
+                return Err(ReconstructError::DepthSize { expected, got });
+            }
+        }
+        let t = clock.now_ns();
+        let prepared = self.method.prepare(index, frame);
+        self.timed(format!("prepare[{index}]"), t, clock);
+        let view = match prepared {
+            Ok(view) => view,
+            Err(e @ ReconstructError::MaskSize { .. }) => return Err(e),
+            Err(reason) => {
+                return Ok(self.record(
+                    index,
+                    ViewUse::Skipped {
+                        stage: "prepare",
+                        reason,
+                    },
+                ))
+            }
+        };
+        let used = match (&self.spline, self.views.is_empty()) {
+            (None, true) => match depth {
+                Some(d) => {
+                    self.views.push(view);
+                    self.anchor_depth = Some(d.clone());
+                    ViewUse::Anchor
+                }
+                None => ViewUse::Skipped {
+                    stage: "initialise",
+                    reason: ReconstructError::NoDepth { frame: index },
+                },
+            },
+            (None, false) => {
+                let t = clock.now_ns();
+                let init = match &self.anchor_depth {
+                    Some(d) => self.method.initialise(&self.views[0], &view, d),
+                    None => Err(ReconstructError::NoDepth {
+                        frame: self.views[0].frame,
+                    }),
+                };
+                self.timed("initialise".into(), t, clock);
+                match init {
+                    Ok(init) => {
+                        self.views.push(view);
+                        self.spline = Some(init.spline.clone());
+                        self.init = Some(init);
+                        self.anchor_depth = None;
+                        ViewUse::Initialised
+                    }
+                    Err(reason) => ViewUse::Skipped {
+                        stage: "initialise",
+                        reason,
+                    },
+                }
+            }
+            (Some(spline), _) => {
+                let spline = spline.clone();
+                self.views.push(view);
+                let t = clock.now_ns();
+                let (refined, report) = self.method.refine(&spline, &mut self.views);
+                self.timed(format!("refine[{index}]"), t, clock);
+                self.cycles.push(Cycle {
+                    frame: index,
+                    refine: report,
+                    spline: refined.clone(),
+                });
+                self.spline = Some(refined);
+                ViewUse::Refined
+            }
+        };
+        Ok(self.record(index, used))
+    }
+
+    /// Counts the next view as unusable without looking at it — the caller could not decode it
+    /// (a mask of the wrong length, a non-finite pose) — with `reason` in its record.
+    pub fn skip(&mut self, reason: impl Into<String>) -> &ViewRecord {
+        let frame = self.records.len();
+        let reason = ReconstructError::Unusable {
+            frame,
+            reason: reason.into(),
+        };
+        self.record(
+            frame,
+            ViewUse::Skipped {
+                stage: "input",
+                reason,
+            },
+        )
+    }
+
+    fn record(&mut self, frame: usize, used: ViewUse) -> &ViewRecord {
+        self.records.push(ViewRecord { frame, used });
+        let last = self.records.len() - 1;
+        &self.records[last]
+    }
+
+    fn timed(&mut self, stage: String, start: u64, clock: &dyn Clock) {
+        self.timings.push(StageTiming {
+            stage,
+            ns: clock.now_ns().saturating_sub(start),
+        });
+    }
+
+    /// The current spline, in the frame of the first views; `None` before the initialisation.
+    pub fn spline(&self) -> Option<&BSpline> {
+        self.spline.as_ref()
+    }
+
+    /// The current spline in the robot's current belief (moved by the newest view's correction;
+    /// the same as [`Estimator::spline`] without `refine.align_views`): what the control law and
+    /// the grasp use.
+    pub fn current_spline(&self) -> Option<BSpline> {
+        self.spline
+            .as_ref()
+            .map(|s| self.method.in_current_frame(s, &self.views))
+    }
+
+    /// The grasp of the current estimate, in the robot's current belief (thesis 4.5).
+    pub fn grasp(&self) -> Option<Grasp> {
+        self.current_spline().map(|s| self.method.grasp(&s))
+    }
+
+    /// The initialisation, once made.
+    pub fn initialisation(&self) -> Option<&Initialisation> {
+        self.init.as_ref()
+    }
+
+    /// One per refinement, in order.
+    pub fn cycles(&self) -> &[Cycle] {
+        &self.cycles
+    }
+
+    /// Every pushed view and what became of it, in push order.
+    pub fn records(&self) -> &[ViewRecord] {
+        &self.records
+    }
+
+    /// The record of the newest view.
+    pub fn last_record(&self) -> Option<&ViewRecord> {
+        self.records.last()
+    }
+
+    /// The usable views (rectified masks, skeletons, corrections), in push order.
+    pub fn views(&self) -> &[PreparedView] {
+        &self.views
+    }
+
+    /// Per-stage timings so far: `prepare[i]`, `initialise`, `refine[i]`.
+    pub fn timings(&self) -> &[StageTiming] {
+        &self.timings
+    }
+
+    /// Views pushed so far.
+    pub fn len(&self) -> usize {
+        self.records.len()
+    }
+
+    /// Whether no view was pushed yet.
+    pub fn is_empty(&self) -> bool {
+        self.records.is_empty()
+    }
+
+    /// Why there is no spline: the skipped views' reasons, or that too few views came.
+    pub fn why_no_spline(&self) -> ReconstructError {
+        let skipped: Vec<String> = self
+            .records
+            .iter()
+            .filter_map(|r| match &r.used {
+                ViewUse::Skipped { reason, .. } => Some(reason.to_string()),
+                _ => None,
+            })
+            .collect();
+        ReconstructError::NotInitialised {
+            views: self.records.len(),
+            skipped: if skipped.is_empty() {
+                "none".into()
+            } else {
+                skipped.join("; ")
+            },
+        }
+    }
+
+    /// The whole result, with the grasp of the final estimate (timed as `grasp`).
+    ///
+    /// # Errors
+    /// [`ReconstructError::NotInitialised`] when no two usable views came.
+    pub fn finish(mut self, clock: &dyn Clock) -> Result<Reconstruction, ReconstructError> {
+        let t = clock.now_ns();
+        let grasp = self.grasp();
+        self.timed("grasp".into(), t, clock);
+        let (Some(grasp), Some(spline), Some(init)) = (grasp, self.spline.take(), self.init.take())
+        else {
+            return Err(self.why_no_spline());
+        };
+        Ok(Reconstruction {
+            camera: self.method.rectified_camera().clone(),
+            spline,
+            grasp,
+            init,
+            cycles: self.cycles,
+            views: self.views,
+            records: self.records,
+            timings: self.timings,
+        })
+    }
+}
