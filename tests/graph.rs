@@ -701,7 +701,7 @@ fn a_robot_fault_ends_in_the_safe_state() {
         stop.reason()
     );
     assert!(
-        stop.reason().contains("refused command 1"),
+        stop.reason().contains("refused command 1: out of reach"),
         "{}",
         stop.reason()
     );

@@ -734,10 +734,17 @@ impl<'a> Scheduler<'a> {
                 s.poll_robot(|r| r.last_done_seq >= seq || r.fault != 0)
             })?;
         if state.fault != 0 {
+            let name = match state.fault() {
+                Ok(Some(fault)) => fault.name(),
+                _ => "unknown fault code",
+            };
             return Err(self.stop(
                 phase,
                 CycleOutcome::RobotFault,
-                format_args!("the robot refused command {seq} (fault {})", state.fault),
+                format_args!(
+                    "the robot refused command {seq}: {name} (fault {})",
+                    state.fault
+                ),
             ));
         }
         if kind == MotionKind::Grasp && !state.is_gripper_closed() {

@@ -174,6 +174,34 @@ wire_enum! {
     }
 }
 
+wire_enum! {
+    /// Why the robot refused a motion command ([`crate::RobotState::fault`]; 0 there means no
+    /// fault, so zero stays invalid here too). Any fault puts the rt-loop into the safe state.
+    pub enum RobotFault {
+        /// The commanded palm position is out of the arm's reach: refused, no motion.
+        OutOfReach = 1,
+        /// The command is not a finite pose, not a unit quaternion, of an unknown kind or of
+        /// another schema version: refused, no motion.
+        InvalidCommand = 2,
+    }
+}
+
+impl RobotFault {
+    /// What the fault means, for messages: `out of reach`, `invalid command`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            RobotFault::OutOfReach => "out of reach",
+            RobotFault::InvalidCommand => "invalid command",
+        }
+    }
+}
+
+impl core::fmt::Display for RobotFault {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -215,6 +243,8 @@ mod tests {
         assert_eq!(MotionKind::Stop.as_u32(), 3);
         assert_eq!(CyclePhase::SafeStop.as_u32(), 7);
         assert_eq!(CycleOutcome::OutOfWorkspace.as_u32(), 7);
+        assert_eq!(RobotFault::OutOfReach.as_u32(), 1);
+        assert_eq!(RobotFault::InvalidCommand.as_u32(), 2);
     }
 
     #[test]
@@ -226,8 +256,15 @@ mod tests {
         round_trip(MotionKind::ALL, "MotionKind", &[0, 4, 255]);
         round_trip(CyclePhase::ALL, "CyclePhase", &[0, 9]);
         round_trip(CycleOutcome::ALL, "CycleOutcome", &[0, 10]);
+        round_trip(RobotFault::ALL, "RobotFault", &[0, 3]);
         assert_eq!(CyclePhase::ALL.len(), 8);
         assert_eq!(CycleOutcome::ALL.len(), 9);
+    }
+
+    #[test]
+    fn robot_faults_are_named() {
+        assert_eq!(RobotFault::OutOfReach.to_string(), "out of reach");
+        assert_eq!(RobotFault::InvalidCommand.name(), "invalid command");
     }
 
     #[test]

@@ -59,8 +59,8 @@ pub use error::SchemaError;
 pub use geometry::{CameraIntrinsics, Pose7};
 pub use image::{DepthHeader, FrameHeader, MaskHeader};
 pub use kinds::{
-    CycleOutcome, CyclePhase, DepthKind, ImageEncoding, MaskKind, MotionKind, SplineStatus,
-    TruthKind,
+    CycleOutcome, CyclePhase, DepthKind, ImageEncoding, MaskKind, MotionKind, RobotFault,
+    SplineStatus, TruthKind,
 };
 pub use motion::{MotionCommand, RobotState};
 pub use services::{ServiceSpec, SCHEMA_VERSION_KEY};

@@ -4,7 +4,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 use crate::geometry::Pose7;
-use crate::kinds::MotionKind;
+use crate::kinds::{MotionKind, RobotFault};
 use crate::{flag, SchemaError, SCHEMA_VERSION};
 
 /// A command to the robot.
@@ -78,8 +78,8 @@ impl Default for MotionCommand {
 pub struct RobotState {
     /// [`SCHEMA_VERSION`] of the writer.
     pub schema_version: u32,
-    /// Fault code of the robot; 0 means no fault. Any other value puts the rt-loop into the
-    /// safe state.
+    /// Fault code of the robot: 0 means no fault, else a [`RobotFault`]. Any other value puts
+    /// the rt-loop into the safe state.
     pub fault: u32,
     /// Monotonic stamp of the state, nanoseconds.
     pub stamp_ns: u64,
@@ -128,6 +128,15 @@ impl RobotState {
     pub fn has_fault(&self) -> bool {
         self.fault != 0
     }
+
+    /// The fault the robot reports: `Ok(None)` for none, an error for a code that is not a
+    /// [`RobotFault`].
+    pub fn fault(&self) -> Result<Option<RobotFault>, SchemaError> {
+        match self.fault {
+            0 => Ok(None),
+            code => RobotFault::try_from(code).map(Some),
+        }
+    }
 }
 
 impl Default for RobotState {
@@ -164,7 +173,11 @@ mod tests {
         let r = RobotState::new(5, 3, Pose7::IDENTITY, true, false, 0);
         assert!(r.is_moving() && !r.is_gripper_closed() && !r.has_fault());
         assert_eq!((r.moving, r.gripper_closed), (1, 0));
+        assert_eq!(r.fault(), Ok(None));
         let r = RobotState::new(5, 3, Pose7::IDENTITY, false, true, 17);
         assert!(!r.is_moving() && r.is_gripper_closed() && r.has_fault());
+        assert!(r.fault().is_err());
+        let r = RobotState::new(5, 3, Pose7::IDENTITY, false, false, 1);
+        assert_eq!(r.fault(), Ok(Some(RobotFault::OutOfReach)));
     }
 }

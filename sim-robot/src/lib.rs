@@ -24,15 +24,9 @@ use hsr_sim::rig::Rig;
 use hsr_sim::robot::{MoveError, RobotSpec, SimRobot};
 use nalgebra::Point3;
 use shm_schema::services::{self, MOTION_COMMANDS, ROBOT_STATE, SIM_ROBOT_TRUTH};
-use shm_schema::{MotionCommand, MotionKind, RobotState, SimTruth, TruthKind, SCHEMA_VERSION};
-
-/// Fault codes in [`RobotState::fault`].
-pub mod fault {
-    /// The commanded palm position is out of reach: refused, no motion.
-    pub const OUT_OF_REACH: u32 = 1;
-    /// The command is not a finite pose, not a unit quaternion, or of an unknown kind.
-    pub const INVALID_COMMAND: u32 = 2;
-}
+use shm_schema::{
+    MotionCommand, MotionKind, RobotFault, RobotState, SimTruth, TruthKind, SCHEMA_VERSION,
+};
 
 /// What the robot did in a run.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -62,8 +56,8 @@ pub fn setup(config: &GraphConfig) -> Result<(Scene, RobotSpec, Pose<World, Palm
 
 /// What a command did.
 enum Done {
-    /// Refused without motion, with a [`fault`] code.
-    Refused(u32),
+    /// Refused without motion, for this reason.
+    Refused(RobotFault),
     /// Nothing to do: a `Stop`, or anything after the gripper closed.
     Held,
     /// Moved, gripper open.
@@ -76,7 +70,7 @@ enum Done {
 fn execute(robot: &mut SimRobot, command: &MotionCommand, closed: bool) -> Done {
     let kind = match command.kind() {
         Ok(k) if command.schema_version == SCHEMA_VERSION => k,
-        _ => return Done::Refused(fault::INVALID_COMMAND),
+        _ => return Done::Refused(RobotFault::InvalidCommand),
     };
     if kind == MotionKind::Stop || closed {
         return Done::Held;
@@ -84,13 +78,13 @@ fn execute(robot: &mut SimRobot, command: &MotionCommand, closed: bool) -> Done 
     let Ok(target) =
         pose_from_wire::<World, Palm>(&command.world_from_palm, "MotionCommand::world_from_palm")
     else {
-        return Done::Refused(fault::INVALID_COMMAND);
+        return Done::Refused(RobotFault::InvalidCommand);
     };
     match robot.move_to(&target) {
         Ok(()) if kind == MotionKind::Grasp => Done::Closed,
         Ok(()) => Done::Moved,
-        Err(MoveError::OutOfReach { .. }) => Done::Refused(fault::OUT_OF_REACH),
-        Err(_) => Done::Refused(fault::INVALID_COMMAND),
+        Err(MoveError::OutOfReach { .. }) => Done::Refused(RobotFault::OutOfReach),
+        Err(_) => Done::Refused(RobotFault::InvalidCommand),
     }
 }
 
@@ -173,14 +167,14 @@ pub fn run(config: &GraphConfig) -> Result<RobotSummary, String> {
         drop(sample);
         summary.commands += 1;
         match execute(&mut robot, &command, closed) {
-            Done::Refused(code) => {
+            Done::Refused(fault) => {
                 let truth = robot.true_palm();
                 publish(
                     command.seq,
                     &reported,
                     (TruthKind::Palm, &truth, 0),
                     closed,
-                    code,
+                    fault.as_u32(),
                 )?;
             }
             Done::Held => {
