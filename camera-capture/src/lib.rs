@@ -15,18 +15,89 @@ use dlo_core::camera::Camera;
 use dlo_core::grid::Grid;
 use dlo_core::pose::{CameraOptical, Palm, Pose, World};
 use dlo_graph::config::CameraSection;
-use dlo_graph::GraphConfig;
-use dlo_ipc::convert::{camera_to_wire, pose_from_wire, pose_to_wire};
+use dlo_graph::{GraphConfig, MissingSim};
+use dlo_ipc::convert::{camera_to_wire, pose_from_wire, pose_to_wire, ConvertError};
 use dlo_ipc::wake::TICK;
-use dlo_ipc::{monotonic_ns, port_error as err, GraphNode, Notify, WakeOn};
+use dlo_ipc::{monotonic_ns, GraphError, GraphNode, Notify, PortError, WakeError, WakeOn};
+use dlo_recorder::{DecodeError, RecordError};
 use hsr_sim::layout::{Scene, SceneSpec};
 use hsr_sim::render::Renderer;
 use hsr_sim::rig::{hand_camera_scaled, Rig};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::service::ipc;
-use shm_schema::services::{self, CAMERA_FRAMES, ROBOT_STATE, SIM_CAMERA_TRUTH};
-use shm_schema::{FrameHeader, ImageEncoding, RobotState, SimTruth, TruthKind};
+use shm_schema::services::{self, CAMERA_FRAMES, ROBOT_STATE, SIM_CAMERA_TRUTH, SIM_ROBOT_TRUTH};
+use shm_schema::{FrameHeader, ImageEncoding, RobotState, SchemaError, SimTruth, TruthKind};
+
+/// Camera capture failed.
+#[derive(Debug, thiserror::Error)]
+pub enum CaptureError {
+    /// Camera source `sim` without a `[sim]` section.
+    #[error(transparent)]
+    MissingSim(#[from] MissingSim),
+    /// `[sim] scene` is not a scene id: use one of `dlograsp bench`'s scene ids, e.g.
+    /// `cable-black-s-curve-s1`.
+    #[error("sim.scene `{scene}`: {reason}")]
+    Scene {
+        /// The value.
+        scene: String,
+        /// Why it is not a scene.
+        reason: String,
+    },
+    /// The recording of camera source `recording` cannot be opened: check `[camera] path`.
+    #[error("cannot read the camera's recording")]
+    Recording(#[source] RecordError),
+    /// A recorded camera frame or truth does not decode (a recording of another schema
+    /// version: record it again with this build).
+    #[error("a message of the camera's recording does not decode")]
+    Decode(#[source] DecodeError),
+    /// The recording holds no camera frame: replay a run that was recorded with its camera.
+    #[error("{}: no camera frame recorded", path.display())]
+    NoFrames {
+        /// The recording.
+        path: std::path::PathBuf,
+    },
+    /// The source could not capture a view.
+    #[error(transparent)]
+    Source(#[from] SourceError),
+    /// A robot state's (or the simulator's) pose is not a finite unit pose: the robot process
+    /// publishes garbage; check it.
+    #[error("robot state of command {seq}: unusable pose")]
+    Pose {
+        /// The command the state answers.
+        seq: u64,
+        /// What is wrong with it.
+        #[source]
+        source: ConvertError,
+    },
+    /// The node could not be created.
+    #[error(transparent)]
+    Node(#[from] GraphError),
+    /// A service could not be opened.
+    #[error(transparent)]
+    Schema(#[from] SchemaError),
+    /// A port could not be created or used.
+    #[error(transparent)]
+    Port(#[from] PortError),
+    /// A wake-up event could not be set up or waited on.
+    #[error(transparent)]
+    Wake(#[from] WakeError),
+}
+
+/// A [`Source`] could not capture a view.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum SourceError {
+    /// The simulated camera renders at the simulator's true pose, which only `sim-robot`
+    /// publishes: camera source `sim` needs robot source `sim`.
+    #[error("no simulator truth for the robot state of command {seq}: is sim-robot running? (camera source `sim` needs robot source `sim`)")]
+    NoTruth {
+        /// The command the robot state answers.
+        seq: u64,
+    },
+    /// The renderer produced no RGB image (a renderer set up for masks only).
+    #[error("the renderer returned no RGB image")]
+    NoImage,
+}
 
 /// A captured image and what the source knows about it.
 #[derive(Debug, Clone)]
@@ -43,7 +114,11 @@ pub trait Source {
     fn camera(&self) -> &Camera;
     /// Captures the view of the robot settled after command `seq`; `truth` is the simulator's
     /// true palm pose for it, when there is one.
-    fn capture(&mut self, seq: u64, truth: Option<&Pose<World, Palm>>) -> Result<Capture, String>;
+    fn capture(
+        &mut self,
+        seq: u64,
+        truth: Option<&Pose<World, Palm>>,
+    ) -> Result<Capture, SourceError>;
 }
 
 /// The simulator's renderer.
@@ -56,8 +131,11 @@ pub struct SimSource {
 impl SimSource {
     /// The scene `scene_id` (e.g. `cable-black-s-curve-s1`) seen by the HSR's hand camera, its
     /// resolution divided by `image_divisor`.
-    pub fn new(scene_id: &str, image_divisor: u32) -> Result<Self, String> {
-        let spec = SceneSpec::parse_id(scene_id).map_err(|e| format!("sim.scene: {e}"))?;
+    pub fn new(scene_id: &str, image_divisor: u32) -> Result<Self, CaptureError> {
+        let spec = SceneSpec::parse_id(scene_id).map_err(|reason| CaptureError::Scene {
+            scene: scene_id.to_string(),
+            reason,
+        })?;
         Ok(SimSource {
             scene: Scene::generate(spec),
             renderer: Renderer::new(&hand_camera_scaled(image_divisor)),
@@ -71,17 +149,15 @@ impl Source for SimSource {
         self.renderer.camera()
     }
 
-    fn capture(&mut self, seq: u64, truth: Option<&Pose<World, Palm>>) -> Result<Capture, String> {
-        let palm = truth.ok_or_else(|| {
-            format!(
-                "no simulator truth for the robot state of command {seq}: is sim-robot running?"
-            )
-        })?;
+    fn capture(
+        &mut self,
+        seq: u64,
+        truth: Option<&Pose<World, Palm>>,
+    ) -> Result<Capture, SourceError> {
+        let palm = truth.ok_or(SourceError::NoTruth { seq })?;
         let true_camera = self.rig.camera(palm);
         let view = self.renderer.render_scene(&true_camera, &self.scene);
-        let rgb = view
-            .rgb
-            .ok_or_else(|| "the renderer returned no image".to_string())?;
+        let rgb = view.rgb.ok_or(SourceError::NoImage)?;
         Ok(Capture {
             rgb,
             true_world_from_camera: Some(true_camera),
@@ -104,7 +180,7 @@ pub struct CaptureSummary {
 }
 
 /// Runs camera capture with the source of `config` until a stop is requested.
-pub fn run(config: &GraphConfig) -> Result<CaptureSummary, String> {
+pub fn run(config: &GraphConfig) -> Result<CaptureSummary, CaptureError> {
     match &config.camera {
         CameraSection::Sim => {
             let sim = config.sim("camera source `sim`")?;
@@ -112,7 +188,7 @@ pub fn run(config: &GraphConfig) -> Result<CaptureSummary, String> {
             serve(config, &mut source)
         }
         CameraSection::Recording { path } => {
-            let recording = dlo_recorder::Recording::open(path).map_err(|e| e.to_string())?;
+            let recording = dlo_recorder::Recording::open(path).map_err(CaptureError::Recording)?;
             if let Some(damage) = &recording.damage {
                 eprintln!("camera-capture: warning: {damage}; replaying what was read before it");
             }
@@ -134,14 +210,16 @@ struct RecordedFrame {
 pub fn serve_recording(
     config: &GraphConfig,
     recording: &dlo_recorder::Recording,
-) -> Result<CaptureSummary, String> {
+) -> Result<CaptureSummary, CaptureError> {
     let truths: Vec<SimTruth> = recording
         .messages_on(services::SIM_CAMERA_TRUTH.name)
-        .map(|m| m.decode::<SimTruth>().map_err(|e| e.to_string()))
+        .map(|m| m.decode::<SimTruth>().map_err(CaptureError::Decode))
         .collect::<Result<_, _>>()?;
     let mut frames = Vec::new();
     for m in recording.messages_on(CAMERA_FRAMES.name) {
-        let (header, pixels) = m.decode_slice::<FrameHeader>().map_err(|e| e.to_string())?;
+        let (header, pixels) = m
+            .decode_slice::<FrameHeader>()
+            .map_err(CaptureError::Decode)?;
         frames.push(RecordedFrame {
             header,
             pixels: pixels.to_vec(),
@@ -149,12 +227,11 @@ pub fn serve_recording(
         });
     }
     if frames.is_empty() {
-        return Err(format!(
-            "{}: no camera frame recorded",
-            recording.path.display()
-        ));
+        return Err(CaptureError::NoFrames {
+            path: recording.path.clone(),
+        });
     }
-    let node = GraphNode::new(&config.graph.prefix, "camera-capture").map_err(|e| e.to_string())?;
+    let node = GraphNode::new(&config.graph.prefix, "camera-capture")?;
     let mut ports = Ports::open(&node)?;
     dlo_ipc::graph::announce_ready("camera-capture");
     let mut summary = CaptureSummary::default();
@@ -190,25 +267,22 @@ struct Ports {
 }
 
 impl Ports {
-    fn open(node: &GraphNode) -> Result<Self, String> {
+    fn open(node: &GraphNode) -> Result<Self, CaptureError> {
         let n = &node.node;
         Ok(Ports {
-            frames: services::open_or_create_camera_frames(n)
-                .map_err(|e| e.to_string())?
+            frames: services::open_or_create_camera_frames(n)?
                 .publisher_builder()
                 .initial_max_slice_len(CAMERA_FRAMES.max_slice_len)
                 .create()
-                .map_err(|e| err("frame publisher", e))?,
-            camera_truths: services::open_or_create_sim_camera_truth(n)
-                .map_err(|e| e.to_string())?
+                .map_err(|e| PortError::create(&CAMERA_FRAMES, "publisher", e))?,
+            camera_truths: services::open_or_create_sim_camera_truth(n)?
                 .publisher_builder()
                 .create()
-                .map_err(|e| err("camera truth publisher", e))?,
-            states: services::open_or_create_robot_state(n)
-                .map_err(|e| e.to_string())?
+                .map_err(|e| PortError::create(&SIM_CAMERA_TRUTH, "publisher", e))?,
+            states: services::open_or_create_robot_state(n)?
                 .subscriber_builder()
                 .create()
-                .map_err(|e| err("robot state subscriber", e))?,
+                .map_err(|e| PortError::create(&ROBOT_STATE, "subscriber", e))?,
             captured: None,
             on_states: WakeOn::new(node, &ROBOT_STATE)?,
             frames_sent: Notify::new(node, &CAMERA_FRAMES)?,
@@ -217,8 +291,12 @@ impl Ports {
     }
 
     /// The next robot state, if one arrived and asks for a view; marks it captured.
-    fn view_due(&mut self) -> Result<Option<RobotState>, String> {
-        while let Some(sample) = self.states.receive().map_err(|e| err("robot state", e))? {
+    fn view_due(&mut self) -> Result<Option<RobotState>, PortError> {
+        while let Some(sample) = self
+            .states
+            .receive()
+            .map_err(|e| PortError::transfer(&ROBOT_STATE, "receive", e))?
+        {
             let state = *sample.payload();
             if view_due(&state, self.captured) {
                 self.captured = Some(state.last_done_seq);
@@ -236,36 +314,38 @@ impl Ports {
         truth: Option<SimTruth>,
         len: usize,
         pixel: impl Fn(usize) -> u8,
-    ) -> Result<(), String> {
+    ) -> Result<(), PortError> {
         if let Some(mut truth) = truth {
             truth.stamp_ns = monotonic_ns();
             self.camera_truths
                 .send_copy(truth)
-                .map_err(|e| err("camera truth", e))?;
+                .map_err(|e| PortError::transfer(&SIM_CAMERA_TRUTH, "send", e))?;
             self.truths_sent.notify();
         }
         let mut loan = self
             .frames
             .loan_slice_uninit(len)
-            .map_err(|e| err("frame loan", e))?;
+            .map_err(|e| PortError::transfer(&CAMERA_FRAMES, "loan", e))?;
         *loan.user_header_mut() = header;
         loan.write_from_fn(pixel)
             .send()
-            .map_err(|e| err("frame send", e))?;
+            .map_err(|e| PortError::transfer(&CAMERA_FRAMES, "send", e))?;
         self.frames_sent.notify();
         Ok(())
     }
 }
 
 /// Publishes a frame of `source` for every settled robot state, until a stop is requested.
-pub fn serve(config: &GraphConfig, source: &mut dyn Source) -> Result<CaptureSummary, String> {
-    let node = GraphNode::new(&config.graph.prefix, "camera-capture").map_err(|e| e.to_string())?;
+pub fn serve(
+    config: &GraphConfig,
+    source: &mut dyn Source,
+) -> Result<CaptureSummary, CaptureError> {
+    let node = GraphNode::new(&config.graph.prefix, "camera-capture")?;
     let mut ports = Ports::open(&node)?;
-    let robot_truths = services::open_or_create_sim_robot_truth(&node.node)
-        .map_err(|e| e.to_string())?
+    let robot_truths = services::open_or_create_sim_robot_truth(&node.node)?
         .subscriber_builder()
         .create()
-        .map_err(|e| err("robot truth subscriber", e))?;
+        .map_err(|e| PortError::create(&SIM_ROBOT_TRUTH, "subscriber", e))?;
     dlo_ipc::graph::announce_ready("camera-capture");
 
     let camera = source.camera().clone();
@@ -276,7 +356,10 @@ pub fn serve(config: &GraphConfig, source: &mut dyn Source) -> Result<CaptureSum
     while !dlo_ipc::stop::requested() {
         let state = ports.view_due()?;
         // The truth is published just before its state: drain it after the state arrived.
-        while let Some(t) = robot_truths.receive().map_err(|e| err("robot truth", e))? {
+        while let Some(t) = robot_truths
+            .receive()
+            .map_err(|e| PortError::transfer(&SIM_ROBOT_TRUTH, "receive", e))?
+        {
             if truths.len() == TRUTHS_KEPT {
                 truths.pop_front();
             }
@@ -292,10 +375,17 @@ pub fn serve(config: &GraphConfig, source: &mut dyn Source) -> Result<CaptureSum
             .find(|t| t.id == state.last_done_seq && t.kind() == Ok(TruthKind::Palm))
             .map(|t| pose_from_wire::<World, Palm>(&t.pose, "SimTruth::pose"))
             .transpose()
-            .map_err(|e| e.to_string())?;
+            .map_err(|source| CaptureError::Pose {
+                seq: state.last_done_seq,
+                source,
+            })?;
         let reported: Pose<World, Palm> =
-            pose_from_wire(&state.world_from_palm, "RobotState::world_from_palm")
-                .map_err(|e| format!("robot state of command {}: {e}", state.last_done_seq))?;
+            pose_from_wire(&state.world_from_palm, "RobotState::world_from_palm").map_err(
+                |source| CaptureError::Pose {
+                    seq: state.last_done_seq,
+                    source,
+                },
+            )?;
         let capture = source.capture(state.last_done_seq, truth.as_ref())?;
         let frame_id = summary.frames;
         let world_from_camera = rig.camera(&reported).canonical();

@@ -37,6 +37,39 @@ pub enum ConfigError {
     },
 }
 
+/// The method configuration of `[method] config` could not be had.
+#[derive(Debug, thiserror::Error)]
+pub enum MethodError {
+    /// The file cannot be read: give `thesis`, `default` or a TOML file (relative to the graph
+    /// file).
+    #[error("method.config {path}: cannot read it (give `thesis`, `default` or a TOML file relative to the graph file)")]
+    Read {
+        /// The file.
+        path: String,
+        /// The OS reason.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The file is not a valid method configuration (see the cause for the key).
+    #[error("method.config {path}: not a valid method configuration")]
+    Invalid {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        #[source]
+        source: dlo_core::config::ConfigError,
+    },
+}
+
+/// A process needs the `[sim]` section and the graph file has none: add it, or choose sources
+/// and a backend that do not need the simulator.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{needed_by} needs a [sim] section in the graph file")]
+pub struct MissingSim {
+    /// Who needs it (`sim-robot`, `camera source \`sim\``, …).
+    pub needed_by: &'static str,
+}
+
 /// A whole run of the graph.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -362,21 +395,25 @@ impl GraphConfig {
     }
 
     /// The method configuration.
-    pub fn method_config(&self) -> Result<Config, String> {
+    pub fn method_config(&self) -> Result<Config, MethodError> {
         if let Some(c) = Config::named(&self.method.config) {
             return Ok(c);
         }
-        let text = std::fs::read_to_string(&self.method.config)
-            .map_err(|e| format!("method.config {}: {e}", self.method.config))?;
-        Config::from_toml_str(&text)
-            .map_err(|e| format!("method.config {}: {e}", self.method.config))
+        let path = || self.method.config.clone();
+        let text =
+            std::fs::read_to_string(&self.method.config).map_err(|source| MethodError::Read {
+                path: path(),
+                source,
+            })?;
+        Config::from_toml_str(&text).map_err(|source| MethodError::Invalid {
+            path: path(),
+            source,
+        })
     }
 
     /// The `[sim]` section, or an error naming who needed it.
-    pub fn sim(&self, who: &str) -> Result<&SimSection, String> {
-        self.sim
-            .as_ref()
-            .ok_or_else(|| format!("{who} needs a [sim] section in the graph file"))
+    pub fn sim(&self, needed_by: &'static str) -> Result<&SimSection, MissingSim> {
+        self.sim.as_ref().ok_or(MissingSim { needed_by })
     }
 }
 

@@ -11,5 +11,5 @@
 pub mod config;
 pub mod launch;
 
-pub use config::{ConfigError, Deadlines, GraphConfig, RobotSection};
+pub use config::{ConfigError, Deadlines, GraphConfig, MethodError, MissingSim, RobotSection};
 pub mod process;

@@ -5,9 +5,31 @@ use std::process::ExitCode;
 
 use crate::config::GraphConfig;
 
+/// An error and its chain of sources on one line: `error: source: source's source`. A source
+/// whose message its error already ends with (the `#[error("…: {0}")]` style) is not repeated.
+pub fn error_line(error: &dyn std::error::Error) -> String {
+    let mut line = error.to_string();
+    let mut last = line.clone();
+    let mut source = error.source();
+    while let Some(e) = source {
+        let text = e.to_string();
+        if !last.ends_with(&text) {
+            line.push_str(": ");
+            line.push_str(&text);
+        }
+        last = text;
+        source = e.source();
+    }
+    line.replace('\n', " ")
+}
+
 /// Parses `--graph FILE`, installs the SIGINT/SIGTERM handler, loads the configuration and runs
-/// `run`; its `Ok(code)` is the exit status. Every error is one stderr line `<name>: …`, status 1.
-pub fn main(name: &str, run: impl FnOnce(&GraphConfig) -> Result<u8, String>) -> ExitCode {
+/// `run`; its `Ok(code)` is the exit status. Every error is one stderr line `<name>: …` (the
+/// error and its sources, [`error_line`]), status 1.
+pub fn main<E: std::error::Error>(
+    name: &str,
+    run: impl FnOnce(&GraphConfig) -> Result<u8, E>,
+) -> ExitCode {
     let mut args = std::env::args().skip(1);
     let graph = match (args.next().as_deref(), args.next(), args.next()) {
         (Some("--graph"), Some(file), None) => PathBuf::from(file),
@@ -17,20 +39,20 @@ pub fn main(name: &str, run: impl FnOnce(&GraphConfig) -> Result<u8, String>) ->
         }
     };
     if let Err(e) = dlo_ipc::stop::install() {
-        eprintln!("{name}: {e}");
+        eprintln!("{name}: {}", error_line(&e));
         return ExitCode::FAILURE;
     }
     let config = match GraphConfig::load(&graph) {
         Ok(c) => c,
         Err(e) => {
-            eprintln!("{name}: {e}");
+            eprintln!("{name}: {}", error_line(&e));
             return ExitCode::FAILURE;
         }
     };
     match run(&config) {
         Ok(code) => ExitCode::from(code),
         Err(e) => {
-            eprintln!("{name}: {e}");
+            eprintln!("{name}: {}", error_line(&e));
             ExitCode::FAILURE
         }
     }
@@ -70,4 +92,33 @@ pub fn assert_refuses_bad_invocations(exe: &std::path::Path, name: &str) {
     assert_eq!(code, 1, "{err}");
     assert!(err.contains("graph.toml") && err.contains("speed"), "{err}");
     assert_eq!(err.lines().count(), 1, "{err}");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("cannot open the frames")]
+    struct Outer(#[source] Inner);
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("SubscriberCreateError::ExceedsMaxSupportedSubscribers\non two lines")]
+    struct Inner;
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("method: {0}")]
+    struct Repeats(#[source] Inner);
+
+    #[test]
+    fn an_error_chain_is_one_line() {
+        assert_eq!(
+            error_line(&Repeats(Inner)),
+            "method: SubscriberCreateError::ExceedsMaxSupportedSubscribers on two lines"
+        );
+        assert_eq!(
+            error_line(&Outer(Inner)),
+            "cannot open the frames: SubscriberCreateError::ExceedsMaxSupportedSubscribers on two lines"
+        );
+    }
 }

@@ -12,26 +12,31 @@ use iceoryx2::node::{Node, NodeState, NodeView};
 use iceoryx2::prelude::*;
 use iceoryx2::service::ipc;
 
+use crate::Iceoryx2Error;
+
 /// Setting up the node failed.
 #[derive(Debug, thiserror::Error)]
 pub enum GraphError {
-    /// The prefix is not a valid file-name start.
-    #[error("iceoryx2 prefix `{prefix}` is not a valid file name ({detail}): use letters, digits and `_`")]
+    /// The prefix is not a valid file-name start: use letters, digits and `_`.
+    #[error("iceoryx2 prefix `{prefix}` is not a valid file name: use letters, digits and `_`")]
     Prefix {
         /// The prefix.
         prefix: String,
         /// iceoryx2's reason.
-        detail: String,
+        #[source]
+        source: Iceoryx2Error,
     },
-    /// iceoryx2 could not create the node.
-    #[error("cannot create the iceoryx2 node `{name}` on prefix `{prefix}`: {detail}")]
+    /// iceoryx2 could not create the node: the name is not a valid node name, or resources
+    /// (permissions or space in `/dev/shm` and `/tmp/iceoryx2`) are missing.
+    #[error("cannot create the iceoryx2 node `{name}` on prefix `{prefix}` (check /dev/shm and /tmp/iceoryx2)")]
     Node {
         /// Node name.
         name: String,
         /// The prefix.
         prefix: String,
         /// iceoryx2's reason.
-        detail: String,
+        #[source]
+        source: Iceoryx2Error,
     },
 }
 
@@ -40,7 +45,7 @@ pub fn config(prefix: &str) -> Result<Config, GraphError> {
     let mut config = Config::default();
     config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| GraphError::Prefix {
         prefix: prefix.to_string(),
-        detail: format!("{e:?}"),
+        source: Box::new(e),
     })?;
     Ok(config)
 }
@@ -61,18 +66,18 @@ impl GraphNode {
     /// handles SIGINT/SIGTERM through [`crate::stop`].
     pub fn new(prefix: &str, name: &str) -> Result<Self, GraphError> {
         let config = config(prefix)?;
-        let node_error = |detail: String| GraphError::Node {
+        let node_error = |source: Iceoryx2Error| GraphError::Node {
             name: name.to_string(),
             prefix: prefix.to_string(),
-            detail,
+            source,
         };
-        let node_name = NodeName::new(name).map_err(|e| node_error(format!("{e:?}")))?;
+        let node_name = NodeName::new(name).map_err(|e| node_error(Box::new(e)))?;
         let node = NodeBuilder::new()
             .name(&node_name)
             .config(&config)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
-            .map_err(|e| node_error(format!("{e:?}")))?;
+            .map_err(|e| node_error(Box::new(e)))?;
         Ok(GraphNode {
             node,
             prefix: prefix.to_string(),

@@ -8,22 +8,21 @@
 //! * [`stop`]: one flag set by SIGINT/SIGTERM, polled by every loop.
 //! * [`wake`]: the wake-up event of each service: a publisher notifies it after it sends, a
 //!   reader waits on it between polls instead of sleeping.
+//! * [`PortError`]: a port that could not be created or used, naming the service, with
+//!   iceoryx2's error as its source.
 //! * [`convert`]: exact conversions between `dlo-core` types and the `shm-schema` payloads — a
 //!   pose or spline that travels through shared memory comes out bit for bit as it went in.
 #![warn(missing_docs)]
 
 pub mod clock;
 pub mod convert;
+mod error;
 pub mod graph;
 pub mod stop;
 pub mod wake;
 
 pub use clock::{monotonic_ns, Deadline};
+pub use error::{Iceoryx2Error, PortError};
 pub use graph::{GraphError, GraphNode};
-pub use wake::{Notify, WakeOn, WakeOnAny, WakeSet};
-
-/// The one-line error of a failed iceoryx2 port operation: `what: <iceoryx2's error>`, as every
-/// process reports a port it cannot create or use.
-pub fn port_error(what: &str, e: impl core::fmt::Debug) -> String {
-    format!("{what}: {e:?}")
-}
+pub use stop::SignalError;
+pub use wake::{Notify, WakeError, WakeOn, WakeOnAny, WakeSet};

@@ -3,17 +3,23 @@
 //! memory) and exits with status 0.
 
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::OnceLock;
+use std::sync::{Arc, OnceLock};
 
 static STOP: AtomicBool = AtomicBool::new(false);
-static INSTALLED: OnceLock<Result<(), String>> = OnceLock::new();
+static INSTALLED: OnceLock<Result<(), SignalError>> = OnceLock::new();
+
+/// The SIGINT/SIGTERM handler could not be installed (another handler is installed already, or
+/// the OS refused): a process without it cannot stop cleanly, so it does not start.
+#[derive(Debug, Clone, thiserror::Error)]
+#[error("cannot install the SIGINT/SIGTERM handler")]
+pub struct SignalError(#[source] Arc<ctrlc::Error>);
 
 /// Installs the SIGINT/SIGTERM handler (once per process; later calls return the first result).
-pub fn install() -> Result<(), String> {
+pub fn install() -> Result<(), SignalError> {
     INSTALLED
         .get_or_init(|| {
             ctrlc::set_handler(|| STOP.store(true, Ordering::SeqCst))
-                .map_err(|e| format!("cannot install the SIGINT/SIGTERM handler: {e}"))
+                .map_err(|e| SignalError(Arc::new(e)))
         })
         .clone()
 }

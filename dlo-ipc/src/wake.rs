@@ -30,8 +30,53 @@ use iceoryx2::prelude::{
 };
 use iceoryx2::service::ipc;
 use shm_schema::services::{self, ServiceSpec};
+use shm_schema::SchemaError;
 
-use crate::GraphNode;
+use crate::{GraphNode, Iceoryx2Error, PortError};
+
+/// A wake-up event could not be set up or waited on.
+#[derive(Debug, thiserror::Error)]
+pub enum WakeError {
+    /// The wake-up event service could not be opened or created (see the cause: another
+    /// schema version on the prefix, or iceoryx2 resources).
+    #[error("`{service}`: cannot open its wake-up event")]
+    Service {
+        /// The data service whose wake-up event it is.
+        service: &'static str,
+        /// Why.
+        #[source]
+        source: SchemaError,
+    },
+    /// Its notifier or listener could not be created.
+    #[error(transparent)]
+    Port(#[from] PortError),
+    /// Waiting failed (iceoryx2 could not read the event): restart the run.
+    #[error("`{service}`: waiting for its wake-up event failed (restart the run)")]
+    Wait {
+        /// The data service (or `every service` for a [`WakeOnAny`]).
+        service: &'static str,
+        /// iceoryx2's error.
+        #[source]
+        source: Iceoryx2Error,
+    },
+    /// The wait set of a [`WakeSet`] could not be created or its listeners attached (iceoryx2
+    /// resources: too many open file descriptors?).
+    #[error("cannot set up the wait set of the wake-up events (iceoryx2 resources)")]
+    WaitSet {
+        /// iceoryx2's error.
+        #[source]
+        source: Iceoryx2Error,
+    },
+}
+
+fn open(node: &GraphNode, spec: &ServiceSpec) -> Result<WakeService, WakeError> {
+    services::open_or_create_wake(&node.node, spec).map_err(|source| WakeError::Service {
+        service: spec.name,
+        source,
+    })
+}
+
+type WakeService = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
 
 /// The longest a wait blocks: the bound on how late a reader sees a publication that was not
 /// notified, and on how late a loop sees a stop request.
@@ -45,12 +90,11 @@ pub struct Notify {
 
 impl Notify {
     /// Opens (or creates) the wake-up event of `spec` on `node`'s prefix and its notifier.
-    pub fn new(node: &GraphNode, spec: &ServiceSpec) -> Result<Self, String> {
-        let notifier = services::open_or_create_wake(&node.node, spec)
-            .map_err(|e| e.to_string())?
+    pub fn new(node: &GraphNode, spec: &ServiceSpec) -> Result<Self, WakeError> {
+        let notifier = open(node, spec)?
             .notifier_builder()
             .create()
-            .map_err(|e| format!("{}: cannot create a wake-up notifier: {e:?}", spec.name))?;
+            .map_err(|e| PortError::create(spec, "wake-up notifier", e))?;
         Ok(Notify { notifier })
     }
 
@@ -71,12 +115,11 @@ pub struct WakeOn {
 
 impl WakeOn {
     /// Opens (or creates) the wake-up event of `spec` on `node`'s prefix and its listener.
-    pub fn new(node: &GraphNode, spec: &ServiceSpec) -> Result<Self, String> {
-        let listener = services::open_or_create_wake(&node.node, spec)
-            .map_err(|e| e.to_string())?
+    pub fn new(node: &GraphNode, spec: &ServiceSpec) -> Result<Self, WakeError> {
+        let listener = open(node, spec)?
             .listener_builder()
             .create()
-            .map_err(|e| format!("{}: cannot create a wake-up listener: {e:?}", spec.name))?;
+            .map_err(|e| PortError::create(spec, "wake-up listener", e))?;
         Ok(WakeOn {
             listener,
             service: spec.name,
@@ -86,8 +129,9 @@ impl WakeOn {
     /// Blocks until a publisher of the service notifies, `timeout` passes, or [`TICK`] passes,
     /// whichever is first, and consumes every notification that has arrived. An interrupting
     /// signal ends the wait early (the caller looks at the stop flag). `true`: woken by a
-    /// notification. The error is the listener's failure.
-    pub fn wait(&self, timeout: Duration) -> Result<bool, String> {
+    /// notification. The error is the listener's failure (building it allocates; the wait
+    /// itself does not).
+    pub fn wait(&self, timeout: Duration) -> Result<bool, WakeError> {
         match self.listener.timed_wait(|_| {}, timeout.min(TICK)) {
             Ok(n) => Ok(n > 0),
             Err(ListenerWaitError::InterruptSignal) => Ok(false),
@@ -96,7 +140,7 @@ impl WakeOn {
     }
 
     /// Consumes the notifications that have arrived, without blocking; `true` if there were any.
-    fn drain(&self) -> Result<bool, String> {
+    fn drain(&self) -> Result<bool, WakeError> {
         match self.listener.try_wait(|_| {}) {
             Ok(n) => Ok(n > 0),
             Err(ListenerWaitError::InterruptSignal) => Ok(false),
@@ -104,11 +148,11 @@ impl WakeOn {
         }
     }
 
-    fn failed(&self, e: ListenerWaitError) -> String {
-        format!(
-            "{}: waiting for its wake-up event failed: {e:?}",
-            self.service
-        )
+    fn failed(&self, e: ListenerWaitError) -> WakeError {
+        WakeError::Wait {
+            service: self.service,
+            source: Box::new(e),
+        }
     }
 }
 
@@ -129,7 +173,7 @@ impl std::fmt::Debug for WakeSet {
 
 impl WakeSet {
     /// A listener on the wake-up event of each of `specs`, and a wait set.
-    pub fn new(node: &GraphNode, specs: &[ServiceSpec]) -> Result<Self, String> {
+    pub fn new(node: &GraphNode, specs: &[ServiceSpec]) -> Result<Self, WakeError> {
         let listeners = specs
             .iter()
             .map(|spec| WakeOn::new(node, spec))
@@ -137,18 +181,22 @@ impl WakeSet {
         let waitset = WaitSetBuilder::new()
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
-            .map_err(|e| format!("cannot create an iceoryx2 wait set: {e:?}"))?;
+            .map_err(|e| WakeError::WaitSet {
+                source: Box::new(e),
+            })?;
         Ok(WakeSet { listeners, waitset })
     }
 
     /// Attaches every listener to the wait set, for as long as the returned waiter lives.
-    pub fn attach(&self) -> Result<WakeOnAny<'_>, String> {
+    pub fn attach(&self) -> Result<WakeOnAny<'_>, WakeError> {
         let guards = self
             .listeners
             .iter()
             .map(|l| self.waitset.attach_notification(&l.listener))
             .collect::<Result<Vec<_>, _>>()
-            .map_err(|e| format!("cannot attach a wake-up listener to the wait set: {e:?}"))?;
+            .map_err(|e| WakeError::WaitSet {
+                source: Box::new(e),
+            })?;
         Ok(WakeOnAny {
             set: self,
             _guards: guards,
@@ -174,14 +222,17 @@ impl WakeOnAny<'_> {
     /// Blocks until a publisher of any of the services notifies, `timeout` passes, or [`TICK`]
     /// passes, whichever is first, and consumes every notification that has arrived on any of
     /// them. `true`: woken by a notification.
-    pub fn wait(&self, timeout: Duration) -> Result<bool, String> {
+    pub fn wait(&self, timeout: Duration) -> Result<bool, WakeError> {
         self.set
             .waitset
             .wait_and_process_once_with_timeout(
                 |_| CallbackProgression::Continue,
                 timeout.min(TICK),
             )
-            .map_err(|e| format!("waiting for a wake-up event failed: {e:?}"))?;
+            .map_err(|e| WakeError::Wait {
+                service: "every service",
+                source: Box::new(e),
+            })?;
         let mut woken = false;
         for l in &self.set.listeners {
             woken |= l.drain()?;

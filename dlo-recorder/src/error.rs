@@ -52,23 +52,20 @@ pub enum RecordError {
         detail: String,
     },
     /// The recorder's iceoryx2 node could not be created (bad prefix, resources).
-    #[error("recorder: {0}")]
+    #[error(transparent)]
     Graph(#[from] dlo_ipc::GraphError),
     /// A service could not be opened or created: another schema version or QoS on the same
     /// prefix (rebuild all processes from one shm-schema), or iceoryx2 resources.
-    #[error("recorder: {0}")]
+    #[error(transparent)]
     Schema(#[from] shm_schema::SchemaError),
     /// A subscriber could not be created or could not receive: too many subscribers on the
-    /// service (its `max_subscribers`), or a corrupt service; see the detail.
-    #[error("recorder: cannot {action} on `{service}`: {detail}")]
-    Port {
-        /// `create a subscriber` or `receive`.
-        action: &'static str,
-        /// The service.
-        service: &'static str,
-        /// What iceoryx2 said.
-        detail: String,
-    },
+    /// service (its `max_subscribers`: is another recorder running on the prefix?), or a
+    /// corrupt service; see the cause.
+    #[error(transparent)]
+    Port(#[from] dlo_ipc::PortError),
+    /// The wake-up events of the services could not be listened or waited on (see the cause).
+    #[error(transparent)]
+    Wake(#[from] dlo_ipc::WakeError),
 }
 
 impl RecordError {

@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
+use dlo_graph::process::error_line;
 
 /// Command line.
 #[derive(Debug, Parser)]
@@ -38,7 +39,7 @@ fn main() -> ExitCode {
                 }
             },
             Err(e) => {
-                eprintln!("recorder: error: {e}");
+                eprintln!("recorder: error: {}", error_line(&e));
                 return ExitCode::FAILURE;
             }
         },
@@ -49,7 +50,7 @@ fn main() -> ExitCode {
         }
     };
     if let Err(e) = dlo_ipc::stop::install() {
-        eprintln!("recorder: error: {e}");
+        eprintln!("recorder: error: {}", error_line(&e));
         return ExitCode::FAILURE;
     }
     let ready = || dlo_ipc::graph::announce_ready("recorder");
@@ -59,7 +60,7 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Err(e) => {
-            eprintln!("recorder: error: {e}");
+            eprintln!("recorder: error: {}", error_line(&e));
             ExitCode::FAILURE
         }
     }

@@ -15,7 +15,7 @@ use std::path::Path;
 use core::fmt::Debug;
 
 use dlo_ipc::wake::TICK;
-use dlo_ipc::{monotonic_ns, stop, GraphNode, WakeSet};
+use dlo_ipc::{monotonic_ns, stop, GraphNode, PortError, WakeSet};
 use iceoryx2::node::Node;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::ReceiveError;
@@ -84,14 +84,6 @@ fn check_sequence(spec: &ServiceSpec, gaps: &mut Gaps, n: Option<u64>) {
     }
 }
 
-fn port_error(action: &'static str, spec: &ServiceSpec, detail: impl Debug) -> RecordError {
-    RecordError::Port {
-        action,
-        service: spec.name,
-        detail: format!("{detail:?}"),
-    }
-}
-
 struct FixedTap<P: Debug + ZeroCopySend + 'static> {
     spec: ServiceSpec,
     subscriber: Subscriber<ipc::Service, P, ()>,
@@ -111,7 +103,7 @@ fn drain_samples<S, M: PublishStamp + ?Sized>(
 ) -> Result<usize, RecordError> {
     let mut n = 0;
     while n < spec.subscriber_max_buffer_size {
-        let Some(sample) = receive().map_err(|e| port_error("receive", spec, e))? else {
+        let Some(sample) = receive().map_err(|e| PortError::transfer(spec, "receive", e))? else {
             break;
         };
         let received_ns = monotonic_ns();
@@ -193,7 +185,7 @@ fn fixed<P: Payload + PublishStamp + Debug>(
     let subscriber = factory
         .subscriber_builder()
         .create()
-        .map_err(|e| port_error("create a subscriber", &spec, e))?;
+        .map_err(|e| PortError::create(&spec, "subscriber", e))?;
     Ok(Box::new(FixedTap {
         spec,
         subscriber,
@@ -208,7 +200,7 @@ fn slice<E: SliceBytes, H: Payload + PublishStamp + Debug>(
     let subscriber = factory
         .subscriber_builder()
         .create()
-        .map_err(|e| port_error("create a subscriber", &spec, e))?;
+        .map_err(|e| PortError::create(&spec, "subscriber", e))?;
     Ok(Box::new(SliceTap {
         spec,
         subscriber,
@@ -279,18 +271,13 @@ pub fn record(
 ) -> Result<RecordSummary, RecordError> {
     let graph = GraphNode::new(prefix, "recorder")?;
     let mut taps = subscribe_all(&graph.node)?;
-    let wake_error = |action, detail| RecordError::Port {
-        action,
-        service: "every service's wake-up event",
-        detail,
-    };
-    let listeners = WakeSet::new(&graph, ALL).map_err(|e| wake_error("listen", e))?;
-    let wake = listeners.attach().map_err(|e| wake_error("listen", e))?;
+    let listeners = WakeSet::new(&graph, ALL)?;
+    let wake = listeners.attach()?;
     let mut writer = RecordingWriter::create(path)?;
     ready();
     while !stop::requested() {
         if drain_all(&mut taps, &mut writer)? == 0 {
-            wake.wait(TICK).map_err(|e| wake_error("wait", e))?;
+            wake.wait(TICK)?;
         }
     }
     for _ in 0..DRAIN_PASSES {

@@ -3,32 +3,20 @@
 //!
 //! The models sit behind [`Perception`], the interface the ONNX models (Grounded SAM 2 for the
 //! mask, Depth Anything V2 for the depth, run through `ort`) implement: a frame in, a mask and
-//! optionally a depth map out, in the raw camera image. In simulation [`Emulated`] implements
-//! it with the simulator's perception emulation: it traces the true view (from the camera's
-//! truth service) and applies the modelled segmentation and depth errors, drawing from the same
-//! random stream in the same order as the in-process episode runner.
+//! optionally a depth map out, in the raw camera image. [`serve`] runs any backend in a process
+//! of the graph: it receives the frames, asks the backend, and publishes what it gives.
+//! A backend that needs more than the frame (the simulator's emulation reads the true camera
+//! pose from a service of its own) opens its own ports on the process's node when it is built,
+//! before [`serve`] announces that the process is ready.
 //!
 //! The depth is published before the mask of the same frame, so that the spline-optimiser,
 //! which initialises on the second mask, always has it.
 
-use std::collections::VecDeque;
-
 use dlo_core::grid::{Grid, Mask};
-use dlo_core::pose::{CameraOptical, Pose, World};
-use dlo_graph::config::PerceptionSection;
-use dlo_graph::GraphConfig;
-use dlo_ipc::convert::pose_from_wire;
 use dlo_ipc::wake::TICK;
-use dlo_ipc::{monotonic_ns, port_error as err, GraphNode, Notify, WakeOn};
-use hsr_sim::emulate::{disparity, segment, PerceptionSpec};
-use hsr_sim::episode::{stream_seed, Perception as SimPerception, PERCEPTION_STREAM};
-use hsr_sim::layout::{Scene, SceneSpec};
-use hsr_sim::render::Renderer;
-use hsr_sim::rig::hand_camera_scaled;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
+use dlo_ipc::{monotonic_ns, GraphNode, Notify, PortError, WakeError, WakeOn};
 use shm_schema::services::{self, CAMERA_FRAMES, DEPTH, MASKS};
-use shm_schema::{DepthHeader, DepthKind, FrameHeader, MaskHeader, MaskKind, SimTruth, TruthKind};
+use shm_schema::{DepthHeader, DepthKind, FrameHeader, MaskHeader, MaskKind, SchemaError};
 
 /// A camera frame as the perception sees it.
 #[derive(Debug, Clone, Copy)]
@@ -50,74 +38,65 @@ pub struct Perceived {
 
 /// The interface of the perception models.
 pub trait Perception {
-    /// A short name for logs (`emulated`, `onnx`).
+    /// Why the backend could not perceive a frame.
+    type Error: std::error::Error + Send + Sync + 'static;
+
+    /// A short name for logs and errors (`onnx`, `emulated`).
     fn name(&self) -> &'static str;
-    /// The mask of `frame` and, when `with_depth`, its relative depth.
-    fn perceive(&mut self, frame: &FrameView<'_>, with_depth: bool) -> Result<Perceived, String>;
+
+    /// The mask of `frame` and, when `with_depth`, its relative depth. Called once per frame,
+    /// in the order the frames arrive.
+    fn perceive(
+        &mut self,
+        frame: &FrameView<'_>,
+        with_depth: bool,
+    ) -> Result<Perceived, Self::Error>;
 }
 
-/// The simulator's perception emulation behind [`Perception`].
-pub struct Emulated {
-    scene: Scene,
-    renderer: Renderer,
-    spec: PerceptionSpec,
-    rng: ChaCha8Rng,
-    truths: VecDeque<SimTruth>,
-}
-
-impl Emulated {
-    /// The emulation of `[sim]` (`scene`, `perception` = `modelled`/`exact`, the camera's
-    /// `image_divisor`).
-    pub fn new(scene_id: &str, perception: &str, image_divisor: u32) -> Result<Self, String> {
-        let spec = SceneSpec::parse_id(scene_id).map_err(|e| format!("sim.scene: {e}"))?;
-        let scene = Scene::generate(spec);
-        let mode = SimPerception::parse(perception).map_err(|e| format!("sim.perception: {e}"))?;
-        let settings = hsr_sim::episode::EpisodeSettings {
-            perception: mode,
-            ..Default::default()
-        };
-        Ok(Emulated {
-            spec: settings.perception_spec(&scene),
-            rng: ChaCha8Rng::seed_from_u64(stream_seed(&scene, PERCEPTION_STREAM)),
-            scene,
-            renderer: Renderer::new(&hand_camera_scaled(image_divisor)),
-            truths: VecDeque::with_capacity(16),
-        })
-    }
-
-    /// Takes in the true camera pose of a frame (from the camera-truth service).
-    pub fn observe(&mut self, truth: SimTruth) {
-        if truth.kind() == Ok(TruthKind::Camera) {
-            if self.truths.len() == 16 {
-                self.truths.pop_front();
-            }
-            self.truths.push_back(truth);
-        }
-    }
-}
-
-impl Perception for Emulated {
-    fn name(&self) -> &'static str {
-        "emulated"
-    }
-
-    fn perceive(&mut self, frame: &FrameView<'_>, with_depth: bool) -> Result<Perceived, String> {
-        let id = frame.header.frame_id;
-        let truth = self
-            .truths
-            .iter()
-            .rev()
-            .find(|t| t.id == id)
-            .ok_or_else(|| {
-                format!("no camera truth for frame {id}: is the camera source `sim`?")
-            })?;
-        let true_camera: Pose<World, CameraOptical> =
-            pose_from_wire(&truth.pose, "SimTruth::pose").map_err(|e| e.to_string())?;
-        let view = self.renderer.trace_scene(&true_camera, &self.scene);
-        let mask = segment(&view, &self.scene, &self.spec, &mut self.rng);
-        let disparity = with_depth.then(|| disparity(&view, &self.spec, &mut self.rng).0);
-        Ok(Perceived { mask, disparity })
-    }
+/// Serving a backend failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    /// The backend could not perceive a frame (see the cause).
+    #[error("the {backend} perception failed on frame {frame_id}")]
+    Backend {
+        /// [`Perception::name`].
+        backend: &'static str,
+        /// The frame.
+        frame_id: u64,
+        /// The backend's error.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync + 'static>,
+    },
+    /// A frame's header names no known encoding: the camera process is of another schema
+    /// version; rebuild both.
+    #[error("frame {frame_id}: unusable header")]
+    FrameHeader {
+        /// The frame.
+        frame_id: u64,
+        /// What is wrong with it.
+        #[source]
+        source: SchemaError,
+    },
+    /// A frame's pixels do not fill its header's size: the camera process writes a wrong
+    /// header.
+    #[error("frame {frame_id}: {len} payload bytes, the header describes {expected}")]
+    FrameSize {
+        /// The frame.
+        frame_id: u64,
+        /// The bytes received.
+        len: usize,
+        /// The bytes the header describes.
+        expected: usize,
+    },
+    /// A service could not be opened.
+    #[error(transparent)]
+    Schema(#[from] SchemaError),
+    /// A port could not be created or used.
+    #[error(transparent)]
+    Port(#[from] PortError),
+    /// A wake-up event could not be set up or waited on.
+    #[error(transparent)]
+    Wake(#[from] WakeError),
 }
 
 /// What the worker did in a run.
@@ -129,103 +108,94 @@ pub struct PerceptionSummary {
     pub depths: u64,
 }
 
-/// Runs the perception-worker with the backend of `config` until a stop is requested.
-pub fn run(config: &GraphConfig) -> Result<PerceptionSummary, String> {
-    match config.perception {
-        PerceptionSection::Emulated => {
-            let sim = config.sim("perception backend `emulated`")?;
-            let backend = Emulated::new(&sim.scene, &sim.perception, sim.image_divisor)?;
-            serve(config, backend)
-        }
-    }
-}
-
-fn serve(config: &GraphConfig, mut backend: Emulated) -> Result<PerceptionSummary, String> {
-    let node =
-        GraphNode::new(&config.graph.prefix, "perception-worker").map_err(|e| e.to_string())?;
-    let frames_service =
-        services::open_or_create_camera_frames(&node.node).map_err(|e| e.to_string())?;
-    let masks_service = services::open_or_create_masks(&node.node).map_err(|e| e.to_string())?;
-    let depth_service = services::open_or_create_depth(&node.node).map_err(|e| e.to_string())?;
-    let truth_service =
-        services::open_or_create_sim_camera_truth(&node.node).map_err(|e| e.to_string())?;
-    let frames = frames_service
+/// Serves `backend` on `node` until a stop is requested: opens the frame subscriber and the
+/// mask and depth publishers, announces the process ready (`ready <node name>`), then for every
+/// frame publishes the backend's depth (first frame only) and mask.
+pub fn serve<P: Perception>(
+    node: &GraphNode,
+    mut backend: P,
+) -> Result<PerceptionSummary, ServeError> {
+    let frames = services::open_or_create_camera_frames(&node.node)?
         .subscriber_builder()
         .create()
-        .map_err(|e| err("frame subscriber", e))?;
-    let truths = truth_service
-        .subscriber_builder()
-        .create()
-        .map_err(|e| err("camera truth subscriber", e))?;
-    let masks = masks_service
+        .map_err(|e| PortError::create(&CAMERA_FRAMES, "subscriber", e))?;
+    let masks = services::open_or_create_masks(&node.node)?
         .publisher_builder()
         .initial_max_slice_len(MASKS.max_slice_len)
         .create()
-        .map_err(|e| err("mask publisher", e))?;
-    let depths = depth_service
+        .map_err(|e| PortError::create(&MASKS, "publisher", e))?;
+    let depths = services::open_or_create_depth(&node.node)?
         .publisher_builder()
         .initial_max_slice_len(DEPTH.max_slice_len)
         .create()
-        .map_err(|e| err("depth publisher", e))?;
-    let on_frames = WakeOn::new(&node, &CAMERA_FRAMES)?;
-    let masks_sent = Notify::new(&node, &MASKS)?;
-    let depth_sent = Notify::new(&node, &DEPTH)?;
-    dlo_ipc::graph::announce_ready("perception-worker");
+        .map_err(|e| PortError::create(&DEPTH, "publisher", e))?;
+    let on_frames = WakeOn::new(node, &CAMERA_FRAMES)?;
+    let masks_sent = Notify::new(node, &MASKS)?;
+    let depth_sent = Notify::new(node, &DEPTH)?;
+    dlo_ipc::graph::announce_ready(&node.name);
 
     let mut summary = PerceptionSummary::default();
     while !dlo_ipc::stop::requested() {
-        let Some(sample) = frames.receive().map_err(|e| err("camera frames", e))? else {
+        let Some(sample) = frames
+            .receive()
+            .map_err(|e| PortError::transfer(&CAMERA_FRAMES, "receive", e))?
+        else {
             on_frames.wait(TICK)?;
             continue;
         };
-        while let Some(t) = truths.receive().map_err(|e| err("camera truth", e))? {
-            backend.observe(*t.payload());
-        }
         let header = *sample.user_header();
+        let frame_id = header.frame_id;
         let expected = header
             .payload_len()
-            .map_err(|e| format!("frame {}: {e}", header.frame_id))?;
+            .map_err(|source| ServeError::FrameHeader { frame_id, source })?;
         if sample.payload().len() != expected {
-            return Err(format!(
-                "frame {}: {} payload bytes, the header describes {expected}",
-                header.frame_id,
-                sample.payload().len()
-            ));
+            return Err(ServeError::FrameSize {
+                frame_id,
+                len: sample.payload().len(),
+                expected,
+            });
         }
         let with_depth = summary.masks == 0;
-        let out = backend.perceive(
-            &FrameView {
-                header: &header,
-                rgb: sample.payload(),
-            },
-            with_depth,
-        )?;
+        let out = backend
+            .perceive(
+                &FrameView {
+                    header: &header,
+                    rgb: sample.payload(),
+                },
+                with_depth,
+            )
+            .map_err(|e| ServeError::Backend {
+                backend: backend.name(),
+                frame_id,
+                source: Box::new(e),
+            })?;
         drop(sample);
         let (w, h) = (out.mask.width(), out.mask.height());
         if let Some(d) = &out.disparity {
             let values = d.data();
             let mut loan = depths
                 .loan_slice_uninit(values.len())
-                .map_err(|e| err("depth loan", e))?;
+                .map_err(|e| PortError::transfer(&DEPTH, "loan", e))?;
             *loan.user_header_mut() = DepthHeader::new(
                 DepthKind::Disparity,
-                header.frame_id,
+                frame_id,
                 monotonic_ns(),
                 header.stamp_ns,
                 d.width() as u32,
                 d.height() as u32,
             );
             let loan = loan.write_from_fn(|i| values[i]);
-            loan.send().map_err(|e| err("depth send", e))?;
+            loan.send()
+                .map_err(|e| PortError::transfer(&DEPTH, "send", e))?;
             depth_sent.notify();
             summary.depths += 1;
         }
         let mut loan = masks
             .loan_slice_uninit(w * h)
-            .map_err(|e| err("mask loan", e))?;
+            .map_err(|e| PortError::transfer(&MASKS, "loan", e))?;
         *loan.user_header_mut() = MaskHeader::new(
             MaskKind::Mask,
-            header.frame_id,
+            frame_id,
             monotonic_ns(),
             header.stamp_ns,
             w as u32,
@@ -233,9 +203,43 @@ fn serve(config: &GraphConfig, mut backend: Emulated) -> Result<PerceptionSummar
         );
         let pixels = out.mask.data();
         let loan = loan.write_from_fn(|i| if pixels[i] { 255 } else { 0 });
-        loan.send().map_err(|e| err("mask send", e))?;
+        loan.send()
+            .map_err(|e| PortError::transfer(&MASKS, "send", e))?;
         masks_sent.notify();
         summary.masks += 1;
     }
     Ok(summary)
+}
+
+mod emulated;
+pub use emulated::{Emulated, EmulatedError};
+
+/// The perception-worker could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum WorkerError {
+    /// Perception backend `emulated` without a `[sim]` section.
+    #[error(transparent)]
+    MissingSim(#[from] dlo_graph::MissingSim),
+    /// The node could not be created.
+    #[error(transparent)]
+    Node(#[from] dlo_ipc::GraphError),
+    /// The backend could not be set up.
+    #[error("cannot set up the emulated perception")]
+    Emulated(#[source] EmulatedError),
+    /// Serving the backend failed.
+    #[error(transparent)]
+    Serve(#[from] ServeError),
+}
+
+/// Runs the perception-worker with the backend of `config` until a stop is requested.
+pub fn run(config: &dlo_graph::GraphConfig) -> Result<PerceptionSummary, WorkerError> {
+    match config.perception {
+        dlo_graph::config::PerceptionSection::Emulated => {
+            let sim = config.sim("perception backend `emulated`")?;
+            let node = GraphNode::new(&config.graph.prefix, "perception-worker")?;
+            let backend = Emulated::new(&node, &sim.scene, &sim.perception, sim.image_divisor)
+                .map_err(WorkerError::Emulated)?;
+            Ok(serve(&node, backend)?)
+        }
+    }
 }

@@ -10,10 +10,44 @@
 use dlo_graph::config::RobotSection;
 use dlo_graph::GraphConfig;
 use dlo_ipc::wake::TICK;
-use dlo_ipc::{monotonic_ns, port_error as err, GraphNode, Notify, WakeOn};
-use dlo_recorder::Recording;
+use dlo_ipc::{monotonic_ns, GraphError, GraphNode, Notify, PortError, WakeError, WakeOn};
+use dlo_recorder::{DecodeError, RecordError, Recording};
 use shm_schema::services::{self, MOTION_COMMANDS, ROBOT_STATE};
-use shm_schema::{MotionCommand, Payload, RobotState};
+use shm_schema::{MotionCommand, Payload, RobotState, SchemaError};
+
+/// The replayed robot could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    /// The graph's `[robot]` is not a recording: robot-replay serves `source = "recording"`
+    /// only (the launcher starts sim-robot for `sim`).
+    #[error("robot-replay needs [robot] source = \"recording\" in the graph file")]
+    NotARecording,
+    /// The recording cannot be opened: check `[robot] path`.
+    #[error("cannot read the robot's recording")]
+    Recording(#[source] RecordError),
+    /// A recorded robot state or command does not decode (a recording of another schema
+    /// version: record it again with this build).
+    #[error("a message of the robot's recording does not decode")]
+    Decode(#[source] DecodeError),
+    /// The recording holds no robot state: replay a run that recorded its robot.
+    #[error("{}: no robot state recorded", path.display())]
+    NoStates {
+        /// The recording.
+        path: std::path::PathBuf,
+    },
+    /// The node could not be created.
+    #[error(transparent)]
+    Node(#[from] GraphError),
+    /// A service could not be opened.
+    #[error(transparent)]
+    Schema(#[from] SchemaError),
+    /// A port could not be created or used.
+    #[error(transparent)]
+    Port(#[from] PortError),
+    /// A wake-up event could not be set up or waited on.
+    #[error(transparent)]
+    Wake(#[from] WakeError),
+}
 
 /// What the replayed robot did.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -25,45 +59,44 @@ pub struct ReplaySummary {
 }
 
 /// The recorded robot states and motion commands of `recording`, in order.
-pub fn recorded(recording: &Recording) -> Result<(Vec<RobotState>, Vec<MotionCommand>), String> {
+pub fn recorded(
+    recording: &Recording,
+) -> Result<(Vec<RobotState>, Vec<MotionCommand>), ReplayError> {
     let states = recording
         .messages_on(ROBOT_STATE.name)
-        .map(|m| m.decode::<RobotState>().map_err(|e| e.to_string()))
+        .map(|m| m.decode::<RobotState>().map_err(ReplayError::Decode))
         .collect::<Result<Vec<_>, _>>()?;
     let commands = recording
         .messages_on(MOTION_COMMANDS.name)
-        .map(|m| m.decode::<MotionCommand>().map_err(|e| e.to_string()))
+        .map(|m| m.decode::<MotionCommand>().map_err(ReplayError::Decode))
         .collect::<Result<Vec<_>, _>>()?;
     if states.is_empty() {
-        return Err(format!(
-            "{}: no robot state recorded",
-            recording.path.display()
-        ));
+        return Err(ReplayError::NoStates {
+            path: recording.path.clone(),
+        });
     }
     Ok((states, commands))
 }
 
 /// Replays the robot of `config`'s `[robot]` recording until a stop is requested.
-pub fn run(config: &GraphConfig) -> Result<ReplaySummary, String> {
+pub fn run(config: &GraphConfig) -> Result<ReplaySummary, ReplayError> {
     let Some(RobotSection::Recording { path }) = &config.robot else {
-        return Err("robot-replay needs [robot] source = \"recording\" in the graph file".into());
+        return Err(ReplayError::NotARecording);
     };
-    let recording = Recording::open(path).map_err(|e| e.to_string())?;
+    let recording = Recording::open(path).map_err(ReplayError::Recording)?;
     if let Some(damage) = &recording.damage {
         eprintln!("robot-replay: warning: {damage}; replaying what was read before it");
     }
     let (states, commands) = recorded(&recording)?;
-    let node = GraphNode::new(&config.graph.prefix, "robot-replay").map_err(|e| e.to_string())?;
-    let publisher = services::open_or_create_robot_state(&node.node)
-        .map_err(|e| e.to_string())?
+    let node = GraphNode::new(&config.graph.prefix, "robot-replay")?;
+    let publisher = services::open_or_create_robot_state(&node.node)?
         .publisher_builder()
         .create()
-        .map_err(|e| err("robot state publisher", e))?;
-    let subscriber = services::open_or_create_motion_commands(&node.node)
-        .map_err(|e| e.to_string())?
+        .map_err(|e| PortError::create(&ROBOT_STATE, "publisher", e))?;
+    let subscriber = services::open_or_create_motion_commands(&node.node)?
         .subscriber_builder()
         .create()
-        .map_err(|e| err("motion command subscriber", e))?;
+        .map_err(|e| PortError::create(&MOTION_COMMANDS, "subscriber", e))?;
     let on_commands = WakeOn::new(&node, &MOTION_COMMANDS)?;
     let states_sent = Notify::new(&node, &ROBOT_STATE)?;
     dlo_ipc::graph::announce_ready("robot-replay");
@@ -71,16 +104,18 @@ pub fn run(config: &GraphConfig) -> Result<ReplaySummary, String> {
     let send = |state: &RobotState| {
         let mut s = *state;
         s.stamp_ns = monotonic_ns();
-        publisher.send_copy(s).map_err(|e| err("robot state", e))?;
+        publisher
+            .send_copy(s)
+            .map_err(|e| PortError::transfer(&ROBOT_STATE, "send", e))?;
         states_sent.notify();
-        Ok::<(), String>(())
+        Ok::<(), PortError>(())
     };
     send(&states[0])?;
     let mut summary = ReplaySummary::default();
     while !dlo_ipc::stop::requested() {
         let Some(sample) = subscriber
             .receive()
-            .map_err(|e| err("motion commands", e))?
+            .map_err(|e| PortError::transfer(&MOTION_COMMANDS, "receive", e))?
         else {
             on_commands.wait(TICK)?;
             continue;

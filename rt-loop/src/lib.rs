@@ -42,9 +42,11 @@ use std::time::Duration;
 use dlo_core::grasp::control_step;
 use dlo_core::pose::{Palm, Pose, World};
 use dlo_graph::config::RtLoopSection;
-use dlo_graph::GraphConfig;
+use dlo_graph::{GraphConfig, MethodError};
 use dlo_ipc::convert::{pose_from_wire, pose_to_wire};
-use dlo_ipc::{monotonic_ns, port_error as err, Deadline, GraphNode, Notify, WakeOn};
+use dlo_ipc::{
+    monotonic_ns, Deadline, GraphError, GraphNode, Notify, PortError, WakeError, WakeOn,
+};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::ReceiveError;
@@ -54,8 +56,44 @@ use shm_schema::services::{
 };
 use shm_schema::{
     CycleEvent, CycleOutcome, CyclePhase, FrameHeader, MaskHeader, MotionCommand, MotionKind,
-    Pose7, RobotState, SplineState, SplineStatus, REASON_CAPACITY, SCHEMA_VERSION,
+    Pose7, RobotState, SchemaError, SplineState, SplineStatus, REASON_CAPACITY, SCHEMA_VERSION,
 };
+
+/// The rt-loop could not start its episode. (Everything that goes wrong *during* the episode
+/// ends it in the safe state instead: see [`Verdict::SafeStop`].)
+#[derive(Debug, thiserror::Error)]
+pub enum RtLoopError {
+    /// The method configuration of `[method]` (the control law's γ and cycles) could not be had.
+    #[error(transparent)]
+    Method(#[from] MethodError),
+    /// The node could not be created.
+    #[error(transparent)]
+    Node(#[from] GraphError),
+    /// A service could not be opened.
+    #[error(transparent)]
+    Schema(#[from] SchemaError),
+    /// A port could not be created.
+    #[error(transparent)]
+    Port(#[from] PortError),
+    /// A wake-up event could not be set up.
+    #[error(transparent)]
+    Wake(#[from] WakeError),
+}
+
+/// An error and its sources, displayed on one line without allocating.
+struct Chain<'a>(&'a dyn std::error::Error);
+
+impl core::fmt::Display for Chain<'_> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "{}", self.0)?;
+        let mut source = self.0.source();
+        while let Some(e) = source {
+            write!(f, ": {e}")?;
+            source = e.source();
+        }
+        Ok(())
+    }
+}
 
 /// A reason, formatted without allocating.
 pub type Reason = heapless::String<REASON_CAPACITY>;
@@ -130,40 +168,33 @@ pub struct Ports {
 
 impl Ports {
     /// Opens (or creates) every service the rt-loop uses and its ports.
-    pub fn new(node: &GraphNode) -> Result<Self, String> {
+    pub fn new(node: &GraphNode) -> Result<Self, RtLoopError> {
         let n = &node.node;
-        let s = |e: shm_schema::SchemaError| e.to_string();
         Ok(Ports {
-            frames: services::open_or_create_camera_frames(n)
-                .map_err(s)?
+            frames: services::open_or_create_camera_frames(n)?
                 .subscriber_builder()
                 .create()
-                .map_err(|e| err("frame subscriber", e))?,
-            masks: services::open_or_create_masks(n)
-                .map_err(s)?
+                .map_err(|e| PortError::create(&CAMERA_FRAMES, "subscriber", e))?,
+            masks: services::open_or_create_masks(n)?
                 .subscriber_builder()
                 .create()
-                .map_err(|e| err("mask subscriber", e))?,
-            splines: services::open_or_create_spline_states(n)
-                .map_err(s)?
+                .map_err(|e| PortError::create(&MASKS, "subscriber", e))?,
+            splines: services::open_or_create_spline_states(n)?
                 .subscriber_builder()
                 .create()
-                .map_err(|e| err("spline state subscriber", e))?,
-            robot: services::open_or_create_robot_state(n)
-                .map_err(s)?
+                .map_err(|e| PortError::create(&SPLINE_STATES, "subscriber", e))?,
+            robot: services::open_or_create_robot_state(n)?
                 .subscriber_builder()
                 .create()
-                .map_err(|e| err("robot state subscriber", e))?,
-            commands: services::open_or_create_motion_commands(n)
-                .map_err(s)?
+                .map_err(|e| PortError::create(&ROBOT_STATE, "subscriber", e))?,
+            commands: services::open_or_create_motion_commands(n)?
                 .publisher_builder()
                 .create()
-                .map_err(|e| err("motion command publisher", e))?,
-            events: services::open_or_create_cycle_events(n)
-                .map_err(s)?
+                .map_err(|e| PortError::create(&MOTION_COMMANDS, "publisher", e))?,
+            events: services::open_or_create_cycle_events(n)?
                 .publisher_builder()
                 .create()
-                .map_err(|e| err("cycle event publisher", e))?,
+                .map_err(|e| PortError::create(&CYCLE_EVENTS, "publisher", e))?,
             on_frames: WakeOn::new(node, &CAMERA_FRAMES)?,
             on_masks: WakeOn::new(node, &MASKS)?,
             on_splines: WakeOn::new(node, &SPLINE_STATES)?,
@@ -185,9 +216,9 @@ impl Ports {
 }
 
 /// Runs one episode with the graph of `config` and returns how it ended.
-pub fn run(config: &GraphConfig) -> Result<Verdict, String> {
+pub fn run(config: &GraphConfig) -> Result<Verdict, RtLoopError> {
     let settings = Settings::of(config)?;
-    let node = GraphNode::new(&config.graph.prefix, "rt-loop").map_err(|e| e.to_string())?;
+    let node = GraphNode::new(&config.graph.prefix, "rt-loop")?;
     let ports = Ports::new(&node)?;
     dlo_ipc::graph::announce_ready("rt-loop");
     let mut scheduler = Scheduler::new(&ports, &config.rt_loop, settings);
@@ -212,7 +243,7 @@ pub struct Settings<'a> {
 impl<'a> Settings<'a> {
     /// The settings of the graph `config`: the control law of its `[method]`, its episode,
     /// prefix and robot process.
-    pub fn of(config: &'a GraphConfig) -> Result<Self, String> {
+    pub fn of(config: &'a GraphConfig) -> Result<Self, MethodError> {
         let method = config.method_config()?;
         Ok(Settings {
             gamma: method.control.gamma,
@@ -392,7 +423,11 @@ impl<'a> Scheduler<'a> {
                 return Err(self.stop(
                     phase,
                     CycleOutcome::PeerLost,
-                    format_args!("while waiting for {what} from {}: {e}", self.peer(phase)),
+                    format_args!(
+                        "while waiting for {what} from {}: {}",
+                        self.peer(phase),
+                        Chain(&e)
+                    ),
                 ));
             }
         }
@@ -404,7 +439,11 @@ impl<'a> Scheduler<'a> {
         self.stop(
             phase,
             CycleOutcome::PeerLost,
-            format_args!("cannot receive {service} from {}: {e:?}", self.peer(phase)),
+            format_args!(
+                "cannot receive {service} from {}: {}",
+                self.peer(phase),
+                Chain(&e)
+            ),
         )
     }
 

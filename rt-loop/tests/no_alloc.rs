@@ -117,15 +117,21 @@ fn no_allocation_inside_a_cycle() {
     {
         let c = config.clone();
         peers.push(std::thread::spawn(move || {
-            spline_optimiser::run(&c).map(|_| ())
+            spline_optimiser::run(&c)
+                .map(|_| ())
+                .map_err(|e| e.to_string())
         }));
         let c = config.clone();
         peers.push(std::thread::spawn(move || {
-            perception_worker::run(&c).map(|_| ())
+            perception_worker::run(&c)
+                .map(|_| ())
+                .map_err(|e| e.to_string())
         }));
         let c = config.clone();
         peers.push(std::thread::spawn(move || {
-            camera_capture::run(&c).map(|_| ())
+            camera_capture::run(&c)
+                .map(|_| ())
+                .map_err(|e| e.to_string())
         }));
     }
     let start = Instant::now();
@@ -139,7 +145,9 @@ fn no_allocation_inside_a_cycle() {
     std::thread::sleep(Duration::from_millis(200));
     {
         let c = config.clone();
-        peers.push(std::thread::spawn(move || sim_robot::run(&c).map(|_| ())));
+        peers.push(std::thread::spawn(move || {
+            sim_robot::run(&c).map(|_| ()).map_err(|e| e.to_string())
+        }));
     }
     let mut scheduler = Scheduler::new(&ports, &config.rt_loop, Settings::of(&config).unwrap());
     let mut cycles = 0;

@@ -13,10 +13,10 @@
 //! episode runner (`hsr_sim::episode`), so both runs move the robot identically.
 
 use dlo_core::pose::{Palm, Pose, World};
-use dlo_graph::GraphConfig;
+use dlo_graph::{GraphConfig, MissingSim};
 use dlo_ipc::convert::{pose_from_wire, pose_to_wire};
 use dlo_ipc::wake::TICK;
-use dlo_ipc::{monotonic_ns, port_error, GraphNode, Notify, WakeOn};
+use dlo_ipc::{monotonic_ns, GraphError, GraphNode, Notify, PortError, WakeError, WakeOn};
 use hsr_sim::episode::{stream_seed, ROBOT_STREAM};
 use hsr_sim::gripper::Gripper;
 use hsr_sim::layout::{Scene, SceneSpec};
@@ -25,8 +25,46 @@ use hsr_sim::robot::{MoveError, RobotSpec, SimRobot};
 use nalgebra::Point3;
 use shm_schema::services::{self, MOTION_COMMANDS, ROBOT_STATE, SIM_ROBOT_TRUTH};
 use shm_schema::{
-    MotionCommand, MotionKind, RobotFault, RobotState, SimTruth, TruthKind, SCHEMA_VERSION,
+    MotionCommand, MotionKind, RobotFault, RobotState, SchemaError, SimTruth, TruthKind,
+    SCHEMA_VERSION,
 };
+
+/// The simulated robot could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum SimRobotError {
+    /// Robot source `sim` without a `[sim]` section.
+    #[error(transparent)]
+    MissingSim(#[from] MissingSim),
+    /// `[sim] scene` is not a scene id (e.g. `cable-black-s-curve-s1`).
+    #[error("sim.scene `{scene}`: {reason}")]
+    Scene {
+        /// The value.
+        scene: String,
+        /// Why it is not a scene.
+        reason: String,
+    },
+    /// `[sim] robot` is not a robot model (`hsr` or `exact`, with overrides such as
+    /// `hsr,arm_mm=0`).
+    #[error("sim.robot `{robot}`: {reason}")]
+    Robot {
+        /// The value.
+        robot: String,
+        /// Why it is not a robot.
+        reason: String,
+    },
+    /// The node could not be created.
+    #[error(transparent)]
+    Node(#[from] GraphError),
+    /// A service could not be opened.
+    #[error(transparent)]
+    Schema(#[from] SchemaError),
+    /// A port could not be created or used.
+    #[error(transparent)]
+    Port(#[from] PortError),
+    /// A wake-up event could not be set up or waited on.
+    #[error(transparent)]
+    Wake(#[from] WakeError),
+}
 
 /// What the robot did in a run.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -40,10 +78,16 @@ pub struct RobotSummary {
 }
 
 /// The scene and robot of `config`'s `[sim]` section, and the rig's start pose.
-pub fn setup(config: &GraphConfig) -> Result<(Scene, RobotSpec, Pose<World, Palm>), String> {
+pub fn setup(config: &GraphConfig) -> Result<(Scene, RobotSpec, Pose<World, Palm>), SimRobotError> {
     let sim = config.sim("sim-robot")?;
-    let spec = SceneSpec::parse_id(&sim.scene).map_err(|e| format!("sim.scene: {e}"))?;
-    let robot = RobotSpec::parse(&sim.robot).map_err(|e| format!("sim.robot: {e}"))?;
+    let spec = SceneSpec::parse_id(&sim.scene).map_err(|reason| SimRobotError::Scene {
+        scene: sim.scene.clone(),
+        reason,
+    })?;
+    let robot = RobotSpec::parse(&sim.robot).map_err(|reason| SimRobotError::Robot {
+        robot: sim.robot.clone(),
+        reason,
+    })?;
     let scene = Scene::generate(spec);
     let centre = Point3::new(
         scene.table.centre.x,
@@ -89,29 +133,23 @@ fn execute(robot: &mut SimRobot, command: &MotionCommand, closed: bool) -> Done 
 }
 
 /// Runs the simulated robot until a stop is requested (SIGINT/SIGTERM).
-pub fn run(config: &GraphConfig) -> Result<RobotSummary, String> {
+pub fn run(config: &GraphConfig) -> Result<RobotSummary, SimRobotError> {
     let (scene, spec, start) = setup(config)?;
     let gripper = Gripper::default();
     let mut robot = SimRobot::new(spec, start, stream_seed(&scene, ROBOT_STREAM));
-    let node = GraphNode::new(&config.graph.prefix, "sim-robot").map_err(|e| e.to_string())?;
-    let state_service =
-        services::open_or_create_robot_state(&node.node).map_err(|x| x.to_string())?;
-    let truth_service =
-        services::open_or_create_sim_robot_truth(&node.node).map_err(|x| x.to_string())?;
-    let command_service =
-        services::open_or_create_motion_commands(&node.node).map_err(|x| x.to_string())?;
-    let states = state_service
+    let node = GraphNode::new(&config.graph.prefix, "sim-robot")?;
+    let states = services::open_or_create_robot_state(&node.node)?
         .publisher_builder()
         .create()
-        .map_err(|x| port_error("robot state publisher", x))?;
-    let truths = truth_service
+        .map_err(|e| PortError::create(&ROBOT_STATE, "publisher", e))?;
+    let truths = services::open_or_create_sim_robot_truth(&node.node)?
         .publisher_builder()
         .create()
-        .map_err(|x| port_error("robot truth publisher", x))?;
-    let commands = command_service
+        .map_err(|e| PortError::create(&SIM_ROBOT_TRUTH, "publisher", e))?;
+    let commands = services::open_or_create_motion_commands(&node.node)?
         .subscriber_builder()
         .create()
-        .map_err(|x| port_error("motion command subscriber", x))?;
+        .map_err(|e| PortError::create(&MOTION_COMMANDS, "subscriber", e))?;
     let on_commands = WakeOn::new(&node, &MOTION_COMMANDS)?;
     let states_sent = Notify::new(&node, &ROBOT_STATE)?;
     let truths_sent = Notify::new(&node, &SIM_ROBOT_TRUTH)?;
@@ -122,12 +160,12 @@ pub fn run(config: &GraphConfig) -> Result<RobotSummary, String> {
                    truth: (TruthKind, &Pose<World, Palm>, u32),
                    closed: bool,
                    fault: u32|
-     -> Result<(), String> {
+     -> Result<(), PortError> {
         // Truth first: the camera renders when the state arrives and needs it by then.
         let t = SimTruth::new(truth.0, seq, monotonic_ns(), pose_to_wire(truth.1), truth.2);
         truths
             .send_copy(t)
-            .map_err(|x| port_error("robot truth", x))?;
+            .map_err(|e| PortError::transfer(&SIM_ROBOT_TRUTH, "send", e))?;
         truths_sent.notify();
         let s = RobotState::new(
             monotonic_ns(),
@@ -139,7 +177,7 @@ pub fn run(config: &GraphConfig) -> Result<RobotSummary, String> {
         );
         states
             .send_copy(s)
-            .map_err(|x| port_error("robot state", x))?;
+            .map_err(|e| PortError::transfer(&ROBOT_STATE, "send", e))?;
         states_sent.notify();
         Ok(())
     };
@@ -158,7 +196,7 @@ pub fn run(config: &GraphConfig) -> Result<RobotSummary, String> {
     while !dlo_ipc::stop::requested() {
         let Some(sample) = commands
             .receive()
-            .map_err(|x| port_error("motion commands", x))?
+            .map_err(|e| PortError::transfer(&MOTION_COMMANDS, "receive", e))?
         else {
             on_commands.wait(TICK)?;
             continue;

@@ -30,7 +30,7 @@ use dlo_ipc::convert::{
     camera_from_wire, grasp_to_wire, mask_from_bytes, pose_from_wire, spline_to_state,
 };
 use dlo_ipc::wake::TICK;
-use dlo_ipc::{monotonic_ns, port_error as err, GraphNode, Notify, WakeOn};
+use dlo_ipc::{monotonic_ns, GraphNode, Notify, WakeOn};
 use shm_schema::services::{self, MASKS, SPLINE_STATES};
 use shm_schema::{DepthKind, FrameHeader, SplineState, SplineStatus, MAX_FRAMES};
 
@@ -211,33 +211,103 @@ impl Optimiser {
     }
 }
 
+// The process loop's own imports, kept with it.
+use dlo_ipc::{GraphError, PortError, WakeError};
+use shm_schema::services::{CAMERA_FRAMES, DEPTH};
+use shm_schema::SchemaError;
+
+/// The spline-optimiser could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum OptimiserError {
+    /// The method configuration of `[method]` could not be had.
+    #[error(transparent)]
+    Method(#[from] dlo_graph::MethodError),
+    /// A depth map's header names no known kind: the perception backend and this process are
+    /// of different schema versions; rebuild both.
+    #[error("depth of frame {frame_id}: unknown kind")]
+    DepthKind {
+        /// The frame.
+        frame_id: u64,
+        /// The value found.
+        #[source]
+        source: SchemaError,
+    },
+    /// A depth map's values do not fill its header's size: the perception backend writes a
+    /// wrong header.
+    #[error("depth of frame {frame_id}: {len} values, the header says {width} × {height}")]
+    DepthSize {
+        /// The frame.
+        frame_id: u64,
+        /// The header's width.
+        width: u32,
+        /// The header's height.
+        height: u32,
+        /// The values sent.
+        len: usize,
+    },
+    /// A mask came before (or without) its camera frame: every frame must reach the optimiser
+    /// before its mask (the camera publishes before the perception can mask it).
+    #[error("mask of frame {frame_id} arrived without its camera frame")]
+    MaskWithoutFrame {
+        /// The frame.
+        frame_id: u64,
+    },
+    /// A mask's size differs from its frame's: the perception backend must mask the raw image.
+    #[error("mask of frame {frame_id} is {mask_width}x{mask_height}, the frame {width}x{height}")]
+    MaskSize {
+        /// The frame.
+        frame_id: u64,
+        /// The mask's width.
+        mask_width: u32,
+        /// The mask's height.
+        mask_height: u32,
+        /// The frame's width.
+        width: u32,
+        /// The frame's height.
+        height: u32,
+    },
+    /// The method could not take the mask (the message of [`Optimiser::mask`]).
+    #[error("frame {frame_id}: {message}")]
+    Step {
+        /// The frame.
+        frame_id: u64,
+        /// What went wrong.
+        message: String,
+    },
+    /// The node could not be created.
+    #[error(transparent)]
+    Node(#[from] GraphError),
+    /// A service could not be opened.
+    #[error(transparent)]
+    Schema(#[from] SchemaError),
+    /// A port could not be created or used.
+    #[error(transparent)]
+    Port(#[from] PortError),
+    /// A wake-up event could not be set up or waited on.
+    #[error(transparent)]
+    Wake(#[from] WakeError),
+}
+
 /// Runs the spline-optimiser until a stop is requested.
-pub fn run(config: &GraphConfig) -> Result<OptimiserSummary, String> {
+pub fn run(config: &GraphConfig) -> Result<OptimiserSummary, OptimiserError> {
     let method = config.method_config()?;
-    let node =
-        GraphNode::new(&config.graph.prefix, "spline-optimiser").map_err(|e| e.to_string())?;
-    let frames_service =
-        services::open_or_create_camera_frames(&node.node).map_err(|e| e.to_string())?;
-    let masks_service = services::open_or_create_masks(&node.node).map_err(|e| e.to_string())?;
-    let depth_service = services::open_or_create_depth(&node.node).map_err(|e| e.to_string())?;
-    let states_service =
-        services::open_or_create_spline_states(&node.node).map_err(|e| e.to_string())?;
-    let frames = frames_service
+    let node = GraphNode::new(&config.graph.prefix, "spline-optimiser")?;
+    let frames = services::open_or_create_camera_frames(&node.node)?
         .subscriber_builder()
         .create()
-        .map_err(|e| err("frame subscriber", e))?;
-    let masks = masks_service
+        .map_err(|e| PortError::create(&CAMERA_FRAMES, "subscriber", e))?;
+    let masks = services::open_or_create_masks(&node.node)?
         .subscriber_builder()
         .create()
-        .map_err(|e| err("mask subscriber", e))?;
-    let depths = depth_service
+        .map_err(|e| PortError::create(&MASKS, "subscriber", e))?;
+    let depths = services::open_or_create_depth(&node.node)?
         .subscriber_builder()
         .create()
-        .map_err(|e| err("depth subscriber", e))?;
-    let states = states_service
+        .map_err(|e| PortError::create(&DEPTH, "subscriber", e))?;
+    let states = services::open_or_create_spline_states(&node.node)?
         .publisher_builder()
         .create()
-        .map_err(|e| err("spline state publisher", e))?;
+        .map_err(|e| PortError::create(&SPLINE_STATES, "publisher", e))?;
     // Frames and depth come before the mask they go with: the mask is the one to wait for.
     let on_masks = WakeOn::new(&node, &MASKS)?;
     let states_sent = Notify::new(&node, &SPLINE_STATES)?;
@@ -247,22 +317,37 @@ pub fn run(config: &GraphConfig) -> Result<OptimiserSummary, String> {
     let mut headers: VecDeque<FrameHeader> = VecDeque::with_capacity(MAX_FRAMES);
     let mut summary = OptimiserSummary::default();
     while !dlo_ipc::stop::requested() {
-        while let Some(f) = frames.receive().map_err(|e| err("camera frames", e))? {
+        while let Some(f) = frames
+            .receive()
+            .map_err(|e| PortError::transfer(&CAMERA_FRAMES, "receive", e))?
+        {
             if headers.len() == MAX_FRAMES {
                 headers.pop_front();
             }
             headers.push_back(*f.user_header());
         }
-        while let Some(d) = depths.receive().map_err(|e| err("depth", e))? {
+        while let Some(d) = depths
+            .receive()
+            .map_err(|e| PortError::transfer(&DEPTH, "receive", e))?
+        {
             let h = *d.user_header();
-            let kind = h
-                .kind()
-                .map_err(|e| format!("depth of frame {}: {e}", h.frame_id))?;
+            let kind = h.kind().map_err(|source| OptimiserError::DepthKind {
+                frame_id: h.frame_id,
+                source,
+            })?;
             let values = Grid::from_vec(h.width as usize, h.height as usize, d.payload().to_vec())
-                .ok_or_else(|| format!("depth of frame {}: size does not match", h.frame_id))?;
+                .ok_or(OptimiserError::DepthSize {
+                    frame_id: h.frame_id,
+                    width: h.width,
+                    height: h.height,
+                    len: d.payload().len(),
+                })?;
             optimiser.depth(kind, values);
         }
-        let Some(m) = masks.receive().map_err(|e| err("masks", e))? else {
+        let Some(m) = masks
+            .receive()
+            .map_err(|e| PortError::transfer(&MASKS, "receive", e))?
+        else {
             on_masks.wait(TICK)?;
             continue;
         };
@@ -272,23 +357,31 @@ pub fn run(config: &GraphConfig) -> Result<OptimiserSummary, String> {
             .find(|h| h.frame_id == mask_header.frame_id)
             .copied()
         else {
-            return Err(format!(
-                "mask of frame {} arrived without its camera frame",
-                mask_header.frame_id
-            ));
+            return Err(OptimiserError::MaskWithoutFrame {
+                frame_id: mask_header.frame_id,
+            });
         };
         if (mask_header.width, mask_header.height) != (header.width, header.height) {
-            return Err(format!(
-                "mask of frame {} is {}x{}, the frame {}x{}",
-                header.frame_id, mask_header.width, mask_header.height, header.width, header.height
-            ));
+            return Err(OptimiserError::MaskSize {
+                frame_id: header.frame_id,
+                mask_width: mask_header.width,
+                mask_height: mask_header.height,
+                width: header.width,
+                height: header.height,
+            });
         }
-        let step = optimiser.mask(&header, m.payload())?;
+        let step =
+            optimiser
+                .mask(&header, m.payload())
+                .map_err(|message| OptimiserError::Step {
+                    frame_id: header.frame_id,
+                    message,
+                })?;
         drop(m);
         if let Step::State(state) = step {
             states
                 .send_copy(*state)
-                .map_err(|e| err("spline state", e))?;
+                .map_err(|e| PortError::transfer(&SPLINE_STATES, "send", e))?;
             states_sent.notify();
             summary.states += 1;
         }
