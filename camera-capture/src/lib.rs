@@ -44,6 +44,10 @@ pub enum CaptureError {
         /// Why it is not a scene.
         reason: String,
     },
+    /// Camera source `ros` is the ros-adapter's, not this process's (the launcher starts the
+    /// ros-adapter for it).
+    #[error("camera source `ros` is served by the ros-adapter, not camera-capture")]
+    Ros,
     /// The recording of camera source `recording` cannot be opened: check `[camera] path`.
     #[error("cannot read the camera's recording")]
     Recording(#[source] RecordError),
@@ -194,6 +198,7 @@ pub fn run(config: &GraphConfig) -> Result<CaptureSummary, CaptureError> {
             }
             serve_recording(config, &recording)
         }
+        CameraSection::Ros => Err(CaptureError::Ros),
     }
 }
 

@@ -84,8 +84,8 @@ pub struct GraphConfig {
     pub camera: CameraSection,
     /// The perception backend.
     pub perception: PerceptionSection,
-    /// The robot: the simulator's or a recording's; absent on the robot itself (the ros-adapter
-    /// is the robot's process).
+    /// The robot: the simulator's, a recording's or the real one (`ros`); absent on the robot
+    /// itself, which is `ros` too. [`GraphConfig::robot_role`] names its process.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub robot: Option<RobotSection>,
     /// The simulator (scene, errors); absent on the robot.
@@ -209,6 +209,8 @@ pub enum CameraSection {
         /// The MCAP file.
         path: PathBuf,
     },
+    /// The HSR's hand camera, through the ros-adapter (image, camera_info and TF).
+    Ros,
 }
 
 /// `[robot]`.
@@ -222,24 +224,16 @@ pub enum RobotSection {
         /// The MCAP file.
         path: PathBuf,
     },
-}
-
-impl RobotSection {
-    /// The node (and executable) name of the robot's process.
-    pub fn node_name(section: Option<&RobotSection>) -> &'static str {
-        match section {
-            Some(RobotSection::Sim) => "sim-robot",
-            Some(RobotSection::Recording { .. }) => "robot-replay",
-            None => "ros-adapter",
-        }
-    }
+    /// The real HSR, through the ros-adapter (as no `[robot]` section).
+    Ros,
 }
 
 /// `[perception]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, tag = "backend", rename_all = "lowercase")]
 pub enum PerceptionSection {
-    /// The simulator's perception emulation (needs `[sim]` and the camera truth).
+    /// The simulator's perception emulation, the `sim-perception` process (needs `[sim]` and
+    /// the camera truth).
     Emulated,
 }
 
@@ -418,10 +412,11 @@ impl GraphConfig {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn sample() -> GraphConfig {
+    /// A simulated run's configuration.
+    pub(crate) fn sample() -> GraphConfig {
         GraphConfig {
             graph: GraphSection {
                 prefix: "dlograsp_test_1".into(),

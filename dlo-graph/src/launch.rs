@@ -1,10 +1,14 @@
 //! The launcher: starts the processes of a run in dependency order, waits until each has
 //! announced that its ports exist, supervises them, and stops them cleanly.
 //!
+//! Which processes: [`Role::for_config`] (the camera, perception and robot processes follow
+//! from the graph file's `[camera]`, `[perception]` and `[robot]`). Every executable is looked
+//! for before the first is started, so a missing one fails the launch with nothing started.
+//!
 //! Order: the recorder first (it must be subscribed before anything is published, or history-0
 //! services such as motion commands would be lost), then the consumers before their producers
-//! (spline-optimiser, perception-worker, camera capture), the rt-loop, and the robot last: its
-//! first state starts the episode. Each process prints `ready <name>` once its ports exist.
+//! (spline-optimiser, perception, camera capture), the rt-loop, and the robot last: its first
+//! state starts the episode. Each process prints `ready <name>` once its ports exist.
 //!
 //! The run ends when the rt-loop exits (episode done or safe stop). Then the others get SIGTERM
 //! in reverse order (the recorder last, so it records everything and closes its file), are
@@ -19,68 +23,27 @@ use std::time::{Duration, Instant};
 
 use crate::config::GraphConfig;
 
-/// A process of the graph.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Role {
-    /// Records every service.
-    Recorder,
-    /// Fits and refines the spline.
-    SplineOptimiser,
-    /// Masks and depth.
-    PerceptionWorker,
-    /// Frames.
-    CameraCapture,
-    /// The scheduler.
-    RtLoop,
-    /// The simulated HSR.
-    SimRobot,
-    /// The robot of a recording.
-    RobotReplay,
-}
-
-impl Role {
-    /// The executable's (and node's) name.
-    pub fn name(self) -> &'static str {
-        match self {
-            Role::Recorder => "recorder",
-            Role::SplineOptimiser => "spline-optimiser",
-            Role::PerceptionWorker => "perception-worker",
-            Role::CameraCapture => "camera-capture",
-            Role::RtLoop => "rt-loop",
-            Role::SimRobot => "sim-robot",
-            Role::RobotReplay => "robot-replay",
-        }
-    }
-
-    /// The roles of a run of `config`, in start order.
-    pub fn for_config(config: &GraphConfig) -> Vec<Role> {
-        let mut roles = Vec::new();
-        if config.record.is_some() {
-            roles.push(Role::Recorder);
-        }
-        roles.extend([
-            Role::SplineOptimiser,
-            Role::PerceptionWorker,
-            Role::CameraCapture,
-            Role::RtLoop,
-        ]);
-        match config.robot {
-            Some(crate::RobotSection::Sim) => roles.push(Role::SimRobot),
-            Some(crate::RobotSection::Recording { .. }) => roles.push(Role::RobotReplay),
-            None => {}
-        }
-        roles
-    }
-}
+pub use crate::role::Role;
 
 /// Launching or supervising failed.
 #[derive(Debug, thiserror::Error)]
 pub enum LaunchError {
-    /// An executable is missing.
+    /// An executable is missing: build every process (`cargo build --release --workspace`).
     #[error("{path}: not found (build every process: cargo build --release --workspace)")]
     Missing {
         /// Where it was looked for.
         path: PathBuf,
+    },
+    /// The graph asks for a process this workspace does not build (the ros-adapter, its own
+    /// issue): choose camera and robot sources the workspace has (`sim`, `recording`).
+    #[error("{name}: not found in {}: the graph's {asked_by} needs it, and this workspace does not build it yet (use `sim` or `recording`)", bin_dir.display())]
+    NotBuilt {
+        /// The process.
+        name: &'static str,
+        /// What in the graph file asks for it.
+        asked_by: &'static str,
+        /// Where it was looked for.
+        bin_dir: PathBuf,
     },
     /// A process could not be started.
     #[error("cannot start {name}: {error}")]
@@ -162,6 +125,34 @@ fn signal(child: &Child, signal: libc::c_int) {
             libc::kill(pid, signal);
         }
     }
+}
+
+/// Checks that the executable of every role of `config` exists.
+fn check_executables(
+    config: &GraphConfig,
+    roles: &[Role],
+    bin_dir: &Path,
+) -> Result<(), LaunchError> {
+    for &role in roles {
+        let path = bin_dir.join(role.name());
+        if path.is_file() {
+            continue;
+        }
+        if role.is_built_here() {
+            return Err(LaunchError::Missing { path });
+        }
+        let asked_by = if config.capture_role() == role {
+            "[camera] source = \"ros\""
+        } else {
+            "[robot] source = \"ros\" (or no [robot])"
+        };
+        return Err(LaunchError::NotBuilt {
+            name: role.name(),
+            asked_by,
+            bin_dir: bin_dir.to_path_buf(),
+        });
+    }
+    Ok(())
 }
 
 fn spawn(role: Role, graph_file: &Path, options: &LaunchOptions) -> Result<Running, LaunchError> {
@@ -266,10 +257,12 @@ impl Graph {
         graph_file: &Path,
         options: &LaunchOptions,
     ) -> Result<Graph, LaunchError> {
+        let roles = Role::for_config(config);
+        check_executables(config, &roles, &options.bin_dir)?;
         let prefix = config.graph.prefix.clone();
         let _ = dlo_ipc::graph::cleanup(&prefix);
         let mut running: Vec<Running> = Vec::new();
-        for role in Role::for_config(config) {
+        for role in roles {
             let started = spawn(role, graph_file, options).and_then(|mut r| {
                 let ready = wait_ready(&mut r, options.ready_timeout);
                 running.push(r);
@@ -362,4 +355,55 @@ pub fn launch(
     interrupted: &dyn Fn() -> bool,
 ) -> Result<RunOutcome, LaunchError> {
     Ok(Graph::start(config, graph_file, options)?.supervise(interrupted))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::tests::sample;
+    use crate::config::CameraSection;
+
+    #[test]
+    fn a_process_this_workspace_does_not_build_fails_the_launch_in_one_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut config = sample();
+        config.camera = CameraSection::Ros;
+        // Every other process is there: the ros-adapter is the one missing.
+        for role in Role::for_config(&config) {
+            if role.is_built_here() {
+                std::fs::write(dir.path().join(role.name()), "").unwrap();
+            }
+        }
+        let graph_file = dir.path().join("graph.toml");
+        let e = Graph::start(&config, &graph_file, &LaunchOptions::new(dir.path().into()))
+            .err()
+            .unwrap();
+        let text = e.to_string();
+        assert!(
+            matches!(
+                e,
+                LaunchError::NotBuilt {
+                    name: "ros-adapter",
+                    ..
+                }
+            ),
+            "{text}"
+        );
+        assert!(text.contains("[camera] source = \"ros\""), "{text}");
+        assert_eq!(text.lines().count(), 1, "{text}");
+    }
+
+    #[test]
+    fn a_missing_executable_is_found_before_anything_starts() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = sample();
+        let graph_file = dir.path().join("graph.toml");
+        let e = Graph::start(&config, &graph_file, &LaunchOptions::new(dir.path().into()))
+            .err()
+            .unwrap();
+        assert!(
+            matches!(&e, LaunchError::Missing { path } if path.ends_with("recorder")),
+            "{e}"
+        );
+    }
 }

@@ -10,6 +10,8 @@
 
 pub mod config;
 pub mod launch;
+pub mod role;
 
 pub use config::{ConfigError, Deadlines, GraphConfig, MethodError, MissingSim, RobotSection};
+pub use role::Role;
 pub mod process;

@@ -42,7 +42,7 @@ use std::time::Duration;
 use dlo_core::grasp::control_step;
 use dlo_core::pose::{Palm, Pose, World};
 use dlo_graph::config::RtLoopSection;
-use dlo_graph::{GraphConfig, MethodError};
+use dlo_graph::{GraphConfig, MethodError, Role};
 use dlo_ipc::convert::{pose_from_wire, pose_to_wire};
 use dlo_ipc::{
     monotonic_ns, Deadline, GraphError, GraphNode, Notify, PortError, WakeError, WakeOn,
@@ -236,13 +236,17 @@ pub struct Settings<'a> {
     pub episode: u64,
     /// The graph's iceoryx2 prefix (to tell a dead peer from a slow one).
     pub prefix: &'a str,
+    /// The node name of the process that publishes the camera frames.
+    pub capture_node: &'a str,
+    /// The node name of the process that publishes the masks.
+    pub perception_node: &'a str,
     /// The node name of the robot's process.
     pub robot_node: &'a str,
 }
 
 impl<'a> Settings<'a> {
     /// The settings of the graph `config`: the control law of its `[method]`, its episode,
-    /// prefix and robot process.
+    /// prefix, and the processes of its `[camera]`, `[perception]` and `[robot]`.
     pub fn of(config: &'a GraphConfig) -> Result<Self, MethodError> {
         let method = config.method_config()?;
         Ok(Settings {
@@ -250,7 +254,9 @@ impl<'a> Settings<'a> {
             cycles: method.control.cycles as u32,
             episode: config.graph.episode,
             prefix: &config.graph.prefix,
-            robot_node: dlo_graph::RobotSection::node_name(config.robot.as_ref()),
+            capture_node: config.capture_role().name(),
+            perception_node: config.perception_role().name(),
+            robot_node: config.robot_role().name(),
         })
     }
 }
@@ -450,9 +456,9 @@ impl<'a> Scheduler<'a> {
     /// The process a phase waits for.
     fn peer(&self, phase: CyclePhase) -> &'a str {
         match phase {
-            CyclePhase::Capture => "camera-capture",
-            CyclePhase::Perceive => "perception-worker",
-            CyclePhase::Optimise => "spline-optimiser",
+            CyclePhase::Capture => self.settings.capture_node,
+            CyclePhase::Perceive => self.settings.perception_node,
+            CyclePhase::Optimise => Role::SplineOptimiser.name(),
             _ => self.settings.robot_node,
         }
     }
