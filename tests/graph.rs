@@ -38,7 +38,7 @@ fn bin_dir() -> PathBuf {
         .to_path_buf();
     for role in [
         Role::SplineOptimiser,
-        Role::PerceptionWorker,
+        Role::SimPerception,
         Role::CameraCapture,
         Role::RtLoop,
         Role::SimRobot,
@@ -364,9 +364,9 @@ fn a_killed_camera_stops_the_episode_safely() {
 }
 
 #[test]
-fn a_killed_perception_worker_stops_the_episode_safely() {
+fn a_killed_perception_stops_the_episode_safely() {
     fault_ends_in_safe_state(
-        Role::PerceptionWorker,
+        Role::SimPerception,
         libc::SIGKILL,
         CyclePhase::Perceive,
         CycleOutcome::PeerLost,
@@ -404,9 +404,9 @@ fn a_stalled_camera_misses_its_deadline_safely() {
 }
 
 #[test]
-fn a_stalled_perception_worker_misses_its_deadline_safely() {
+fn a_stalled_perception_misses_its_deadline_safely() {
     fault_ends_in_safe_state(
-        Role::PerceptionWorker,
+        Role::SimPerception,
         libc::SIGSTOP,
         CyclePhase::Perceive,
         CycleOutcome::DeadlineMissed,

@@ -10,7 +10,7 @@
 //! |---|---|
 //! | `[camera] source = "sim"` or `"recording"` | `camera-capture` |
 //! | `[camera] source = "ros"` | `ros-adapter` |
-//! | `[perception] backend = "emulated"` | `perception-worker` |
+//! | `[perception] backend = "emulated"` | `sim-perception` |
 //! | `[robot] source = "sim"` | `sim-robot` |
 //! | `[robot] source = "recording"` | `robot-replay` |
 //! | `[robot] source = "ros"`, or no `[robot]` | `ros-adapter` |
@@ -93,7 +93,7 @@ impl GraphConfig {
     /// The process that publishes the masks and depth (`[perception] backend`).
     pub fn perception_role(&self) -> Role {
         match self.perception {
-            PerceptionSection::Emulated => Role::PerceptionWorker,
+            PerceptionSection::Emulated => Role::SimPerception,
         }
     }
 
@@ -120,7 +120,7 @@ mod tests {
             [
                 Role::Recorder,
                 Role::SplineOptimiser,
-                Role::PerceptionWorker,
+                Role::SimPerception,
                 Role::CameraCapture,
                 Role::RtLoop,
                 Role::SimRobot
@@ -144,7 +144,7 @@ mod tests {
             Role::for_config(&config),
             [
                 Role::SplineOptimiser,
-                Role::PerceptionWorker,
+                Role::SimPerception,
                 Role::CameraCapture,
                 Role::RtLoop,
                 Role::RobotReplay
@@ -165,7 +165,7 @@ mod tests {
                 Role::for_config(&config),
                 [
                     Role::SplineOptimiser,
-                    Role::PerceptionWorker,
+                    Role::SimPerception,
                     Role::RtLoop,
                     Role::RosAdapter
                 ]

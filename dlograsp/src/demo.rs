@@ -34,7 +34,7 @@ pub fn run(out: &Path, jobs: usize) -> anyhow::Result<()> {
     println!("{}", terminal_summary(&records, &bench_dir));
 
     let graph_dir = out.join("graph");
-    println!("The default scene as the process graph (camera-capture, perception-worker, spline-optimiser, rt-loop, sim-robot, recorder):");
+    println!("The default scene as the process graph (camera-capture, sim-perception, spline-optimiser, rt-loop, sim-robot, recorder):");
     let outcome = crate::graph_run::run(
         &crate::graph_run::RunArgs {
             scene: "cable-black-s-curve-s1".into(),

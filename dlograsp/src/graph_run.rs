@@ -1,4 +1,4 @@
-//! `dlograsp run`: one episode as the real process graph (camera capture, perception-worker,
+//! `dlograsp run`: one episode as the real process graph (camera capture, sim-perception,
 //! spline-optimiser, rt-loop, the simulated robot and the recorder, each its own process,
 //! talking over iceoryx2), against the built-in simulator.
 

@@ -188,7 +188,7 @@ pub enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
-    /// Replay a recorded run (its folder: graph.toml, recording.mcap) through perception-worker,
+    /// Replay a recorded run (its folder: graph.toml, recording.mcap) through the perception,
     /// spline-optimiser and rt-loop, and check that the spline states and motion commands come
     /// out byte-identical.
     Replay {

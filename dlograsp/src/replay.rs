@@ -1,4 +1,4 @@
-//! `dlograsp replay RUN`: feeds a recorded run back through perception-worker, spline-optimiser
+//! `dlograsp replay RUN`: feeds a recorded run back through the perception, spline-optimiser
 //! and rt-loop — the camera publishes the recorded frames, the robot answers with the recorded
 //! states — records the replay, and checks that its spline states and motion commands are
 //! byte-identical to the recorded ones (stamps aside: they are when things happened, which no

@@ -7,10 +7,14 @@
 //! of the graph: it receives the frames, asks the backend, and publishes what it gives.
 //! A backend that needs more than the frame (the simulator's emulation reads the true camera
 //! pose from a service of its own) opens its own ports on the process's node when it is built,
-//! before [`serve`] announces that the process is ready.
+//! before [`serve`] announces that the process is ready. The simulator's emulation is not here:
+//! it is the `sim-perception` process, which serves it with this crate's [`serve`], so that no
+//! robot process holds the simulator.
 //!
 //! The depth is published before the mask of the same frame, so that the spline-optimiser,
 //! which initialises on the second mask, always has it.
+
+#![warn(missing_docs)]
 
 use dlo_core::grid::{Grid, Mask};
 use dlo_ipc::wake::TICK;
@@ -211,35 +215,21 @@ pub fn serve<P: Perception>(
     Ok(summary)
 }
 
-mod emulated;
-pub use emulated::{Emulated, EmulatedError};
-
 /// The perception-worker could not run.
 #[derive(Debug, thiserror::Error)]
 pub enum WorkerError {
-    /// Perception backend `emulated` without a `[sim]` section.
-    #[error(transparent)]
-    MissingSim(#[from] dlo_graph::MissingSim),
-    /// The node could not be created.
-    #[error(transparent)]
-    Node(#[from] dlo_ipc::GraphError),
-    /// The backend could not be set up.
-    #[error("cannot set up the emulated perception")]
-    Emulated(#[source] EmulatedError),
-    /// Serving the backend failed.
-    #[error(transparent)]
-    Serve(#[from] ServeError),
+    /// The graph asks for the simulator's perception emulation, which is not one of the
+    /// robot's backends: it runs as the `sim-perception` process (the launcher starts that for
+    /// `[perception] backend = "emulated"`).
+    #[error("perception backend `emulated` is the simulator's, served by the sim-perception process, not perception-worker: run `sim-perception --graph FILE` (the launcher does)")]
+    Emulated,
 }
 
-/// Runs the perception-worker with the backend of `config` until a stop is requested.
+/// Runs the perception-worker with the backend of `config`'s `[perception]` until a stop is
+/// requested. The worker's backends are the robot's (the ONNX models, their own issue); the
+/// simulator's emulation is refused with [`WorkerError::Emulated`].
 pub fn run(config: &dlo_graph::GraphConfig) -> Result<PerceptionSummary, WorkerError> {
     match config.perception {
-        dlo_graph::config::PerceptionSection::Emulated => {
-            let sim = config.sim("perception backend `emulated`")?;
-            let node = GraphNode::new(&config.graph.prefix, "perception-worker")?;
-            let backend = Emulated::new(&node, &sim.scene, &sim.perception, sim.image_divisor)
-                .map_err(WorkerError::Emulated)?;
-            Ok(serve(&node, backend)?)
-        }
+        dlo_graph::config::PerceptionSection::Emulated => Err(WorkerError::Emulated),
     }
 }

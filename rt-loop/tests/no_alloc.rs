@@ -3,7 +3,7 @@
 //! allocation per published sample (inside `Publisher::loan_uninit`), so their count must equal
 //! the samples published in the cycle, and each must be small.
 //!
-//! The real peer processes' libraries (simulated robot, camera, perception-worker,
+//! The real peer processes' libraries (simulated robot, camera, sim-perception,
 //! spline-optimiser) run in threads of this test process and talk to the rt-loop over real
 //! iceoryx2 inter-process services. A counting global allocator counts the allocations made on
 //! the rt-loop's thread between the start and the end of every cycle (the scheduler's `Mark`s);
@@ -123,7 +123,7 @@ fn no_allocation_inside_a_cycle() {
         }));
         let c = config.clone();
         peers.push(std::thread::spawn(move || {
-            perception_worker::run(&c)
+            sim_perception::run(&c)
                 .map(|_| ())
                 .map_err(|e| e.to_string())
         }));

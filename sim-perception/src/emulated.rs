@@ -21,7 +21,7 @@ use rand_chacha::ChaCha8Rng;
 use shm_schema::services::{self, SIM_CAMERA_TRUTH};
 use shm_schema::{SchemaError, SimTruth, TruthKind};
 
-use crate::{FrameView, Perceived, Perception};
+use perception_worker::{FrameView, Perceived, Perception};
 
 /// How many camera truths are kept (the frame being perceived needs the latest).
 const TRUTHS_KEPT: usize = 16;
