@@ -3,7 +3,7 @@
 //! allocation per published sample (inside `Publisher::loan_uninit`), so their count must equal
 //! the samples published in the cycle, and each must be small.
 //!
-//! The real peer processes' libraries (simulated robot, camera, perception-worker,
+//! The real peer processes' libraries (simulated robot, camera, sim-perception,
 //! spline-optimiser) run in threads of this test process and talk to the rt-loop over real
 //! iceoryx2 inter-process services. A counting global allocator counts the allocations made on
 //! the rt-loop's thread between the start and the end of every cycle (the scheduler's `Mark`s);
@@ -117,15 +117,21 @@ fn no_allocation_inside_a_cycle() {
     {
         let c = config.clone();
         peers.push(std::thread::spawn(move || {
-            spline_optimiser::run(&c).map(|_| ())
+            spline_optimiser::run(&c)
+                .map(|_| ())
+                .map_err(|e| e.to_string())
         }));
         let c = config.clone();
         peers.push(std::thread::spawn(move || {
-            perception_worker::run(&c).map(|_| ())
+            sim_perception::run(&c)
+                .map(|_| ())
+                .map_err(|e| e.to_string())
         }));
         let c = config.clone();
         peers.push(std::thread::spawn(move || {
-            camera_capture::run(&c).map(|_| ())
+            camera_capture::run(&c)
+                .map(|_| ())
+                .map_err(|e| e.to_string())
         }));
     }
     let start = Instant::now();
@@ -139,7 +145,9 @@ fn no_allocation_inside_a_cycle() {
     std::thread::sleep(Duration::from_millis(200));
     {
         let c = config.clone();
-        peers.push(std::thread::spawn(move || sim_robot::run(&c).map(|_| ())));
+        peers.push(std::thread::spawn(move || {
+            sim_robot::run(&c).map(|_| ()).map_err(|e| e.to_string())
+        }));
     }
     let mut scheduler = Scheduler::new(&ports, &config.rt_loop, Settings::of(&config).unwrap());
     let mut cycles = 0;
