@@ -65,7 +65,7 @@ fn reconstruct_and_evaluate_a_synthetic_capture() {
         "{stdout}"
     );
 
-    // The spline file follows DESIGN.md.
+    // The spline file follows docs/formats.md.
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&spline).unwrap()).unwrap();
     assert_eq!(v["version"], 1);
     assert_eq!(v["frame"], "map");

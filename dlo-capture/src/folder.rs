@@ -291,7 +291,7 @@ pub struct FrameRecord<'a> {
     pub world_from_camera: Pose<World, CameraOptical>,
 }
 
-/// Writes capture folders (DESIGN.md, version 1).
+/// Writes capture folders (docs/formats.md, version 1).
 #[derive(Debug, Clone)]
 pub struct CaptureWriter {
     dir: PathBuf,

@@ -1,4 +1,4 @@
-//! The JSON shapes of DESIGN.md, as serde types.
+//! The JSON shapes of docs/formats.md, as serde types.
 
 use serde::{Deserialize, Serialize};
 

@@ -1,5 +1,5 @@
 #![warn(missing_docs)]
-//! Capture folders and spline files of DLOGrasp (DESIGN.md "Capture folder", version 1).
+//! Capture folders and spline files of DLOGrasp (docs/formats.md, version 1).
 //!
 //! Reading validates everything before any computation starts, and every error names the file
 //! and the field, so that a user can fix a capture by reading one line. Writing is atomic: a file

@@ -1,4 +1,4 @@
-//! The spline JSON of a reconstruction (DESIGN.md, "Output of a reconstruction").
+//! The spline JSON of a reconstruction (docs/formats.md, "The spline JSON").
 
 use std::path::Path;
 

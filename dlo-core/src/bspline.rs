@@ -3,7 +3,7 @@
 //!
 //! The DLO centreline is modelled as a cubic B-spline `g(u) = Σ_i c_i B_{i,3}(u)` (thesis section
 //! 3.5, Eq. 3.2) with an explicit, clamped knot vector `t_0 = … = t_3 < … < t_n = … = t_{n+3}`
-//! (`n` control points, `n + 4` knots; DESIGN.md "Conventions"). Clamping makes the curve start
+//! (`n` control points, `n + 4` knots; docs/formats.md, "Conventions"). Clamping makes the curve start
 //! at the first and end at the last control point, and the parameter domain is `[t_3, t_n]`.
 //!
 //! Why each part exists:
@@ -15,7 +15,7 @@
 //!   called ~10^5 times per optimisation, so it never allocates.
 //! - Arc length (adaptive Gauss–Legendre per knot span) drives the evaluation protocol (thesis
 //!   section 5.5: sample every 1 mm of arc length), the arc-length midpoint (the better grasp
-//!   point that DESIGN.md asks for) and equal-length resampling.
+//!   point) and equal-length resampling.
 //! - [`BSpline::closest_point`] is the *global* closest point (coarse scan of every span, then
 //!   golden-section and Newton refinement of every discrete local minimum), needed for the
 //!   reconstruction-error metric and the grasp-point error.

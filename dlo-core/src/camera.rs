@@ -13,7 +13,7 @@
 //!   analytic Jacobian, as the thesis does in step 2 of section 3.3).
 //!
 //! Normalised coordinates are `(x, y) = (X/Z, Y/Z)` in the optical frame (x right, y down,
-//! z forward); pixel centres sit at integer coordinates (DESIGN.md "Conventions").
+//! z forward); pixel centres sit at integer coordinates (docs/formats.md, "Conventions").
 //!
 //! Note: the thesis writes Eq. 4.1 as `p = D·K·[u, v, 1]ᵀ`; the back-projection needs the
 //! *inverse* of K, `p = D·K⁻¹·[u, v, 1]ᵀ`, which is what [`Camera::back_project_pinhole`] does.

@@ -1,7 +1,7 @@
 //! Row-major 2D grids: masks, distance maps, depth maps.
 //!
 //! Pixel `(u, v)` is column `u`, row `v`; the pixel centre sits at integer coordinates
-//! (DESIGN.md "Conventions"), so index `v * width + u` holds the value at `(u, v)`.
+//! (docs/formats.md, "Conventions"), so index `v * width + u` holds the value at `(u, v)`.
 
 /// A dense row-major grid of `T` with `width` columns and `height` rows.
 #[derive(Debug, Clone, PartialEq)]

@@ -1,4 +1,4 @@
-//! Evaluation metrics (DESIGN.md "Evaluation", thesis 5.5).
+//! Evaluation metrics (thesis 5.5, plus coverage and length ratio; docs/results.md).
 //!
 //! Reconstruction error: the estimate sampled every 1 mm of arc length, each sample's distance to
 //! the closest point of the reference; min, Q25, median, Q75, max (quantiles with linear

@@ -2,7 +2,7 @@
 //! (thesis section 4.3).
 //!
 //! A pose is named `a_from_b` and maps coordinates in frame `b` to frame `a`:
-//! `p_a = a_from_b * p_b` (DESIGN.md "Conventions"). [`Pose<To, From>`] carries both frames in
+//! `p_a = a_from_b * p_b` (docs/formats.md, "Conventions"). [`Pose<To, From>`] carries both frames in
 //! its type, so `world_from_palm * palm_from_camera` is a `Pose<World, CameraOptical>`, and
 //! chaining poses whose inner frames differ is a compile error rather than a wrong grasp.
 //!

@@ -9,7 +9,7 @@
 //!
 //! The source coordinate of a rectified pixel is Eq. 3.1 evaluated directly
 //! ([`Camera::distort_pixel`]); no Newton iteration is needed to build the map. Resampling is
-//! bilinear with pixel centres at integer coordinates (DESIGN.md "Conventions"). A neighbour
+//! bilinear with pixel centres at integer coordinates (docs/formats.md, "Conventions"). A neighbour
 //! whose bilinear weight is zero is not read, so with zero distortion the map is exactly the
 //! identity, down to the last row and column.
 //!

@@ -1,5 +1,5 @@
 //! The latency profile of a recording: how long each stage of the pipeline took, from the stamps
-//! the messages carry (DESIGN.md: "a recording alone yields the latency profile of every stage").
+//! the messages carry (a recording alone yields the latency profile of every stage).
 //!
 //! # Stages
 //!

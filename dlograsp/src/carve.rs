@@ -5,7 +5,7 @@
 //! 0.45 m); a reference B-spline is fitted to the carved voxels ([`fit_reference`], default
 //! [`ReferenceParams`]; fewer control points when the carved volume is too short for 40),
 //! optionally ordered by guide points, and written as a spline file
-//! (DESIGN.md "Output of a reconstruction") whose diagnostics say where it came from.
+//! (docs/formats.md, "The spline JSON") whose diagnostics say where it came from.
 //!
 //! Guide file: `{"points": [[x, y, z], ...]}`, world frame (`map`), metres, in order along the
 //! DLO; the spline's ends are pulled onto the first and last point.

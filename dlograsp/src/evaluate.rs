@@ -6,7 +6,7 @@ use dlo_capture::SplineFile;
 use dlo_core::metrics::{evaluate, Metrics};
 use serde_json::json;
 
-/// Reads both files and computes the metrics of DESIGN.md.
+/// Reads both files and computes the metrics of the thesis (5.5) plus coverage and length ratio.
 pub fn run(spline: &Path, reference: &Path) -> anyhow::Result<Metrics> {
     let estimate = SplineFile::read(spline)?;
     let reference = SplineFile::read(reference)?;

@@ -54,7 +54,7 @@ pub struct EpisodeOptions {
 pub enum Command {
     /// Reconstruct the DLO of a capture folder into a spline JSON.
     Reconstruct {
-        /// Capture folder (DESIGN.md format).
+        /// Capture folder (docs/formats.md).
         capture: PathBuf,
         /// Output spline JSON.
         #[arg(long)]

@@ -1,4 +1,4 @@
-//! Exports a simulated episode as a capture folder (DESIGN.md), so that `reconstruct` and
+//! Exports a simulated episode as a capture folder (docs/formats.md), so that `reconstruct` and
 //! `evaluate` can replay it offline: the reported masks and poses, the rendered RGB images, frame
 //! 0's relative disparity, the ground truth (`reference.json`, and `reference-<k>.json` for further
 //! strands) and `episode.json` with what only the simulator knows (true poses, the scene, the

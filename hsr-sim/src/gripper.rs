@@ -1,4 +1,4 @@
-//! The grasp success model (DESIGN.md "Evaluation"): does the HSR's parallel gripper, closing at
+//! The grasp success model (docs/method.md, "The simulator"): does the HSR's parallel gripper, closing at
 //! the true palm pose, catch the DLO?
 //!
 //! # Gripper numbers

@@ -184,7 +184,7 @@ pub fn synthesize(options: &SynthOptions) -> Result<Synthetic, dlo_core::fit::Fi
     })
 }
 
-/// Writes a synthetic capture folder to `dir` (DESIGN.md format) and `dir/reference.json`.
+/// Writes a synthetic capture folder to `dir` (docs/formats.md) and `dir/reference.json`.
 pub fn write_synthetic_capture(
     dir: &Path,
     options: &SynthOptions,

@@ -1,4 +1,4 @@
-//! Poses and camera intrinsics as plain arrays, in the conventions of DESIGN.md: SI units,
+//! Poses and camera intrinsics as plain arrays, in the conventions of docs/formats.md: SI units,
 //! poses named `a_from_b` (`p_a = a_from_b * p_b`), quaternions `[x, y, z, w]`, intrinsics as in
 //! ROS `camera_info` (plumb_bob distortion `[k1, k2, p1, p2, k3]`).
 

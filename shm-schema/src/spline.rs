@@ -1,5 +1,5 @@
 //! The spline state that the spline-optimiser publishes after each initialisation or refinement:
-//! a clamped cubic B-spline (explicit knots and control points, DESIGN.md "Conventions") and the
+//! a clamped cubic B-spline (explicit knots and control points, docs/formats.md, "Conventions") and the
 //! grasp derived from it, in fixed-capacity arrays so that it is one flat `Copy` value.
 
 use iceoryx2::prelude::ZeroCopySend;
