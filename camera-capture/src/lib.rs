@@ -420,3 +420,37 @@ pub fn serve(
     }
     Ok(summary)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shm_schema::{Pose7, RobotFault};
+
+    fn state(last_done_seq: u64, moving: bool, closed: bool, fault: u32) -> RobotState {
+        RobotState::new(0, last_done_seq, Pose7::IDENTITY, moving, closed, fault)
+    }
+
+    #[test]
+    fn the_first_settled_state_asks_for_a_view() {
+        assert!(view_due(&state(0, false, false, 0), None));
+    }
+
+    #[test]
+    fn a_view_is_due_once_per_completed_motion() {
+        // Captured after command 3: its state again (a repeat, or the answer to a `Stop`
+        // naming the last executed motion) is no new view; command 4's is.
+        assert!(!view_due(&state(3, false, false, 0), Some(3)));
+        assert!(!view_due(&state(2, false, false, 0), Some(3)));
+        assert!(view_due(&state(4, false, false, 0), Some(3)));
+    }
+
+    #[test]
+    fn no_view_while_moving_after_the_grasp_or_on_a_fault() {
+        assert!(!view_due(&state(4, true, false, 0), Some(3)));
+        assert!(!view_due(&state(4, false, true, 0), Some(3)));
+        assert!(!view_due(
+            &state(4, false, false, RobotFault::OutOfReach.as_u32()),
+            Some(3)
+        ));
+    }
+}

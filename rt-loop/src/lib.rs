@@ -19,6 +19,9 @@
 //! command, with the phase and the reason published as a [`CycleEvent`] and printed. A missed
 //! deadline is told apart from a dead peer by asking iceoryx2 which nodes are alive.
 //!
+//! What it accepts — spline states, poses, targets in the workspace box, the robot's answers —
+//! is decided by the plain functions of [`checks`], which the unit tests pin.
+//!
 //! Determinism: the rt-loop takes no decision from the clock except deadlines; the commands
 //! depend only on the robot states and spline states it receives, so a replay reproduces them.
 //!
@@ -39,11 +42,8 @@ use core::fmt::Write as _;
 use std::io::Write as _;
 use std::time::Duration;
 
-use dlo_core::grasp::control_step;
-use dlo_core::pose::{Palm, Pose, World};
 use dlo_graph::config::RtLoopSection;
 use dlo_graph::{GraphConfig, MethodError, Role};
-use dlo_ipc::convert::{pose_from_wire, pose_to_wire};
 use dlo_ipc::{
     monotonic_ns, Deadline, GraphError, GraphNode, Notify, PortError, WakeError, WakeOn,
 };
@@ -56,8 +56,12 @@ use shm_schema::services::{
 };
 use shm_schema::{
     CycleEvent, CycleOutcome, CyclePhase, FrameHeader, MaskHeader, MotionCommand, MotionKind,
-    Pose7, RobotState, SchemaError, SplineState, SplineStatus, REASON_CAPACITY, SCHEMA_VERSION,
+    Pose7, RobotState, SchemaError, SplineState, REASON_CAPACITY,
 };
+
+pub mod checks;
+
+pub use checks::Rejection;
 
 /// The rt-loop could not start its episode. (Everything that goes wrong *during* the episode
 /// ends it in the safe state instead: see [`Verdict::SafeStop`].)
@@ -400,6 +404,16 @@ impl<'a> Scheduler<'a> {
         }
     }
 
+    /// The safe stop of a [`Rejection`] in `phase`.
+    fn rejected(&self, phase: CyclePhase, rejection: Rejection) -> SafeStop {
+        SafeStop {
+            phase,
+            cycle: self.cycle,
+            outcome: rejection.outcome,
+            reason: rejection.reason,
+        }
+    }
+
     /// Waits until `poll` yields, the deadline passes or a stop is requested.
     fn wait<T>(
         &mut self,
@@ -500,13 +514,7 @@ impl<'a> Scheduler<'a> {
         {
             let state = *sample.payload();
             drop(sample);
-            if state.schema_version != SCHEMA_VERSION {
-                return Err(self.stop(
-                    CyclePhase::Move,
-                    CycleOutcome::RobotFault,
-                    format_args!("robot state of schema version {}", state.schema_version),
-                ));
-            }
+            checks::check_robot_schema(&state).map_err(|r| self.rejected(CyclePhase::Move, r))?;
             if accept(&state) {
                 return Ok(Some(state));
             }
@@ -537,13 +545,7 @@ impl<'a> Scheduler<'a> {
                 Ok(None)
             },
         )?;
-        if !frame.world_from_camera.is_finite() {
-            return Err(self.stop(
-                CyclePhase::Capture,
-                CycleOutcome::NonFinite,
-                format_args!("frame {} has a non-finite camera pose", frame.frame_id),
-            ));
-        }
+        checks::check_frame(&frame).map_err(|r| self.rejected(CyclePhase::Capture, r))?;
         self.frame = Some(frame);
         self.event(CyclePhase::Capture, t0, t1, frame.frame_id);
         Ok(())
@@ -598,69 +600,10 @@ impl<'a> Scheduler<'a> {
                 Ok(None)
             },
         )?;
-        self.validate(&state)?;
+        checks::check_spline_state(&state, id)
+            .map_err(|r| self.rejected(CyclePhase::Optimise, r))?;
         self.spline = state;
         self.event(CyclePhase::Optimise, t0, t1, id);
-        Ok(())
-    }
-
-    fn validate(&self, state: &SplineState) -> Result<(), SafeStop> {
-        let phase = CyclePhase::Optimise;
-        let id = self.frame_id();
-        match state.status() {
-            Ok(SplineStatus::Initialised | SplineStatus::Refined) => {}
-            Ok(SplineStatus::Invalid) => {
-                return Err(self.stop(
-                    phase,
-                    CycleOutcome::InvalidSpline,
-                    format_args!("the optimiser found no usable spline at frame {id}"),
-                ));
-            }
-            Err(_) => {
-                return Err(self.stop(
-                    phase,
-                    CycleOutcome::InvalidSpline,
-                    format_args!("spline state of frame {id} has status {}", state.status),
-                ));
-            }
-        }
-        let n = state.n_control as usize;
-        if state.schema_version != SCHEMA_VERSION
-            || n < 4
-            || state.n_knots as usize != n + 4
-            || n > shm_schema::MAX_CONTROL_POINTS
-        {
-            return Err(self.stop(
-                phase,
-                CycleOutcome::InvalidSpline,
-                format_args!(
-                    "spline state of frame {id}: {n} control points, {} knots",
-                    state.n_knots
-                ),
-            ));
-        }
-        let finite = state
-            .control_points()
-            .iter()
-            .flatten()
-            .all(|v| v.is_finite())
-            && state.knots().iter().all(|v| v.is_finite())
-            && state.grasp.world_from_palm.is_finite()
-            && state.grasp.hover_world_from_palm.is_finite();
-        if !finite {
-            return Err(self.stop(
-                phase,
-                CycleOutcome::NonFinite,
-                format_args!("spline state of frame {id} is not finite"),
-            ));
-        }
-        if !state.grasp.is_valid() {
-            return Err(self.stop(
-                phase,
-                CycleOutcome::InvalidSpline,
-                format_args!("spline state of frame {id} has no grasp"),
-            ));
-        }
         Ok(())
     }
 
@@ -675,46 +618,15 @@ impl<'a> Scheduler<'a> {
                 format_args!("no robot state"),
             ));
         };
-        let age_ms = t0.saturating_sub(robot.stamp_ns) / 1_000_000;
-        if age_ms > self.cfg.max_pose_age_ms {
-            return Err(self.stop(
-                phase,
-                CycleOutcome::StalePose,
-                format_args!(
-                    "the robot's pose is {age_ms} ms old (limit {} ms)",
-                    self.cfg.max_pose_age_ms
-                ),
-            ));
-        }
-        let current: Pose<World, Palm> =
-            pose_from_wire(&robot.world_from_palm, "RobotState::world_from_palm").map_err(
-                |_| {
-                    self.stop(
-                        phase,
-                        CycleOutcome::NonFinite,
-                        format_args!("the robot's reported pose is not a finite unit pose"),
-                    )
-                },
-            )?;
-        let target: Pose<World, Palm> = pose_from_wire(
-            &self.spline.grasp.hover_world_from_palm,
-            "GraspState::hover_world_from_palm",
-        )
-        .map_err(|_| {
-            self.stop(
-                phase,
-                CycleOutcome::NonFinite,
-                format_args!("the hover target is not a finite unit pose"),
-            )
-        })?;
-        let command = pose_to_wire(&control_step(&current, &target, self.settings.gamma));
-        if !command.is_finite() {
-            return Err(self.stop(
-                phase,
-                CycleOutcome::NonFinite,
-                format_args!("the control law gave a non-finite pose"),
-            ));
-        }
+        let command = checks::check_pose_age(robot.stamp_ns, t0, self.cfg.max_pose_age_ms)
+            .and_then(|()| {
+                checks::plan_step(
+                    &robot.world_from_palm,
+                    &self.spline.grasp.hover_world_from_palm,
+                    self.settings.gamma,
+                )
+            })
+            .map_err(|r| self.rejected(phase, r))?;
         self.check_workspace(phase, &command)?;
         if monotonic_ns().saturating_sub(t0) > self.cfg.deadlines.plan_ms.saturating_mul(1_000_000)
         {
@@ -732,19 +644,8 @@ impl<'a> Scheduler<'a> {
     }
 
     fn check_workspace(&self, phase: CyclePhase, pose: &Pose7) -> Result<(), SafeStop> {
-        let t = pose.translation;
-        let (lo, hi) = (self.cfg.workspace_min, self.cfg.workspace_max);
-        if !(0..3).all(|i| t[i] >= lo[i] && t[i] <= hi[i]) {
-            return Err(self.stop(
-                phase,
-                CycleOutcome::OutOfWorkspace,
-                format_args!(
-                    "target ({:.3}, {:.3}, {:.3}) m is outside the workspace",
-                    t[0], t[1], t[2]
-                ),
-            ));
-        }
-        Ok(())
+        checks::check_workspace(pose, &self.cfg.workspace_min, &self.cfg.workspace_max)
+            .map_err(|r| self.rejected(phase, r))
     }
 
     /// Sends a motion command and waits until the robot reports it done.
@@ -778,34 +679,7 @@ impl<'a> Scheduler<'a> {
             self.wait(phase, deadline_ms, "robot state for the command", |s| {
                 s.poll_robot(|r| r.last_done_seq >= seq || r.fault != 0)
             })?;
-        if state.fault != 0 {
-            let name = match state.fault() {
-                Ok(Some(fault)) => fault.name(),
-                _ => "unknown fault code",
-            };
-            return Err(self.stop(
-                phase,
-                CycleOutcome::RobotFault,
-                format_args!(
-                    "the robot refused command {seq}: {name} (fault {})",
-                    state.fault
-                ),
-            ));
-        }
-        if kind == MotionKind::Grasp && !state.is_gripper_closed() {
-            return Err(self.stop(
-                phase,
-                CycleOutcome::RobotFault,
-                format_args!("the gripper did not close for command {seq}"),
-            ));
-        }
-        if !state.world_from_palm.is_finite() {
-            return Err(self.stop(
-                phase,
-                CycleOutcome::NonFinite,
-                format_args!("the robot reported a non-finite pose"),
-            ));
-        }
+        checks::check_robot_answer(&state, seq, kind).map_err(|r| self.rejected(phase, r))?;
         self.robot = Some(state);
         self.event(phase, t0.min(now), t1, self.frame_id());
         Ok(())

@@ -99,6 +99,7 @@ pub fn setup(config: &GraphConfig) -> Result<(Scene, RobotSpec, Pose<World, Palm
 }
 
 /// What a command did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Done {
     /// Refused without motion, for this reason.
     Refused(RobotFault),
@@ -253,4 +254,130 @@ pub fn run(config: &GraphConfig) -> Result<RobotSummary, SimRobotError> {
         }
     }
     Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shm_schema::Pose7;
+
+    const START: [f64; 3] = [0.3, 0.0, 0.9];
+
+    /// A robot that reports the truth (no drift, no arm error), at `START` pointing down.
+    fn robot() -> SimRobot {
+        let start = pose_from_wire(&palm(START), "start").unwrap();
+        SimRobot::new(RobotSpec::exact(), start, 7)
+    }
+
+    fn palm(t: [f64; 3]) -> Pose7 {
+        Pose7 {
+            translation: t,
+            rotation_xyzw: [1.0, 0.0, 0.0, 0.0],
+        }
+    }
+
+    fn command(kind: MotionKind, pose: Pose7) -> MotionCommand {
+        MotionCommand::new(1, 0, kind, pose, 0)
+    }
+
+    fn at(robot: &SimRobot) -> [f64; 3] {
+        robot.true_palm().translation_array()
+    }
+
+    #[test]
+    fn a_move_within_reach_goes_there() {
+        let mut r = robot();
+        let target = [0.5, 0.1, 0.7];
+        assert_eq!(
+            execute(&mut r, &command(MotionKind::Move, palm(target)), false),
+            Done::Moved
+        );
+        assert_eq!(at(&r), target);
+    }
+
+    #[test]
+    fn a_grasp_within_reach_moves_and_closes() {
+        let mut r = robot();
+        let target = [0.6, 0.0, 0.5];
+        assert_eq!(
+            execute(&mut r, &command(MotionKind::Grasp, palm(target)), false),
+            Done::Closed
+        );
+        assert_eq!(at(&r), target);
+    }
+
+    #[test]
+    fn a_target_out_of_reach_is_refused_without_motion() {
+        let reach = RobotSpec::exact().reach_max;
+        for target in [
+            [0.5, 0.0, reach.z + 0.01],
+            [reach.x + 0.01, 0.0, 0.7],
+            [0.5, -reach.y - 0.5, 0.7],
+        ] {
+            let mut r = robot();
+            for kind in [MotionKind::Move, MotionKind::Grasp] {
+                assert_eq!(
+                    execute(&mut r, &command(kind, palm(target)), false),
+                    Done::Refused(RobotFault::OutOfReach),
+                    "{target:?}"
+                );
+                assert_eq!(at(&r), START, "no motion");
+            }
+        }
+    }
+
+    #[test]
+    fn a_non_finite_or_non_unit_command_is_refused_without_motion() {
+        let mut nan = palm([0.5, 0.0, 0.7]);
+        nan.translation[1] = f64::NAN;
+        let mut infinite = palm([0.5, 0.0, 0.7]);
+        infinite.rotation_xyzw[3] = f64::INFINITY;
+        let mut not_unit = palm([0.5, 0.0, 0.7]);
+        not_unit.rotation_xyzw = [1.0, 0.0, 0.0, 1.0];
+        for pose in [nan, infinite, not_unit] {
+            let mut r = robot();
+            assert_eq!(
+                execute(&mut r, &command(MotionKind::Move, pose), false),
+                Done::Refused(RobotFault::InvalidCommand),
+                "{pose:?}"
+            );
+            assert_eq!(at(&r), START, "no motion");
+        }
+    }
+
+    #[test]
+    fn an_unknown_kind_or_schema_is_refused() {
+        let mut r = robot();
+        let mut unknown = command(MotionKind::Move, palm([0.5, 0.0, 0.7]));
+        unknown.kind = 42;
+        assert_eq!(
+            execute(&mut r, &unknown, false),
+            Done::Refused(RobotFault::InvalidCommand)
+        );
+        let mut other = command(MotionKind::Move, palm([0.5, 0.0, 0.7]));
+        other.schema_version = SCHEMA_VERSION + 1;
+        assert_eq!(
+            execute(&mut r, &other, false),
+            Done::Refused(RobotFault::InvalidCommand)
+        );
+        assert_eq!(at(&r), START);
+    }
+
+    #[test]
+    fn stop_and_anything_after_the_grasp_hold_still() {
+        let mut r = robot();
+        // The pose of a `Stop` is ignored, even a non-finite one.
+        let mut stop = command(MotionKind::Stop, palm([0.5, 0.0, 0.7]));
+        stop.world_from_palm.translation[0] = f64::NAN;
+        assert_eq!(execute(&mut r, &stop, false), Done::Held);
+        assert_eq!(
+            execute(
+                &mut r,
+                &command(MotionKind::Move, palm([0.5, 0.0, 0.7])),
+                true
+            ),
+            Done::Held
+        );
+        assert_eq!(at(&r), START);
+    }
 }
