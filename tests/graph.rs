@@ -17,7 +17,7 @@ use dlo_core::config::Config;
 use dlo_core::pipeline::{Clock, Reconstructor};
 use dlo_graph::launch::{Graph, LaunchOptions, Role};
 use dlo_graph::GraphConfig;
-use dlo_ipc::GraphNode;
+use dlo_ipc::{GraphNode, Notify};
 use dlograsp::graph_run::{fresh_prefix, save_graph, sim_graph_config, RunArgs};
 use hsr_sim::episode::{EpisodeEnd, EpisodeSettings, Perception};
 use hsr_sim::layout::{Scene, SceneSpec};
@@ -25,8 +25,8 @@ use hsr_sim::robot::RobotSpec;
 use hsr_sim::Simulator;
 use shm_schema::services;
 use shm_schema::{
-    CycleEvent, CycleOutcome, CyclePhase, MotionCommand, MotionKind, Payload, SimTruth,
-    SplineState, TruthKind,
+    CycleEvent, CycleOutcome, CyclePhase, GraspState, MotionCommand, MotionKind, Payload, Pose7,
+    SimTruth, SplineState, SplineStatus, TruthKind,
 };
 
 static ONE_GRAPH_AT_A_TIME: Mutex<()> = Mutex::new(());
@@ -171,10 +171,21 @@ struct Run {
 }
 
 fn run_graph(config: &GraphConfig, out: &Path, target: Option<(Role, Fault)>) -> Run {
+    run_graph_with(config, out, target, &[])
+}
+
+/// [`run_graph`] with the test standing in for `stand_ins` (not started).
+fn run_graph_with(
+    config: &GraphConfig,
+    out: &Path,
+    target: Option<(Role, Fault)>,
+    stand_ins: &[Role],
+) -> Run {
     let graph_file = save_graph(config, out).unwrap();
     let (pid_tx, stop_tx, handle) = observer(config.graph.prefix.clone(), target.map(|t| t.1));
     let mut options = LaunchOptions::new(bin_dir());
     options.echo = false;
+    options.stand_ins = stand_ins.to_vec();
     let graph = Graph::start(config, &graph_file, &options).unwrap();
     if let Some((role, _)) = target {
         pid_tx.send(graph.pid(role).unwrap()).unwrap();
@@ -716,5 +727,165 @@ fn a_robot_fault_ends_in_the_safe_state() {
     assert!(
         seen.truths.iter().all(|t| t.pose == seen.truths[0].pose),
         "the robot never moved"
+    );
+}
+
+/// Takes the spline-optimiser's place (its node name and ports): answers the mask of frame 1,
+/// the second view, where the optimiser initialises, with `state`. Returns the stop signal and
+/// the thread.
+fn stand_in_optimiser(
+    prefix: &str,
+    state: SplineState,
+) -> (mpsc::Sender<()>, std::thread::JoinHandle<bool>) {
+    let (ready_tx, ready_rx) = mpsc::channel();
+    let (stop_tx, stop_rx) = mpsc::channel::<()>();
+    let prefix = prefix.to_string();
+    let handle = std::thread::spawn(move || {
+        let node = GraphNode::new(&prefix, Role::SplineOptimiser.name()).unwrap();
+        let masks = services::open_or_create_masks(&node.node)
+            .unwrap()
+            .subscriber_builder()
+            .create()
+            .unwrap();
+        let states = services::open_or_create_spline_states(&node.node)
+            .unwrap()
+            .publisher_builder()
+            .create()
+            .unwrap();
+        let sent = Notify::new(&node, &services::SPLINE_STATES).unwrap();
+        ready_tx.send(()).unwrap();
+        let mut answered = false;
+        while stop_rx.try_recv().is_err() {
+            while let Some(mask) = masks.receive().unwrap() {
+                if !answered && mask.user_header().frame_id == 1 {
+                    states.send_copy(state).unwrap();
+                    sent.notify();
+                    answered = true;
+                }
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        answered
+    });
+    ready_rx.recv().unwrap();
+    (stop_tx, handle)
+}
+
+/// A state of frames 0 and 1 that passes every check of the rt-loop: four control points on a
+/// line across the table, a grasp and hover pose pointing down.
+fn usable_spline_state() -> SplineState {
+    let knots = [0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0];
+    let control = [
+        [0.40, 0.0, 0.46],
+        [0.45, 0.0, 0.46],
+        [0.50, 0.0, 0.46],
+        [0.55, 0.0, 0.46],
+    ];
+    let mut state = SplineState::from_parts(&knots, &control).unwrap();
+    state.set_frame_ids(&[0, 1]).unwrap();
+    let down = |t: [f64; 3]| Pose7 {
+        translation: t,
+        rotation_xyzw: [1.0, 0.0, 0.0, 0.0],
+    };
+    state.grasp = GraspState::new(
+        [0.475, 0.0, 0.46],
+        0.0,
+        down([0.475, 0.0, 0.46]),
+        down([0.475, 0.0, 0.6]),
+    );
+    state
+}
+
+/// Runs the default scene with `state` as the optimiser's answer to the second view and checks
+/// the safe stop: `outcome`, a reason containing `reason`, in the optimise phase of cycle 0,
+/// exit status 2, and no motion after the second view but the `Stop`.
+fn a_spline_state_ends_in_the_safe_state(state: SplineState, outcome: CycleOutcome, reason: &str) {
+    let _one = ONE_GRAPH_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let config = sim_graph_config(
+        &args("cable-black-s-curve-s1", "default", dir.path()),
+        &fresh_prefix(),
+    )
+    .unwrap();
+    let (stop_optimiser, optimiser) = stand_in_optimiser(&config.graph.prefix, state);
+    let run = run_graph_with(&config, dir.path(), None, &[Role::SplineOptimiser]);
+    stop_optimiser.send(()).unwrap();
+    assert!(
+        optimiser.join().unwrap(),
+        "the stand-in never saw frame 1's mask"
+    );
+    let _ = dlo_ipc::graph::cleanup(&config.graph.prefix);
+
+    assert_eq!(
+        run.outcome.rt_loop,
+        Some(2),
+        "{:?}",
+        run.outcome.rt_loop_lines
+    );
+    let stop = run
+        .seen
+        .events
+        .iter()
+        .find(|e| e.phase() == Ok(CyclePhase::SafeStop))
+        .expect("a safe-stop event");
+    assert_eq!(stop.outcome(), Ok(outcome), "{}", stop.reason());
+    assert!(stop.reason().contains(reason), "{}", stop.reason());
+    assert_eq!(stop.cycle, 0, "the second view's spline: {}", stop.reason());
+    let line = run.outcome.rt_loop_lines.last().unwrap();
+    assert!(
+        line.contains("safe stop in Optimise") && line.contains(reason),
+        "{line}"
+    );
+    // The second view was the only motion; then the Stop, and nothing after it.
+    let kinds: Vec<_> = run
+        .seen
+        .commands
+        .iter()
+        .map(|c| c.kind().unwrap())
+        .collect();
+    assert_eq!(kinds, vec![MotionKind::Move, MotionKind::Stop]);
+    assert!(
+        run.seen.splines.iter().all(|s| s.frame_ids() == [0, 1]),
+        "only the stand-in's state was published"
+    );
+    assert!(
+        run.outcome
+            .exits
+            .iter()
+            .filter(|(name, _)| *name != Role::RtLoop.name())
+            .all(|(_, code)| *code == Some(0)),
+        "{:?}",
+        run.outcome.exits
+    );
+    assert_eq!(
+        dlo_ipc::graph::leftovers(&config.graph.prefix),
+        Vec::<PathBuf>::new()
+    );
+}
+
+#[test]
+fn an_invalid_spline_state_ends_in_the_safe_state() {
+    let mut state = SplineState::EMPTY;
+    state.status = SplineStatus::Invalid.as_u32();
+    state.set_frame_ids(&[0, 1]).unwrap();
+    a_spline_state_ends_in_the_safe_state(
+        state,
+        CycleOutcome::InvalidSpline,
+        "no usable spline at frame 1",
+    );
+}
+
+#[test]
+fn a_non_finite_spline_state_ends_in_the_safe_state() {
+    let mut state = usable_spline_state();
+    // Without the NaN the rt-loop would take it: the stop is the NaN's.
+    assert_eq!(rt_loop::checks::check_spline_state(&state, 1), Ok(()));
+    state.control_points[2][2] = f64::NAN;
+    a_spline_state_ends_in_the_safe_state(
+        state,
+        CycleOutcome::NonFinite,
+        "spline state of frame 1 is not finite",
     );
 }

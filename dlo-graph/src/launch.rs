@@ -89,16 +89,20 @@ pub struct LaunchOptions {
     pub grace: Duration,
     /// Print the rt-loop's progress lines as they come.
     pub echo: bool,
+    /// Roles the caller plays itself (a test in a process's place): not started. Their nodes
+    /// and ports must exist before [`Graph::start`], as the process's would.
+    pub stand_ins: Vec<Role>,
 }
 
 impl LaunchOptions {
-    /// Defaults for `bin_dir`: 60 s to become ready, 5 s grace, echo on.
+    /// Defaults for `bin_dir`: 60 s to become ready, 5 s grace, echo on, every role started.
     pub fn new(bin_dir: PathBuf) -> Self {
         LaunchOptions {
             bin_dir,
             ready_timeout: Duration::from_secs(60),
             grace: Duration::from_secs(5),
             echo: true,
+            stand_ins: Vec::new(),
         }
     }
 }
@@ -251,13 +255,15 @@ pub struct Graph {
 
 impl Graph {
     /// Starts the processes of `config` (saved at `graph_file`) in order, each after the
-    /// previous one announced readiness. On failure everything started is stopped again.
+    /// previous one announced readiness, except the `stand_ins` of `options`. On failure
+    /// everything started is stopped again.
     pub fn start(
         config: &GraphConfig,
         graph_file: &Path,
         options: &LaunchOptions,
     ) -> Result<Graph, LaunchError> {
-        let roles = Role::for_config(config);
+        let mut roles = Role::for_config(config);
+        roles.retain(|r| !options.stand_ins.contains(r));
         check_executables(config, &roles, &options.bin_dir)?;
         let prefix = config.graph.prefix.clone();
         let _ = dlo_ipc::graph::cleanup(&prefix);
