@@ -1217,7 +1217,8 @@ mod tests {
     use super::*;
     use crate::camera::Distortion;
     use crate::metrics::evaluate;
-    use nalgebra::{Point2, Rotation3, UnitQuaternion};
+    use crate::pose::look_at;
+    use nalgebra::Point2;
 
     /// The hand camera's lens on a small image (160 × 120, f = 115 px: the same field of view).
     fn wide_small() -> Camera {
@@ -1228,19 +1229,6 @@ mod tests {
     fn pinhole(size: usize, f: f64) -> Camera {
         let c = (size as f64 - 1.0) / 2.0;
         Camera::new(size, size, f, f, c, c, Distortion::NONE).unwrap()
-    }
-
-    /// Optical-frame pose at `eye` looking at `target`, image x horizontal where possible.
-    fn look_at(eye: Point3<f64>, target: Point3<f64>) -> Pose<World, CameraOptical> {
-        let z = (target - eye).normalize();
-        let mut x = z.cross(&Vector3::z());
-        if x.norm() < 1e-9 {
-            x = Vector3::x();
-        }
-        let x = x.normalize();
-        let y = z.cross(&x);
-        let rot = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z]));
-        Pose::from_parts(eye.coords, UnitQuaternion::from_rotation_matrix(&rot))
     }
 
     /// Unit ray (world frame) through raw pixel (u, v).

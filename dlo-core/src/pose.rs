@@ -33,8 +33,12 @@
 //!
 //! The control law moves the gripper a fraction γ of the way to the target pose: position by
 //! linear interpolation, orientation by `q0 ⊗ (q0⁻¹ ⊗ q1)^γ` ([`slerp`], [`Pose::interpolate`]).
+//! A camera placed to look at a point — the simulator's views, the carving views, test scenes —
+//! is [`look_at`].
 
-use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{
+    Isometry3, Matrix3, Point3, Quaternion, Rotation3, Translation3, UnitQuaternion, Vector3,
+};
 use std::marker::PhantomData;
 use std::ops::Mul;
 
@@ -234,6 +238,40 @@ impl<A: Frame, B: Frame, C: Frame> Mul<&Pose<B, C>> for &Pose<A, B> {
     fn mul(self, rhs: &Pose<B, C>) -> Pose<A, C> {
         Pose::from_isometry(self.iso * rhs.iso)
     }
+}
+
+/// Below this norm of `z × world z`, the optical axis counts as vertical in [`look_at`].
+const LOOK_AT_VERTICAL: f64 = 1e-9;
+
+/// The camera pose at `eye` whose optical axis points at `target`, with the image level.
+///
+/// Convention (the optical frame, x right, y down, z forward): optical z is the unit vector from
+/// `eye` to `target`; optical x is horizontal, `z × world z` normalised, so that a camera looking
+/// forward and down sees the world's up as image up (optical y, `z × x`, points downwards in the
+/// world). When the axis is vertical (`|z × world z| < 1e-9`, looking straight down or up),
+/// optical x is world y. `eye` must differ from `target` (otherwise the rotation is NaN).
+///
+/// ```
+/// use dlo_core::pose::look_at;
+/// use nalgebra::{Point3, Vector3};
+///
+/// let world_from_camera = look_at(Point3::new(0.0, 0.0, 1.0), Point3::new(1.0, 0.0, 0.0));
+/// let forward = world_from_camera.transform_vector(&Vector3::z());
+/// assert!((forward - Vector3::new(1.0, 0.0, -1.0).normalize()).norm() < 1e-12);
+/// // image x is level: it points to the world's −y (the camera's right, looking along +x)
+/// let right = world_from_camera.transform_vector(&Vector3::x());
+/// assert!((right - Vector3::new(0.0, -1.0, 0.0)).norm() < 1e-12);
+/// ```
+pub fn look_at(eye: Point3<f64>, target: Point3<f64>) -> Pose<World, CameraOptical> {
+    let z = (target - eye).normalize();
+    let mut x = z.cross(&Vector3::z());
+    if x.norm() < LOOK_AT_VERTICAL {
+        x = Vector3::y();
+    }
+    let x = x.normalize();
+    let y = z.cross(&x);
+    let rotation = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z]));
+    Pose::from_parts(eye.coords, UnitQuaternion::from_rotation_matrix(&rotation))
 }
 
 /// `q0 ⊗ (q0⁻¹ ⊗ q1)^t` (thesis section 4.3), along the shorter arc: when `q0 · q1 < 0`, `q1`
@@ -440,6 +478,31 @@ mod tests {
         let total = start.rotation().angle_to(&target.rotation());
         let covered = start.rotation().angle_to(&next.rotation());
         assert!((covered - total / 4.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn look_at_points_the_optical_axis_and_keeps_x_level() {
+        let eye = Point3::new(0.0, 0.0, 1.0);
+        let target = Point3::new(1.0, 0.5, 0.2);
+        let pose = look_at(eye, target);
+        assert_eq!(pose.translation(), eye.coords);
+        let axis = |v: Vector3<f64>| pose.transform_vector(&v);
+        assert!((axis(Vector3::z()) - (target - eye).normalize()).norm() < 1e-12);
+        assert!(axis(Vector3::x()).z.abs() < 1e-12);
+        // Image y points downwards in the world, and the frame is right-handed.
+        assert!(axis(Vector3::y()).z < 0.0);
+        assert!(
+            (axis(Vector3::x()).cross(&axis(Vector3::y())) - axis(Vector3::z())).norm() < 1e-12
+        );
+        // The target is on the optical axis, in front of the camera.
+        let seen = pose.inverse().transform_point(&target);
+        assert!(seen.x.abs() < 1e-12 && seen.y.abs() < 1e-12);
+        assert!((seen.z - (target - eye).norm()).abs() < 1e-12);
+        // Straight down, optical x is world y (then optical y is world x).
+        let down = look_at(Point3::new(0.3, 0.1, 1.0), Point3::new(0.3, 0.1, 0.0));
+        assert!((down.transform_vector(&Vector3::x()) - Vector3::y()).norm() < 1e-12);
+        assert!((down.transform_vector(&Vector3::y()) - Vector3::x()).norm() < 1e-12);
+        assert!((down.transform_vector(&Vector3::z()) + Vector3::z()).norm() < 1e-12);
     }
 
     proptest! {

@@ -10,21 +10,13 @@ use dlo_core::edt::distance_to_foreground;
 use dlo_core::grid::{Grid, Mask};
 use dlo_core::init::{estimate_affine, DepthKind};
 use dlo_core::metrics::evaluate;
-use dlo_core::pose::{CameraOptical, Pose, World};
+use dlo_core::pose::{look_at, CameraOptical, Pose, World};
 use dlo_core::refine::{refine, RefineView};
 use dlo_core::thinning::zhang_suen;
-use nalgebra::{Matrix3, Point2, Point3, Rotation3, UnitQuaternion, Vector3};
+use nalgebra::{Point2, Point3, Vector3};
 
 fn camera() -> Camera {
     Camera::new(640, 480, 460.0, 460.0, 320.0, 240.0, Distortion::NONE).unwrap()
-}
-
-fn look_at(eye: Point3<f64>, target: Point3<f64>) -> Pose<World, CameraOptical> {
-    let z = (target - eye).normalize();
-    let x = z.cross(&Vector3::z()).normalize();
-    let y = z.cross(&x);
-    let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z]));
-    Pose::from_parts(eye.coords, UnitQuaternion::from_rotation_matrix(&r))
 }
 
 /// An S-shaped curve lying on a table at z = 0.45.

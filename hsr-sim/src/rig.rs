@@ -8,8 +8,8 @@
 
 use dlo_core::camera::{Camera, Distortion};
 use dlo_core::grasp::{control_step, downward_orientation};
-use dlo_core::pose::{CameraOptical, Palm, Pose, World};
-use nalgebra::{Matrix3, Point3, Rotation3, UnitQuaternion, Vector3};
+use dlo_core::pose::{look_at, CameraOptical, Palm, Pose, World};
+use nalgebra::{Point3, UnitQuaternion, Vector3};
 
 /// The simulated hand camera: 640 × 480, f = 460 px (≈ 70° horizontal field of view), barrel
 /// distortion typical of a wide-angle board lens.
@@ -60,20 +60,6 @@ pub fn palm_from_camera() -> Pose<Palm, CameraOptical> {
     Pose::from_parts(Vector3::new(0.0, 0.03, 0.0), UnitQuaternion::identity())
 }
 
-/// An optical-frame orientation looking from `eye` at `target` with the image's x axis horizontal.
-pub fn look_at(eye: &Point3<f64>, target: &Point3<f64>) -> UnitQuaternion<f64> {
-    let z = (target - eye).normalize();
-    let mut x = z.cross(&Vector3::z());
-    if x.norm() < 1e-9 {
-        x = Vector3::y();
-    }
-    let x = x.normalize();
-    let y = z.cross(&x);
-    UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(Matrix3::from_columns(
-        &[x, y, z],
-    )))
-}
-
 /// The robot's camera rig: palm poses ↔ camera poses.
 #[derive(Debug, Clone, Copy)]
 pub struct Rig {
@@ -95,11 +81,9 @@ impl Rig {
         world_from_palm * &self.palm_from_camera
     }
 
-    /// The palm pose whose camera looks from `eye` at `target`.
+    /// The palm pose whose camera looks from `eye` at `target` ([`look_at`]: image x level).
     pub fn palm_looking(&self, eye: Point3<f64>, target: Point3<f64>) -> Pose<World, Palm> {
-        let world_from_camera: Pose<World, CameraOptical> =
-            Pose::from_parts(eye.coords, look_at(&eye, &target));
-        world_from_camera * self.palm_from_camera.inverse()
+        look_at(eye, target) * self.palm_from_camera.inverse()
     }
 
     /// Frame 0's palm pose: in front of the table, looking at its centre (thesis Fig. 4.3a).
@@ -162,21 +146,6 @@ mod tests {
         assert!((a - b).abs() < 1e-12, "{a} {b}");
     }
     use approx::assert_relative_eq;
-
-    #[test]
-    fn look_at_points_the_optical_axis_and_keeps_x_level() {
-        let eye = Point3::new(0.0, 0.0, 1.0);
-        let target = Point3::new(1.0, 0.5, 0.2);
-        let q = look_at(&eye, &target);
-        assert_relative_eq!(
-            q * Vector3::z(),
-            (target - eye).normalize(),
-            epsilon = 1e-12
-        );
-        assert!((q * Vector3::x()).z.abs() < 1e-12);
-        // Image y points downwards in the world.
-        assert!((q * Vector3::y()).z < 0.0);
-    }
 
     #[test]
     fn rig_round_trips_and_views_see_the_table_centre() {
