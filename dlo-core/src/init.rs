@@ -148,6 +148,12 @@ impl Objective for AffineCost<'_> {
     }
 }
 
+/// Linear-interpolation quantile of sorted values, written `a·(1 − t) + b·t`.
+///
+/// Deliberately not [`crate::metrics::quantile`] (`a + (b − a)·t`): the two round differently
+/// in the last bit, which moves the median and spread normalisation below, hence every
+/// initialisation, and `tests/golden/run` no longer replays byte for byte. Switch to it only
+/// together with regenerating that recording.
 fn quantile_sorted(sorted: &[f64], q: f64) -> f64 {
     let pos = q * (sorted.len() - 1) as f64;
     let lo = pos.floor() as usize;

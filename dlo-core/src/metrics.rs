@@ -51,7 +51,12 @@ impl ErrorStats {
     }
 }
 
-/// Linear-interpolation quantile of sorted values (NumPy's default).
+/// Linear-interpolation quantile of sorted values (NumPy's default, `method="linear"`): the value
+/// at position `q · (n − 1)`, `q` clamped to `[0, 1]`. `sorted` must be ascending and non-empty.
+///
+/// The quantile of the evaluation: the error statistics here and the report's box plots and
+/// percentiles use it. (The depth-affine initialisation keeps its own rounding of the same
+/// interpolation until the golden recording is regenerated; see `init`.)
 pub fn quantile(sorted: &[f64], q: f64) -> f64 {
     let pos = q.clamp(0.0, 1.0) * (sorted.len() - 1) as f64;
     let lo = pos.floor() as usize;

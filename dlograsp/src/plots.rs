@@ -9,7 +9,8 @@
 //!
 //! * **Statistics** ([`box_stats`]): non-finite values (NaN, ±inf) are dropped first. Quartiles
 //!   use linear interpolation between order statistics, i.e. the value at position
-//!   `p · (n − 1)` of the sorted data (NumPy's default `np.percentile(…, method="linear")`).
+//!   `p · (n − 1)` of the sorted data (NumPy's default `np.percentile(…, method="linear")`,
+//!   [`dlo_core::metrics::quantile`]).
 //! * **Whiskers** (Tukey): with `IQR = Q3 − Q1`, the upper whisker ends at the largest value
 //!   `≤ Q3 + 1.5 · IQR` and the lower one at the smallest value `≥ Q1 − 1.5 · IQR`, so whiskers
 //!   always end on a data point. If no data point lies between the fence and the box edge the
@@ -61,6 +62,7 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use ab_glyph::{point, Font, FontRef, GlyphId, PxScale, ScaleFont};
+use dlo_core::metrics::quantile;
 use image::ImageEncoder;
 use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
@@ -246,9 +248,9 @@ pub fn box_stats(values: &[f64]) -> Option<BoxStats> {
         return None;
     }
     sorted.sort_by(f64::total_cmp);
-    let q1 = quantile_sorted(&sorted, 0.25);
-    let median = quantile_sorted(&sorted, 0.5);
-    let q3 = quantile_sorted(&sorted, 0.75);
+    let q1 = quantile(&sorted, 0.25);
+    let median = quantile(&sorted, 0.5);
+    let q3 = quantile(&sorted, 0.75);
     let iqr = q3 - q1;
     let lo_fence = q1 - 1.5 * iqr;
     let hi_fence = q3 + 1.5 * iqr;
@@ -281,26 +283,15 @@ pub fn box_stats(values: &[f64]) -> Option<BoxStats> {
     })
 }
 
-/// Percentile `p` in `[0, 1]` of ascending, finite, non-empty `sorted`, by linear interpolation
-/// at position `p·(n−1)`.
-fn quantile_sorted(sorted: &[f64], p: f64) -> f64 {
-    let last = sorted.len().saturating_sub(1);
-    let pos = p.clamp(0.0, 1.0) * last as f64;
-    let lo = (pos.floor() as usize).min(last);
-    let hi = (lo + 1).min(last);
-    let frac = pos - lo as f64;
-    let (a, b) = (sorted[lo], sorted[hi]);
-    a + (b - a) * frac
-}
-
-/// Percentile `p` in `[0, 1]` of the finite values of `values` (linear interpolation).
+/// Percentile `p` in `[0, 1]` of the finite values of `values` (linear interpolation); `None`
+/// when there is none.
 pub fn percentile(values: &[f64], p: f64) -> Option<f64> {
     let mut sorted: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
     if sorted.is_empty() {
         return None;
     }
     sorted.sort_by(f64::total_cmp);
-    Some(quantile_sorted(&sorted, p))
+    Some(quantile(&sorted, p))
 }
 
 // ---------------------------------------------------------------------------------------------
