@@ -13,8 +13,9 @@ use std::sync::mpsc;
 use std::sync::Mutex;
 use std::time::Duration;
 
+use dlo_core::clock::StepClock;
 use dlo_core::config::Config;
-use dlo_core::pipeline::{Clock, Reconstructor};
+use dlo_core::pipeline::Reconstructor;
 use dlo_graph::launch::{Graph, LaunchOptions, Role};
 use dlo_graph::GraphConfig;
 use dlo_ipc::GraphNode;
@@ -190,13 +191,6 @@ fn run_graph(config: &GraphConfig, out: &Path, target: Option<(Role, Fault)>) ->
     }
 }
 
-struct NoClock;
-impl Clock for NoClock {
-    fn now_ns(&self) -> u64 {
-        0
-    }
-}
-
 #[test]
 fn the_graph_and_the_in_process_runner_agree_exactly() {
     let _one = ONE_GRAPH_AT_A_TIME
@@ -219,7 +213,7 @@ fn the_graph_and_the_in_process_runner_agree_exactly() {
             robot: RobotSpec::hsr(),
             ..EpisodeSettings::default()
         };
-        let episode = sim.run_episode(&scene, &method, &settings, &NoClock);
+        let episode = sim.run_episode(&scene, &method, &settings, &StepClock::new(0));
 
         assert_eq!(
             run.seen.splines.len(),

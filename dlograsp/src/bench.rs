@@ -8,6 +8,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
 use anyhow::Context;
+use dlo_core::clock::MonotonicClock;
 use dlo_core::config::Config;
 use dlo_core::pipeline::Reconstructor;
 use hsr_sim::{
@@ -15,8 +16,6 @@ use hsr_sim::{
     Simulator,
 };
 use serde::Serialize;
-
-use crate::reconstruct::MonotonicClock;
 
 /// What to run.
 #[derive(Debug, Clone)]

@@ -16,23 +16,15 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::hint::black_box;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use criterion::{criterion_group, criterion_main, Criterion};
+use dlo_core::clock::MonotonicClock;
 use dlo_core::config::Config;
 use dlo_core::edt::{distance_to_background, distance_to_foreground};
-use dlo_core::pipeline::{reconstruct, Clock, PreparedView, Reconstructor};
+use dlo_core::pipeline::{reconstruct, PreparedView, Reconstructor};
 use dlo_core::thinning::zhang_suen;
 use hsr_sim::{synthesize, SynthOptions, Synthetic};
-
-/// A monotonic clock for `reconstruct`.
-struct InstantClock(Instant);
-
-impl Clock for InstantClock {
-    fn now_ns(&self) -> u64 {
-        u64::try_from(self.0.elapsed().as_nanos()).unwrap_or(u64::MAX)
-    }
-}
 
 /// The frames and frame-0 disparity `write_synthetic_capture` writes for its default options.
 fn episode() -> Synthetic {
@@ -110,7 +102,7 @@ fn bench_refine_cycle(c: &mut Criterion) {
 
 fn bench_reconstruct(c: &mut Criterion) {
     let ep = episode();
-    let clock = InstantClock(Instant::now());
+    let clock = MonotonicClock::new();
     let mut group = c.benchmark_group("reconstruct");
     group
         .sample_size(10)

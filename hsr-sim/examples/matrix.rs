@@ -10,21 +10,15 @@
 //!   CONFIG=FILE         one configuration instead of thesis + default
 //!   STAGES=1            per stage: median error / mean z offset (mm) and the pose errors
 //! ```
+use dlo_core::clock::MonotonicClock;
 use dlo_core::config::Config;
-use dlo_core::pipeline::{Clock, Reconstructor};
+use dlo_core::pipeline::Reconstructor;
 use hsr_sim::{EpisodeSettings, Perception, RobotSpec, Scene, SceneSpec, Simulator};
-
-struct Mono(std::time::Instant);
-impl Clock for Mono {
-    fn now_ns(&self) -> u64 {
-        self.0.elapsed().as_nanos() as u64
-    }
-}
 
 fn main() {
     let filter = std::env::args().nth(1).unwrap_or_default();
     let sim = Simulator::default();
-    let clock = Mono(std::time::Instant::now());
+    let clock = MonotonicClock::new();
     let mut settings = EpisodeSettings::default();
     if std::env::var("EXACT_PERCEPTION").is_ok() {
         settings.perception = Perception::Exact;

@@ -115,15 +115,9 @@ mod tests {
     use super::*;
     use crate::episode::{EpisodeSettings, Simulator};
     use crate::layout::{DloKind, Layout, SceneSpec, Texture};
+    use dlo_core::clock::StepClock;
     use dlo_core::config::Config;
-    use dlo_core::pipeline::{reconstruct, Clock, Reconstructor};
-
-    struct Zero;
-    impl Clock for Zero {
-        fn now_ns(&self) -> u64 {
-            0
-        }
-    }
+    use dlo_core::pipeline::{reconstruct, Reconstructor};
 
     #[test]
     fn an_exported_episode_replays_offline_to_the_same_spline() {
@@ -140,7 +134,7 @@ mod tests {
             keep_images: true,
             ..EpisodeSettings::default()
         };
-        let episode = sim.run_episode(&scene, &method, &settings, &Zero);
+        let episode = sim.run_episode(&scene, &method, &settings, &StepClock::new(0));
         let dir = tempfile::tempdir().unwrap();
         write_episode(dir.path(), &scene, &episode).unwrap();
         let capture = dlo_capture::load_capture(dir.path()).unwrap();
@@ -152,7 +146,14 @@ mod tests {
             assert_eq!(f.world_from_camera, v.frame.world_from_camera);
         }
         let depth = capture.load_depth().unwrap();
-        let offline = reconstruct(capture.camera.clone(), &frames, &depth, config, &Zero).unwrap();
+        let offline = reconstruct(
+            capture.camera.clone(),
+            &frames,
+            &depth,
+            config,
+            &StepClock::new(0),
+        )
+        .unwrap();
         assert_eq!(Some(&offline.spline), episode.spline());
         // Both references and the simulator's truth are there.
         let r0 = SplineFile::read(&dir.path().join("reference.json")).unwrap();
