@@ -3,12 +3,17 @@
 //! 64×48 to 1920×1080, over three transports (iceoryx2 polled and woken), in one run:
 //!
 //! ```text
-//! cargo run --release -p dlo-ipc --example handoff -- [--out DIR] [--iterations N] [--warmup N]
+//! cargo bench -p dlo-ipc --bench handoff -- [--out DIR] [--iterations N] [--warmup N]
 //! ```
 //!
 //! It prints a table (rows: sizes; columns: p50/p99 per transport, µs) and writes
-//! `DIR/handoff.csv` (default `out/handoff`) with the columns
+//! `DIR/handoff.csv` (default `out/handoff`; a relative `DIR` is taken from the workspace root,
+//! although cargo runs benchmarks in `dlo-ipc/`) with the columns
 //! `transport,width,height,bytes,count,p50_us,p99_us,max_us`.
+//!
+//! `cargo test` runs this target too (`harness = false`, `test = true` in `Cargo.toml`): without
+//! the `--bench` that `cargo bench` passes, it runs its smoke tests instead — a few frames at two
+//! sizes over every transport, the consumer process included — and accepts a test-name filter.
 //!
 //! # What each number includes
 //!
@@ -19,7 +24,7 @@
 //! (the camera's one unavoidable copy); the consumer checks the header, the first and the last
 //! byte, never the whole frame.
 //!
-//! * `iceoryx2` — two processes over `ipc::Service` (this example starts itself again with
+//! * `iceoryx2` — two processes over `ipc::Service` (this benchmark starts itself again with
 //!   `--consumer` as the consumer). From the stamp taken right before `send()` (after the loan is
 //!   filled and its header written) to the stamp taken right after `receive()` returned the
 //!   sample in the consumer process: the send (publishing the sample's offset), the consumer's
@@ -920,6 +925,13 @@ struct Options {
     warmup: usize,
 }
 
+/// The workspace root: cargo runs a benchmark in its package's directory (`dlo-ipc/`), so a
+/// relative `--out` is taken from here, where `cargo bench` is typed.
+fn workspace_root() -> &'static Path {
+    let package = Path::new(env!("CARGO_MANIFEST_DIR"));
+    package.parent().unwrap_or(package)
+}
+
 fn parse_options(args: &[String]) -> anyhow::Result<Options> {
     let mut options = Options {
         out: PathBuf::from("out/handoff"),
@@ -942,16 +954,29 @@ fn parse_options(args: &[String]) -> anyhow::Result<Options> {
             }
             "-h" | "--help" => {
                 println!(
-                    "usage: handoff [--out DIR] [--iterations N] [--warmup N]\n\
+                    "usage: cargo bench -p dlo-ipc --bench handoff -- \
+                     [--out DIR] [--iterations N] [--warmup N]\n\
                      Measures the camera-frame hand-off over iceoryx2 (two processes), \
-                     crossbeam-channel (two threads) and memcpy; writes DIR/handoff.csv."
+                     crossbeam-channel (two threads) and memcpy; writes DIR/handoff.csv \
+                     (a relative DIR is taken from the workspace root)."
                 );
                 std::process::exit(0);
             }
             other => bail!("unknown argument `{other}` (try --help)"),
         }
     }
+    options.out = workspace_root().join(&options.out);
     Ok(options)
+}
+
+/// Starts this program again as the consumer process, with the given `--consumer` arguments.
+fn self_as_consumer() -> anyhow::Result<impl Fn(&[String]) -> Command> {
+    let exe = std::env::current_exe().context("cannot find this program to start the consumer")?;
+    Ok(move |args: &[String]| {
+        let mut command = Command::new(&exe);
+        command.arg("--consumer").args(args);
+        command
+    })
 }
 
 fn run_producer(options: &Options) -> anyhow::Result<()> {
@@ -960,12 +985,7 @@ fn run_producer(options: &Options) -> anyhow::Result<()> {
         warmup: options.warmup,
         iterations: options.iterations,
     };
-    let exe = std::env::current_exe().context("cannot find this program to start the consumer")?;
-    let command = move |args: &[String]| {
-        let mut command = Command::new(&exe);
-        command.arg("--consumer").args(args);
-        command
-    };
+    let command = self_as_consumer()?;
     let prefix = format!("dlob_{}_", std::process::id());
     let results = run_all(&plan, &prefix, &command);
     let leftovers = clean_prefix(&prefix);
@@ -994,89 +1014,178 @@ fn write_csv(dir: &Path, results: &[Measurement]) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `--consumer …`: the consumer process; with `--bench` (what `cargo bench` passes): the
+/// benchmark; otherwise (what `cargo test` runs): the smoke tests.
 fn main() -> anyhow::Result<()> {
     stop::install().map_err(|e| anyhow!(e))?;
     let args: Vec<String> = std::env::args().skip(1).collect();
     if args.first().map(String::as_str) == Some("--consumer") {
         return run_consumer(&ConsumerPlan::parse(&args[1..])?);
     }
-    run_producer(&parse_options(&args)?)
+    if args.iter().any(|a| a == "--bench") {
+        let options: Vec<String> = args.into_iter().filter(|a| a != "--bench").collect();
+        return run_producer(&parse_options(&options)?);
+    }
+    smoke::run(&args)
 }
 
-#[cfg(test)]
-mod tests {
+/// The smoke tests `cargo test` runs, with a minimal test runner: this target has no libtest
+/// harness (`harness = false`, so that `cargo bench` runs `main`).
+mod smoke {
     use super::*;
 
-    /// The smoke test hands its consumer's arguments over in this variable: the test binary is
-    /// started again with a filter that runs only [`consumer_process`].
-    const CONSUMER_ARGS: &str = "DLOB_HANDOFF_CONSUMER_ARGS";
+    /// One smoke test: passes when it returns `Ok`.
+    type Test = fn() -> anyhow::Result<()>;
 
-    #[test]
-    fn every_transport_delivers_every_frame() {
+    /// The tests, by name.
+    const TESTS: [(&str, Test); 2] = [
+        (
+            "every_transport_delivers_every_frame",
+            every_transport_delivers_every_frame,
+        ),
+        (
+            "the_consumer_plan_survives_its_command_line",
+            the_consumer_plan_survives_its_command_line,
+        ),
+    ];
+
+    /// Which tests to run, from the test harness' command line: names to match (substrings, or
+    /// whole names with `--exact`), `--skip NAME`, `--list`; `--ignored` selects none (no test
+    /// here is ignored); other options are accepted and have no effect.
+    #[derive(Debug, Default)]
+    struct Selection {
+        filters: Vec<String>,
+        skip: Vec<String>,
+        exact: bool,
+        ignored: bool,
+        list: bool,
+    }
+
+    impl Selection {
+        fn parse(args: &[String]) -> Self {
+            /// libtest options that take a value (when not given as `--option=value`).
+            const WITH_VALUE: [&str; 6] = [
+                "--test-threads",
+                "--color",
+                "--format",
+                "--logfile",
+                "--shuffle-seed",
+                "-Z",
+            ];
+            let mut selection = Self::default();
+            let mut it = args.iter();
+            while let Some(arg) = it.next() {
+                match arg.as_str() {
+                    "--skip" => selection.skip.extend(it.next().cloned()),
+                    "--exact" => selection.exact = true,
+                    "--ignored" => selection.ignored = true,
+                    "--list" => selection.list = true,
+                    option if WITH_VALUE.contains(&option) => {
+                        it.next();
+                    }
+                    option if option.starts_with('-') => {}
+                    filter => selection.filters.push(filter.to_string()),
+                }
+            }
+            selection
+        }
+
+        fn selects(&self, name: &str) -> bool {
+            let matches = |pattern: &String| {
+                if self.exact {
+                    name == pattern
+                } else {
+                    name.contains(pattern.as_str())
+                }
+            };
+            !self.ignored
+                && (self.filters.is_empty() || self.filters.iter().any(matches))
+                && !self.skip.iter().any(|s| name.contains(s.as_str()))
+        }
+    }
+
+    /// Runs the selected tests, printing a line per test as libtest does; fails if one failed.
+    pub(super) fn run(args: &[String]) -> anyhow::Result<()> {
+        let selection = Selection::parse(args);
+        let selected: Vec<_> = TESTS
+            .iter()
+            .filter(|(name, _)| selection.selects(name))
+            .collect();
+        if selection.list {
+            for (name, _) in &selected {
+                println!("{name}: test");
+            }
+            return Ok(());
+        }
+        println!("\nrunning {} tests", selected.len());
+        let mut failed = Vec::new();
+        for (name, test) in &selected {
+            match test() {
+                Ok(()) => println!("test {name} ... ok"),
+                Err(e) => {
+                    println!("test {name} ... FAILED\n{e:#}");
+                    failed.push(*name);
+                }
+            }
+        }
+        let passed = selected.len() - failed.len();
+        if failed.is_empty() {
+            println!("\ntest result: ok. {passed} passed; 0 failed\n");
+            Ok(())
+        } else {
+            println!(
+                "\ntest result: FAILED. {passed} passed; {} failed\n",
+                failed.len()
+            );
+            bail!("failed: {}", failed.join(", "))
+        }
+    }
+
+    /// A few frames at two sizes over every transport, the consumer process included.
+    fn every_transport_delivers_every_frame() -> anyhow::Result<()> {
         let plan = Plan {
             sizes: vec![SIZES[0], SIZES[1]],
             warmup: 2,
             iterations: 3,
         };
-        let exe = std::env::current_exe().unwrap();
-        let command = move |args: &[String]| {
-            let mut command = Command::new(&exe);
-            command
-                .args(["tests::consumer_process", "--exact", "--ignored", "--quiet"])
-                .env(CONSUMER_ARGS, args.join(" "));
-            command
-        };
+        let command = self_as_consumer()?;
         let prefix = format!("dlob_{}_smoke_", std::process::id());
         let results = run_all(&plan, &prefix, &command);
         let leftovers = clean_prefix(&prefix);
-        let results = results.unwrap();
-        assert!(leftovers.is_empty(), "{leftovers:?}");
+        let results = results?;
+        ensure!(leftovers.is_empty(), "{leftovers:?}");
 
-        assert_eq!(results.len(), TRANSPORTS.len() * plan.sizes.len());
+        ensure!(results.len() == TRANSPORTS.len() * plan.sizes.len());
         for size in &plan.sizes {
             for transport in TRANSPORTS {
                 let m = find(&results, transport, size)
-                    .unwrap_or_else(|| panic!("no {} for {}", transport.name(), size.label()));
-                assert_eq!(
-                    m.histogram.len(),
-                    3,
-                    "{} {}",
-                    transport.name(),
-                    size.label()
+                    .ok_or_else(|| anyhow!("no {} for {}", transport.name(), size.label()))?;
+                let what = format!("{} {}", transport.name(), size.label());
+                ensure!(
+                    m.histogram.len() == 3,
+                    "{what}: {} samples",
+                    m.histogram.len()
                 );
-                assert!(
-                    m.histogram.min() > 0,
-                    "{} {}",
-                    transport.name(),
-                    size.label()
+                ensure!(m.histogram.min() > 0, "{what}: a zero sample");
+                ensure!(
+                    m.first_ns.is_some_and(|ns| ns > 0),
+                    "{what}: no first frame"
                 );
-                assert!(m.first_ns.is_some_and(|ns| ns > 0));
             }
         }
         let csv = csv(&results);
-        assert_eq!(csv.lines().count(), 1 + results.len());
-        assert!(csv.contains("\niceoryx2,64,48,9216,3,"), "{csv}");
+        ensure!(csv.lines().count() == 1 + results.len(), "{csv}");
+        ensure!(csv.contains("\niceoryx2,64,48,9216,3,"), "{csv}");
+        Ok(())
     }
 
-    #[test]
-    fn the_consumer_plan_survives_its_command_line() {
+    fn the_consumer_plan_survives_its_command_line() -> anyhow::Result<()> {
         let plan = ConsumerPlan {
             prefix: "dlob_1_".to_string(),
             frames: vec![(SIZES[3], 2200), (SIZES[5], 700)],
         };
-        assert_eq!(ConsumerPlan::parse(&plan.to_args()).unwrap(), plan);
-        assert!(ConsumerPlan::parse(&["--frames".to_string(), "7x7:1".to_string()]).is_err());
-    }
-
-    /// The consumer process of [`every_transport_delivers_every_frame`]; does nothing unless
-    /// that test started it.
-    #[test]
-    #[ignore = "started by every_transport_delivers_every_frame as its consumer process"]
-    fn consumer_process() {
-        let Ok(args) = std::env::var(CONSUMER_ARGS) else {
-            return;
-        };
-        let args: Vec<String> = args.split(' ').map(str::to_string).collect();
-        run_consumer(&ConsumerPlan::parse(&args).unwrap()).unwrap();
+        ensure!(ConsumerPlan::parse(&plan.to_args())? == plan);
+        ensure!(ConsumerPlan::parse(&["--frames".to_string(), "7x7:1".to_string()]).is_err());
+        Ok(())
     }
 }
