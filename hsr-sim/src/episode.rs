@@ -504,14 +504,7 @@ mod tests {
     use dlo_core::config::Config;
     use dlo_core::pipeline::PreparedView;
 
-    struct Ticks(std::cell::Cell<u64>);
-    impl Clock for Ticks {
-        fn now_ns(&self) -> u64 {
-            let t = self.0.get() + 1000;
-            self.0.set(t);
-            t
-        }
-    }
+    use dlo_core::clock::StepClock;
 
     #[test]
     fn an_exact_episode_grasps_and_is_deterministic() {
@@ -528,13 +521,13 @@ mod tests {
             robot: RobotSpec::exact(),
             ..EpisodeSettings::default()
         };
-        let a = sim.run_episode(&scene, &method, &settings, &Ticks(Default::default()));
+        let a = sim.run_episode(&scene, &method, &settings, &StepClock::new(1000));
         assert!(a.success(), "{:?}", a.end);
         assert_eq!(a.views.len(), 6);
         assert_eq!(a.splines.len(), 5);
         let m = a.metrics.as_ref().unwrap();
         assert!(m.error.median < 0.003, "{m:?}");
-        let b = sim.run_episode(&scene, &method, &settings, &Ticks(Default::default()));
+        let b = sim.run_episode(&scene, &method, &settings, &StepClock::new(1000));
         assert_eq!(a.spline(), b.spline());
         assert_eq!(a.end, b.end);
         // The views converge on the grasp: the last camera is higher above the table than the
@@ -560,7 +553,7 @@ mod tests {
             }),
             ..EpisodeSettings::default()
         };
-        let e = sim.run_episode(&scene, &method, &settings, &Ticks(Default::default()));
+        let e = sim.run_episode(&scene, &method, &settings, &StepClock::new(1000));
         assert!(!e.success());
         assert!(e.grasp.is_none() && e.true_grasp_palm.is_none());
         match &e.end {
@@ -597,7 +590,7 @@ mod tests {
             robot,
             ..EpisodeSettings::default()
         };
-        let e = sim.run_episode(&scene, &method, &settings, &Ticks(Default::default()));
+        let e = sim.run_episode(&scene, &method, &settings, &StepClock::new(1000));
         let mut views: Vec<PreparedView> = e
             .views
             .iter()
