@@ -196,7 +196,7 @@ mod tests {
         let m = evaluate(&file.spline().unwrap(), &summary.reference, None);
         // Only the episode's six views, all from the robot's side: the hull is loose and its
         // axis millimetres off (measured: median 3.5 mm, coverage 0.76, 16 % off the path, so
-        // the summary warns); with side views see carve::sim_tests.
+        // the summary warns); with side views see the `sim` module of hsr-sim/tests/carve.rs.
         assert!(m.error.median < 0.006 && m.coverage > 0.6, "{m:?}");
         assert!(line.contains("warning"), "{line}");
         // with guide points along the true centreline (and its true ends)
