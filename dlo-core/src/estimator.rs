@@ -199,10 +199,9 @@ impl Estimator {
                 }
             }
             (Some(spline), _) => {
-                let spline = spline.clone();
                 self.views.push(view);
                 let t = clock.now_ns();
-                let (refined, report) = self.method.refine(&spline, &mut self.views);
+                let (refined, report) = self.method.refine(spline, &mut self.views);
                 self.timed(format!("refine[{index}]"), t, clock);
                 self.cycles.push(Cycle {
                     frame: index,
@@ -305,16 +304,17 @@ impl Estimator {
         self.records.is_empty()
     }
 
+    /// The skipped views' reasons, in push order (`frame i: ...`).
+    pub fn skipped(&self) -> impl Iterator<Item = &ReconstructError> {
+        self.records.iter().filter_map(|r| match &r.used {
+            ViewUse::Skipped { reason, .. } => Some(reason),
+            _ => None,
+        })
+    }
+
     /// Why there is no spline: the skipped views' reasons, or that too few views came.
     pub fn why_no_spline(&self) -> ReconstructError {
-        let skipped: Vec<String> = self
-            .records
-            .iter()
-            .filter_map(|r| match &r.used {
-                ViewUse::Skipped { reason, .. } => Some(reason.to_string()),
-                _ => None,
-            })
-            .collect();
+        let skipped: Vec<String> = self.skipped().map(ToString::to_string).collect();
         ReconstructError::NotInitialised {
             views: self.records.len(),
             skipped: if skipped.is_empty() {

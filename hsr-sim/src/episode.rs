@@ -400,15 +400,7 @@ impl<'a> Run<'a> {
         };
         let end = self.episode(&depth, &mut splines);
         self.timings.extend_from_slice(self.estimator.timings());
-        let skipped = self
-            .estimator
-            .records()
-            .iter()
-            .filter_map(|r| match &r.used {
-                ViewUse::Skipped { reason, .. } => Some(reason.to_string()),
-                _ => None,
-            })
-            .collect();
+        let skipped = self.estimator.skipped().map(ToString::to_string).collect();
         let (grasp, true_grasp_palm, end) = match end {
             Ok((grasp, palm, outcome)) => (Some(grasp), Some(palm), EpisodeEnd::Grasped(outcome)),
             Err(stopped) => (None, None, stopped),

@@ -89,12 +89,8 @@ fn states_follow_the_views_and_match_the_offline_reconstruction() {
     let reasons: Vec<String> = o
         .estimator()
         .unwrap()
-        .records()
-        .iter()
-        .filter_map(|r| match &r.used {
-            dlo_core::estimator::ViewUse::Skipped { reason, .. } => Some(reason.to_string()),
-            _ => None,
-        })
+        .skipped()
+        .map(ToString::to_string)
         .collect();
     assert_eq!(reasons, ["frame 3: the mask has no DLO pixel"]);
 
