@@ -16,6 +16,8 @@
 
 #![warn(missing_docs)]
 
+pub mod onnx;
+
 use dlo_core::grid::{Grid, Mask};
 use dlo_ipc::wake::TICK;
 use dlo_ipc::{monotonic_ns, GraphNode, Notify, PortError, WakeError, WakeOn};
@@ -38,6 +40,9 @@ pub struct Perceived {
     pub mask: Mask,
     /// The relative depth, when asked for: disparity (affine-invariant inverse depth).
     pub disparity: Option<Grid<f32>>,
+    /// Whether the DLO was found. When it was not, the mask is empty (the estimator skips the
+    /// view with the reason).
+    pub detected: bool,
 }
 
 /// The interface of the perception models.

@@ -160,6 +160,11 @@ impl Perception for Emulated {
         let view = self.renderer.trace_scene(&true_camera, &self.scene);
         let mask = segment(&view, &self.scene, &self.spec, &mut self.rng);
         let disparity = with_depth.then(|| disparity(&view, &self.spec, &mut self.rng).0);
-        Ok(Perceived { mask, disparity })
+        let detected = mask.count() > 0;
+        Ok(Perceived {
+            mask,
+            disparity,
+            detected,
+        })
     }
 }
