@@ -249,8 +249,8 @@ impl Capture {
                     return Err(CaptureError::field(
                         &frames_path,
                         format!("frames[{i}].mask"),
-                        "is missing; segmenting the RGB image needs the Grounded SAM 2 ONNX models, \
-                         which this build cannot run yet: give a mask per frame",
+                        "is missing: give a mask per frame, or segment the RGB images with \
+                         `dlograsp perceive CAPTURE --models models.toml` (Grounded SAM 2)",
                     ));
                 };
                 Ok(Frame {
@@ -267,8 +267,8 @@ impl Capture {
             return Err(CaptureError::field(
                 self.dir.join("frames.json"),
                 "depth",
-                "is missing; estimating depth from the RGB image needs the Depth Anything V2 ONNX \
-                 model, which this build cannot run yet: give depth.file",
+                "is missing: give depth.file, or estimate it from the RGB image with \
+                 `dlograsp perceive CAPTURE --models models.toml` (Depth Anything V2)",
             ));
         };
         let values = crate::read_npy_f32(&spec.file, self.camera.width(), self.camera.height())?;
@@ -418,4 +418,107 @@ pub(crate) fn json_bytes<T: serde::Serialize>(value: &T) -> Vec<u8> {
     let mut bytes = serde_json::to_vec_pretty(value).unwrap_or_default();
     bytes.push(b'\n');
     bytes
+}
+
+impl Capture {
+    /// Reads frame `i`'s RGB image as interleaved RGB8 of the camera's size (any PNG colour
+    /// type is converted).
+    pub fn load_rgb(&self, i: usize) -> Result<Vec<u8>, CaptureError> {
+        let frames_path = self.dir.join("frames.json");
+        let Some(path) = self.frames.get(i).and_then(|f| f.image.as_ref()) else {
+            return Err(CaptureError::field(
+                &frames_path,
+                format!("frames[{i}].image"),
+                "is missing; perceiving the frame needs its RGB image",
+            ));
+        };
+        let img = image::open(path).map_err(|e| CaptureError::Image {
+            path: path.clone(),
+            reason: format!("cannot decode: {e}"),
+        })?;
+        let rgb = img.to_rgb8();
+        let (w, h) = (rgb.width() as usize, rgb.height() as usize);
+        let (cw, ch) = (self.camera.width(), self.camera.height());
+        if (w, h) != (cw, ch) {
+            return Err(CaptureError::Image {
+                path: path.clone(),
+                reason: format!("image is {w}x{h}, but camera.json says {cw}x{ch}"),
+            });
+        }
+        Ok(rgb.into_raw())
+    }
+}
+
+/// Writes what a perception made of a capture's images into its folder: each frame's mask as
+/// `mask/NNN.png`, the relative depth of `depth`'s frame as `depth/NNN.npy` (float32), and
+/// `frames.json` rewritten to name them, atomically and last. Every other field of `frames.json`
+/// (images, poses, prompt, fields of newer writers) is kept as it was. `masks[i]` is frame `i`'s.
+pub fn write_perception(
+    dir: &Path,
+    masks: &[Mask],
+    depth: Option<(usize, &Grid<f32>, DepthKind)>,
+) -> Result<(), CaptureError> {
+    let frames_path = dir.join("frames.json");
+    let mut root = read_json(&frames_path)?;
+    let entries = root
+        .get_mut("frames")
+        .and_then(serde_json::Value::as_array_mut)
+        .ok_or_else(|| CaptureError::field(&frames_path, "frames", "is not an array"))?;
+    if entries.len() != masks.len() {
+        return Err(CaptureError::field(
+            &frames_path,
+            "frames",
+            format!(
+                "has {} frames, {} masks to write",
+                entries.len(),
+                masks.len()
+            ),
+        ));
+    }
+    let mask_dir = dir.join("mask");
+    std::fs::create_dir_all(&mask_dir).map_err(|e| CaptureError::io(&mask_dir, e))?;
+    for (i, (entry, mask)) in entries.iter_mut().zip(masks).enumerate() {
+        let rel = format!("mask/{i:03}.png");
+        let bytes: Vec<u8> = mask
+            .data()
+            .iter()
+            .map(|&b| if b { 255 } else { 0 })
+            .collect();
+        encode_png(
+            mask.width(),
+            mask.height(),
+            image::ExtendedColorType::L8,
+            &bytes,
+            &dir.join(&rel),
+        )?;
+        let Some(obj) = entry.as_object_mut() else {
+            return Err(CaptureError::field(
+                &frames_path,
+                format!("frames[{i}]"),
+                "is not an object",
+            ));
+        };
+        obj.insert("mask".into(), serde_json::Value::String(rel));
+    }
+    if let Some((frame, values, kind)) = depth {
+        let depth_dir = dir.join("depth");
+        std::fs::create_dir_all(&depth_dir).map_err(|e| CaptureError::io(&depth_dir, e))?;
+        let rel = format!("depth/{frame:03}.npy");
+        write_npy_f32(&dir.join(&rel), values)?;
+        let spec = DepthJson {
+            frame,
+            file: rel,
+            kind: match kind {
+                DepthKind::Depth => "depth".into(),
+                DepthKind::Disparity => "disparity".into(),
+            },
+        };
+        if let Some(obj) = root.as_object_mut() {
+            obj.insert(
+                "depth".into(),
+                serde_json::to_value(spec).unwrap_or_default(),
+            );
+        }
+    }
+    write_atomic(&frames_path, &json_bytes(&root))
 }

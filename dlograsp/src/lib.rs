@@ -14,6 +14,7 @@ pub mod demo;
 pub mod evaluate;
 pub mod graph_report;
 pub mod graph_run;
+pub mod perceive;
 pub mod plots;
 pub mod profile;
 pub mod reconstruct;
@@ -65,6 +66,25 @@ pub enum Command {
         /// Write overlays and a summary into this folder.
         #[arg(long)]
         report: Option<PathBuf>,
+    },
+    /// Segment a capture's RGB images with the ONNX models (Grounding DINO, SAM 2) and estimate
+    /// frame 0's disparity (Depth Anything V2); writes `mask/NNN.png`, `depth/000.npy` and
+    /// rewrites `frames.json`, so that `reconstruct` runs on the folder.
+    Perceive {
+        /// Capture folder with `image` per frame (docs/formats.md).
+        capture: PathBuf,
+        /// The model manifest (docs/models.md).
+        #[arg(long)]
+        models: PathBuf,
+        /// The text prompt (default: the capture's `prompt`, else the thesis' for `--dlo`).
+        #[arg(long)]
+        prompt: Option<String>,
+        /// `cable`, `tube` or `double-tube`: the thesis' prompt for it when there is no other.
+        #[arg(long)]
+        dlo: Option<String>,
+        /// Replace masks and depth the capture already has.
+        #[arg(long)]
+        overwrite: bool,
     },
     /// Print the metrics of a spline against a reference spline.
     Evaluate {
@@ -227,6 +247,25 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             let config = config_arg::resolve(&config)?;
             let summary = reconstruct::run(&capture, &out, config, report.as_deref())?;
             println!("{}", summary.one_line());
+            Ok(())
+        }
+        Command::Perceive {
+            capture,
+            models,
+            prompt,
+            dlo,
+            overwrite,
+        } => {
+            let summary = perceive::run(
+                &capture,
+                &models,
+                prompt.as_deref(),
+                dlo.as_deref(),
+                overwrite,
+            )?;
+            for line in summary.lines() {
+                println!("{line}");
+            }
             Ok(())
         }
         Command::Evaluate {
