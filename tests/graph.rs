@@ -39,6 +39,7 @@ fn bin_dir() -> PathBuf {
         .to_path_buf();
     for role in [
         Role::SplineOptimiser,
+        Role::PerceptionWorker,
         Role::SimPerception,
         Role::CameraCapture,
         Role::RtLoop,
@@ -282,6 +283,60 @@ fn the_graph_and_the_in_process_runner_agree_exactly() {
             run.outcome.exits
         );
     }
+}
+
+#[test]
+fn the_onnx_perception_serves_the_graph_to_a_grasp() {
+    // The perception-worker with ONNX Runtime and the project's stand-in models (bright pixels
+    // inside Grounding DINO's box: the white cable on the black cloth) instead of the
+    // simulator's emulation: loaded and warmed up before it is ready, a mask for every frame,
+    // the disparity of the first, and the episode ends in a grasp.
+    let _one = ONE_GRAPH_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.cache/test-models/models.toml");
+    assert!(models.is_file(), "run tools/setup-onnx.sh first");
+    let mut config = sim_graph_config(
+        &args("cable-black-s-curve-s1", "default", dir.path()),
+        &fresh_prefix(),
+    )
+    .unwrap();
+    config.perception = dlo_graph::config::PerceptionSection::Onnx {
+        models,
+        prompt: "white bent string.".into(),
+    };
+    assert_eq!(config.perception_role(), Role::PerceptionWorker);
+    let run = run_graph(&config, dir.path(), None);
+    assert_eq!(
+        run.outcome.rt_loop,
+        Some(0),
+        "{:?} {:?}",
+        run.outcome.rt_loop_lines,
+        run.outcome.exits
+    );
+    assert!(
+        run.outcome
+            .exits
+            .iter()
+            .any(|(name, code)| *name == "perception-worker" && *code == Some(0)),
+        "{:?}",
+        run.outcome.exits
+    );
+    // An initialisation and four refinements, each from a perceived view.
+    assert_eq!(run.seen.splines.len(), 5, "{:?}", run.outcome.rt_loop_lines);
+    assert!(run
+        .seen
+        .splines
+        .iter()
+        .skip(1)
+        .all(|s| s.status == SplineStatus::Refined.as_u32()));
+    assert!(run
+        .seen
+        .truths
+        .iter()
+        .any(|t| t.kind() == Ok(TruthKind::Grasp)));
+    assert!(run.leftovers.is_empty(), "{:?}", run.leftovers);
 }
 
 /// Kills or stalls `role` after cycle 1 and checks the safe stop.

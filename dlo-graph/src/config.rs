@@ -235,6 +235,13 @@ pub enum PerceptionSection {
     /// The simulator's perception emulation, the `sim-perception` process (needs `[sim]` and
     /// the camera truth).
     Emulated,
+    /// The real models through ONNX Runtime, the `perception-worker` process.
+    Onnx {
+        /// The model manifest (docs/models.md), relative to the graph file.
+        models: PathBuf,
+        /// The text prompt of the DLO (thesis 5.3: "white bent string." for the cable).
+        prompt: String,
+    },
 }
 
 /// `[sim]`.
@@ -305,6 +312,9 @@ impl GraphConfig {
         }
         if let Some(r) = &mut config.record {
             r.path = base.join(&r.path);
+        }
+        if let PerceptionSection::Onnx { models, .. } = &mut config.perception {
+            *models = base.join(&*models);
         }
         if Config::named(&config.method.config).is_none() {
             config.method.config = base.join(&config.method.config).display().to_string();
@@ -463,6 +473,22 @@ pub(crate) mod tests {
         );
         assert_eq!(back.rt_loop, config.rt_loop);
         assert_eq!(back.method_config().unwrap(), Config::default_config());
+        // The model manifest is found beside the graph file.
+        let mut config = sample();
+        config.perception = PerceptionSection::Onnx {
+            models: "models/models.toml".into(),
+            prompt: "white bent string.".into(),
+        };
+        config.save(&path).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(text.contains("backend = \"onnx\""), "{text}");
+        match GraphConfig::load(&path).unwrap().perception {
+            PerceptionSection::Onnx { models, prompt } => {
+                assert_eq!(models, dir.path().join("models/models.toml"));
+                assert_eq!(prompt, "white bent string.");
+            }
+            other => panic!("{other:?}"),
+        }
     }
 
     #[test]

@@ -11,6 +11,7 @@
 //! | `[camera] source = "sim"` or `"recording"` | `camera-capture` |
 //! | `[camera] source = "ros"` | `ros-adapter` |
 //! | `[perception] backend = "emulated"` | `sim-perception` |
+//! | `[perception] backend = "onnx"` | `perception-worker` |
 //! | `[robot] source = "sim"` | `sim-robot` |
 //! | `[robot] source = "recording"` | `robot-replay` |
 //! | `[robot] source = "ros"`, or no `[robot]` | `ros-adapter` |
@@ -94,6 +95,7 @@ impl GraphConfig {
     pub fn perception_role(&self) -> Role {
         match self.perception {
             PerceptionSection::Emulated => Role::SimPerception,
+            PerceptionSection::Onnx { .. } => Role::PerceptionWorker,
         }
     }
 
@@ -176,6 +178,18 @@ mod tests {
         let roles = Role::for_config(&config);
         assert!(roles.contains(&Role::RosAdapter) && roles.contains(&Role::SimRobot));
         assert!(!roles.contains(&Role::CameraCapture));
+    }
+
+    #[test]
+    fn the_onnx_backend_is_the_perception_worker() {
+        let mut config = sample();
+        config.perception = PerceptionSection::Onnx {
+            models: "models.toml".into(),
+            prompt: "white bent string.".into(),
+        };
+        assert_eq!(config.perception_role(), Role::PerceptionWorker);
+        let roles = Role::for_config(&config);
+        assert!(roles.contains(&Role::PerceptionWorker) && !roles.contains(&Role::SimPerception));
     }
 
     #[test]

@@ -228,13 +228,38 @@ pub enum WorkerError {
     /// `[perception] backend = "emulated"`).
     #[error("perception backend `emulated` is the simulator's, served by the sim-perception process, not perception-worker: run `sim-perception --graph FILE` (the launcher does)")]
     Emulated,
+    /// The ONNX models could not be loaded (manifest, runtime, model, tokenizer, prompt).
+    #[error("perception backend `onnx`")]
+    Onnx(#[source] onnx::OnnxError),
+    /// The node could not be created.
+    #[error(transparent)]
+    Node(#[from] dlo_ipc::GraphError),
+    /// Serving failed.
+    #[error(transparent)]
+    Serve(#[from] ServeError),
 }
 
+/// The HSR's hand camera (640 × 480): the size the models are warmed up at, divided by the
+/// simulator's `image_divisor` when the graph has one. Frames of another size work as well;
+/// their first one only pays the set-up the warm-up spares.
+pub const HAND_CAMERA_SIZE: (usize, usize) = (640, 480);
+
 /// Runs the perception-worker with the backend of `config`'s `[perception]` until a stop is
-/// requested. The worker's backends are the robot's (the ONNX models, their own issue); the
-/// simulator's emulation is refused with [`WorkerError::Emulated`].
+/// requested: for `onnx`, the models of the manifest are loaded, checked and warmed up before
+/// the process announces itself ready. The simulator's emulation is refused with
+/// [`WorkerError::Emulated`].
 pub fn run(config: &dlo_graph::GraphConfig) -> Result<PerceptionSummary, WorkerError> {
-    match config.perception {
+    match &config.perception {
         dlo_graph::config::PerceptionSection::Emulated => Err(WorkerError::Emulated),
+        dlo_graph::config::PerceptionSection::Onnx { models, prompt } => {
+            let manifest = onnx::Manifest::read(models)
+                .map_err(|e| WorkerError::Onnx(onnx::OnnxError::Manifest(e)))?;
+            let divisor = config.sim.as_ref().map_or(1, |s| s.image_divisor.max(1)) as usize;
+            let size = (HAND_CAMERA_SIZE.0 / divisor, HAND_CAMERA_SIZE.1 / divisor);
+            let backend =
+                onnx::OnnxPerception::load(&manifest, prompt, size).map_err(WorkerError::Onnx)?;
+            let node = GraphNode::new(&config.graph.prefix, "perception-worker")?;
+            Ok(serve(&node, backend)?)
+        }
     }
 }
