@@ -294,49 +294,55 @@ fn the_onnx_perception_serves_the_graph_to_a_grasp() {
     let _one = ONE_GRAPH_AT_A_TIME
         .lock()
         .unwrap_or_else(|e| e.into_inner());
-    let dir = tempfile::tempdir().unwrap();
     let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.cache/test-models/models.toml");
     assert!(models.is_file(), "run tools/setup-onnx.sh first");
-    let mut config = sim_graph_config(
-        &args("cable-black-s-curve-s1", "default", dir.path()),
-        &fresh_prefix(),
-    )
-    .unwrap();
-    config.perception = dlo_graph::config::PerceptionSection::Onnx {
-        models,
-        prompt: "white bent string.".into(),
-    };
-    assert_eq!(config.perception_role(), Role::PerceptionWorker);
-    let run = run_graph(&config, dir.path(), None);
-    assert_eq!(
-        run.outcome.rt_loop,
-        Some(0),
-        "{:?} {:?}",
-        run.outcome.rt_loop_lines,
-        run.outcome.exits
-    );
-    assert!(
-        run.outcome
-            .exits
+    for strategy in [
+        dlo_graph::config::SegmentationStrategy::Tracked,
+        dlo_graph::config::SegmentationStrategy::EveryFrame,
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let mut config = sim_graph_config(
+            &args("cable-black-s-curve-s1", "default", dir.path()),
+            &fresh_prefix(),
+        )
+        .unwrap();
+        config.perception = dlo_graph::config::PerceptionSection::Onnx {
+            models: models.clone(),
+            prompt: "white bent string.".into(),
+            strategy,
+        };
+        assert_eq!(config.perception_role(), Role::PerceptionWorker);
+        let run = run_graph(&config, dir.path(), None);
+        let lines = &run.outcome.rt_loop_lines;
+        assert_eq!(
+            run.outcome.rt_loop,
+            Some(0),
+            "{strategy:?}: {lines:?} {:?}",
+            run.outcome.exits
+        );
+        assert!(
+            run.outcome
+                .exits
+                .iter()
+                .any(|(name, code)| *name == "perception-worker" && *code == Some(0)),
+            "{:?}",
+            run.outcome.exits
+        );
+        // An initialisation and four refinements, each from a perceived view.
+        assert_eq!(run.seen.splines.len(), 5, "{strategy:?}: {lines:?}");
+        assert!(run
+            .seen
+            .splines
             .iter()
-            .any(|(name, code)| *name == "perception-worker" && *code == Some(0)),
-        "{:?}",
-        run.outcome.exits
-    );
-    // An initialisation and four refinements, each from a perceived view.
-    assert_eq!(run.seen.splines.len(), 5, "{:?}", run.outcome.rt_loop_lines);
-    assert!(run
-        .seen
-        .splines
-        .iter()
-        .skip(1)
-        .all(|s| s.status == SplineStatus::Refined.as_u32()));
-    assert!(run
-        .seen
-        .truths
-        .iter()
-        .any(|t| t.kind() == Ok(TruthKind::Grasp)));
-    assert!(run.leftovers.is_empty(), "{:?}", run.leftovers);
+            .skip(1)
+            .all(|s| s.status == SplineStatus::Refined.as_u32()));
+        assert!(run
+            .seen
+            .truths
+            .iter()
+            .any(|t| t.kind() == Ok(TruthKind::Grasp)));
+        assert!(run.leftovers.is_empty(), "{:?}", run.leftovers);
+    }
 }
 
 /// Kills or stalls `role` after cycle 1 and checks the safe stop.

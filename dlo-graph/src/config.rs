@@ -241,7 +241,22 @@ pub enum PerceptionSection {
         models: PathBuf,
         /// The text prompt of the DLO (thesis 5.3: "white bent string." for the cable).
         prompt: String,
+        /// How the frames after the first are segmented (default `tracked`).
+        #[serde(default)]
+        strategy: SegmentationStrategy,
     },
+}
+
+/// `[perception] strategy` of the `onnx` backend.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SegmentationStrategy {
+    /// As the thesis: Grounding DINO and SAM 2 on every frame.
+    EveryFrame,
+    /// Grounding DINO until a spline exists and when tracking is lost; otherwise SAM 2 prompted
+    /// from the estimate's projection into the view.
+    #[default]
+    Tracked,
 }
 
 /// `[sim]`.
@@ -478,14 +493,20 @@ pub(crate) mod tests {
         config.perception = PerceptionSection::Onnx {
             models: "models/models.toml".into(),
             prompt: "white bent string.".into(),
+            strategy: SegmentationStrategy::EveryFrame,
         };
         config.save(&path).unwrap();
         let text = std::fs::read_to_string(&path).unwrap();
         assert!(text.contains("backend = \"onnx\""), "{text}");
         match GraphConfig::load(&path).unwrap().perception {
-            PerceptionSection::Onnx { models, prompt } => {
+            PerceptionSection::Onnx {
+                models,
+                prompt,
+                strategy,
+            } => {
                 assert_eq!(models, dir.path().join("models/models.toml"));
                 assert_eq!(prompt, "white bent string.");
+                assert_eq!(strategy, SegmentationStrategy::EveryFrame);
             }
             other => panic!("{other:?}"),
         }

@@ -186,6 +186,7 @@ mod tests {
         config.perception = PerceptionSection::Onnx {
             models: "models.toml".into(),
             prompt: "white bent string.".into(),
+            strategy: Default::default(),
         };
         assert_eq!(config.perception_role(), Role::PerceptionWorker);
         let roles = Role::for_config(&config);

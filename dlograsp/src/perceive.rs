@@ -150,7 +150,7 @@ pub fn run(
     for i in 0..cap.frames.len() {
         let rgb = cap.load_rgb(i)?;
         let out = backend
-            .perceive_rgb(&rgb, w, h, i == 0)
+            .perceive_rgb(&rgb, w, h, i == 0, None)
             .with_context(|| format!("frame {i}"))?;
         let report = backend.last_report().cloned();
         summary.frames.push((

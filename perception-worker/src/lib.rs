@@ -21,8 +21,10 @@ pub mod onnx;
 use dlo_core::grid::{Grid, Mask};
 use dlo_ipc::wake::TICK;
 use dlo_ipc::{monotonic_ns, GraphNode, Notify, PortError, WakeError, WakeOn};
-use shm_schema::services::{self, CAMERA_FRAMES, DEPTH, MASKS};
-use shm_schema::{DepthHeader, DepthKind, FrameHeader, MaskHeader, MaskKind, SchemaError};
+use shm_schema::services::{self, CAMERA_FRAMES, DEPTH, MASKS, SPLINE_STATES};
+use shm_schema::{
+    DepthHeader, DepthKind, FrameHeader, MaskHeader, MaskKind, SchemaError, SplineStatus,
+};
 
 /// A camera frame as the perception sees it.
 #[derive(Debug, Clone, Copy)]
@@ -31,6 +33,9 @@ pub struct FrameView<'a> {
     pub header: &'a FrameHeader,
     /// RGB8 pixels, row-major, `width * height * 3` bytes.
     pub rgb: &'a [u8],
+    /// The episode's latest spline estimate, once there is one (for a prompt from its
+    /// projection).
+    pub estimate: Option<&'a dlo_core::bspline::BSpline>,
 }
 
 /// What the perception produced for a frame.
@@ -138,13 +143,32 @@ pub fn serve<P: Perception>(
         .initial_max_slice_len(DEPTH.max_slice_len)
         .create()
         .map_err(|e| PortError::create(&DEPTH, "publisher", e))?;
+    let states = services::open_or_create_spline_states(&node.node)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| PortError::create(&SPLINE_STATES, "subscriber", e))?;
     let on_frames = WakeOn::new(node, &CAMERA_FRAMES)?;
     let masks_sent = Notify::new(node, &MASKS)?;
     let depth_sent = Notify::new(node, &DEPTH)?;
     dlo_ipc::graph::announce_ready(&node.name);
 
     let mut summary = PerceptionSummary::default();
+    let mut estimate: Option<dlo_core::bspline::BSpline> = None;
     while !dlo_ipc::stop::requested() {
+        // The latest usable estimate (an invalid state or one that does not convert is not one).
+        while let Some(s) = states
+            .receive()
+            .map_err(|e| PortError::transfer(&SPLINE_STATES, "receive", e))?
+        {
+            let state = s.payload();
+            let usable = matches!(
+                state.status(),
+                Ok(SplineStatus::Initialised | SplineStatus::Refined)
+            );
+            if let (true, Ok(spline)) = (usable, dlo_ipc::convert::spline_from_state(state)) {
+                estimate = Some(spline);
+            }
+        }
         let Some(sample) = frames
             .receive()
             .map_err(|e| PortError::transfer(&CAMERA_FRAMES, "receive", e))?
@@ -170,6 +194,7 @@ pub fn serve<P: Perception>(
                 &FrameView {
                     header: &header,
                     rgb: sample.payload(),
+                    estimate: estimate.as_ref(),
                 },
                 with_depth,
             )
@@ -251,13 +276,22 @@ pub const HAND_CAMERA_SIZE: (usize, usize) = (640, 480);
 pub fn run(config: &dlo_graph::GraphConfig) -> Result<PerceptionSummary, WorkerError> {
     match &config.perception {
         dlo_graph::config::PerceptionSection::Emulated => Err(WorkerError::Emulated),
-        dlo_graph::config::PerceptionSection::Onnx { models, prompt } => {
+        dlo_graph::config::PerceptionSection::Onnx {
+            models,
+            prompt,
+            strategy,
+        } => {
             let manifest = onnx::Manifest::read(models)
                 .map_err(|e| WorkerError::Onnx(onnx::OnnxError::Manifest(e)))?;
             let divisor = config.sim.as_ref().map_or(1, |s| s.image_divisor.max(1)) as usize;
             let size = (HAND_CAMERA_SIZE.0 / divisor, HAND_CAMERA_SIZE.1 / divisor);
-            let backend =
-                onnx::OnnxPerception::load(&manifest, prompt, size).map_err(WorkerError::Onnx)?;
+            let strategy = match strategy {
+                dlo_graph::config::SegmentationStrategy::EveryFrame => onnx::Strategy::EveryFrame,
+                dlo_graph::config::SegmentationStrategy::Tracked => onnx::Strategy::Tracked,
+            };
+            let backend = onnx::OnnxPerception::load(&manifest, prompt, size)
+                .map_err(WorkerError::Onnx)?
+                .with_strategy(strategy);
             let node = GraphNode::new(&config.graph.prefix, "perception-worker")?;
             Ok(serve(&node, backend)?)
         }

@@ -214,7 +214,7 @@ fn the_whole_backend_masks_the_object_and_gives_depth_only_when_asked() {
     let m = manifest("models.toml");
     let mut p = OnnxPerception::load(&m, "white bent string.", (W, H)).unwrap();
     let rgb = rectangle(200..420, 100..160);
-    let first = p.perceive_rgb(&rgb, W, H, true).unwrap();
+    let first = p.perceive_rgb(&rgb, W, H, true, None).unwrap();
     assert!(first.detected);
     let want = |u: usize, v: usize| (200..420).contains(&u) && (100..160).contains(&v);
     assert_eq!(disagreements(&first.mask, want, 3), 0);
@@ -224,17 +224,17 @@ fn the_whole_backend_masks_the_object_and_gives_depth_only_when_asked() {
     assert!(report.detection.is_some());
     assert_eq!(report.times.depth.runs, 1);
     // Later frames: no depth, and the same frame perceived twice gives the same mask.
-    let second = p.perceive_rgb(&rgb, W, H, false).unwrap();
+    let second = p.perceive_rgb(&rgb, W, H, false, None).unwrap();
     assert_eq!(second.disparity, None);
     assert_eq!(second.mask, first.mask);
     assert_eq!(p.last_report().unwrap().times.depth.runs, 0);
     // Nothing bright: no detection, an empty mask, no error.
     let dark = vec![20u8; W * H * 3];
-    let none = p.perceive_rgb(&dark, W, H, false).unwrap();
+    let none = p.perceive_rgb(&dark, W, H, false, None).unwrap();
     assert!(!none.detected);
     assert_eq!(none.mask.count(), 0);
     // A frame whose bytes do not fill its size is an error naming both.
-    let e = p.perceive_rgb(&rgb[..100], W, H, false).unwrap_err();
+    let e = p.perceive_rgb(&rgb[..100], W, H, false, None).unwrap_err();
     assert_eq!(
         e.to_string(),
         "the frame has 100 bytes, 640 x 480 RGB8 needs 921600"
@@ -333,5 +333,47 @@ fn a_listed_provider_that_cannot_register_is_an_error_not_a_fall_back() {
         e.to_string()
             .contains("execution provider `cuda` cannot be registered"),
         "{e}"
+    );
+}
+
+#[test]
+fn a_tracked_prompt_replaces_the_detector_until_it_loses_the_dlo() {
+    use perception_worker::onnx::{PromptedBy, Strategy};
+    let m = manifest("models.toml");
+    let mut p = OnnxPerception::load(&m, "white bent string.", (W, H)).unwrap();
+    assert_eq!(p.strategy(), Strategy::Tracked);
+    let rgb = rectangle(200..420, 100..160);
+    let want = |u: usize, v: usize| (200..420).contains(&u) && (100..160).contains(&v);
+    // The projection of the estimate: a box around the object, points on it.
+    let on_it = SegmentPrompt {
+        box_px: [190.0, 90.0, 430.0, 170.0],
+        positive: vec![[250.0, 130.0], [310.0, 130.0], [380.0, 130.0]],
+        negative: vec![[310.0, 300.0]],
+    };
+    let out = p.perceive_rgb(&rgb, W, H, false, Some(&on_it)).unwrap();
+    let report = p.last_report().unwrap();
+    assert_eq!(report.prompted_by, Some(PromptedBy::Estimate));
+    assert_eq!(report.times.detector.runs, 0, "no detector while tracking");
+    assert_eq!(disagreements(&out.mask, want, 3), 0);
+    // An estimate that projects beside the object: the mask misses its points, so the
+    // detector is asked and its box gives the object.
+    let beside = SegmentPrompt {
+        box_px: [20.0, 300.0, 200.0, 400.0],
+        positive: vec![[100.0, 350.0]],
+        negative: vec![],
+    };
+    let out = p.perceive_rgb(&rgb, W, H, false, Some(&beside)).unwrap();
+    let report = p.last_report().unwrap();
+    assert_eq!(report.prompted_by, Some(PromptedBy::DetectorAfterLoss));
+    assert_eq!(report.times.detector.runs, 1);
+    assert_eq!(disagreements(&out.mask, want, 3), 0);
+    // The thesis' strategy ignores the estimate and detects every frame.
+    let mut thesis = p.with_strategy(Strategy::EveryFrame);
+    thesis
+        .perceive_rgb(&rgb, W, H, false, Some(&on_it))
+        .unwrap();
+    assert_eq!(
+        thesis.last_report().unwrap().prompted_by,
+        Some(PromptedBy::Detector)
     );
 }

@@ -15,11 +15,12 @@ pub mod image;
 pub mod manifest;
 pub mod runtime;
 pub mod segmenter;
+pub mod track;
 
 use std::path::Path;
 use std::time::Duration;
 
-use dlo_core::grid::{Grid, Mask};
+use dlo_core::grid::Grid;
 
 pub use depth::DepthModel;
 pub use detector::{Detection, Detector, PromptError, PromptTokenizer};
@@ -155,20 +156,48 @@ impl FrameTimes {
     }
 }
 
+/// How the frames after the first are segmented.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Strategy {
+    /// As the thesis: Grounding DINO on every frame, SAM 2 from its box.
+    EveryFrame,
+    /// Grounding DINO on the first frames and whenever tracking is lost; once a spline exists,
+    /// SAM 2 prompted from its projection into the view ([`track::projection_prompt`]).
+    #[default]
+    Tracked,
+}
+
+/// How a frame's mask was prompted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PromptedBy {
+    /// Grounding DINO's box.
+    Detector,
+    /// The estimate's projection.
+    Estimate,
+    /// The estimate's projection lost the DLO; Grounding DINO's box then.
+    DetectorAfterLoss,
+}
+
 /// What the ONNX perception made of one frame, beyond the mask.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FrameReport {
     /// Grounding DINO's detection, when it ran and found the prompt.
     pub detection: Option<Detection>,
+    /// What prompted SAM 2 (`None`: nothing was found, no mask).
+    pub prompted_by: Option<PromptedBy>,
     /// The times.
     pub times: FrameTimes,
 }
+
+/// The margin of the tracked prompt's box, px at 640 × 480 (scaled with the image width).
+pub const TRACK_MARGIN_PX: f64 = 15.0;
 
 /// The three models, loaded and checked.
 pub struct OnnxPerception {
     depth: DepthModel,
     detector: Detector,
     segmenter: Segmenter,
+    strategy: Strategy,
     last: Option<FrameReport>,
 }
 
@@ -203,6 +232,7 @@ impl OnnxPerception {
             depth,
             detector,
             segmenter,
+            strategy: Strategy::default(),
             last: None,
         };
         let (w, h) = warm_up;
@@ -221,6 +251,17 @@ impl OnnxPerception {
         Ok(p)
     }
 
+    /// Segments later frames by `strategy` (default [`Strategy::Tracked`]).
+    pub fn with_strategy(mut self, strategy: Strategy) -> Self {
+        self.strategy = strategy;
+        self
+    }
+
+    /// The strategy.
+    pub fn strategy(&self) -> Strategy {
+        self.strategy
+    }
+
     /// The detector (its prompt and input size).
     pub fn detector(&self) -> &Detector {
         &self.detector
@@ -236,14 +277,17 @@ impl OnnxPerception {
         self.last.as_ref()
     }
 
-    /// Perceives one RGB8 image: the detector's box, SAM 2's mask in it, and the disparity when
-    /// `with_depth`. No detection: an empty mask.
+    /// Perceives one RGB8 image: SAM 2's mask prompted by `tracked` when given (and the
+    /// strategy tracks), else by the detector's box; the disparity when `with_depth`. A tracked
+    /// mask that lost the DLO ([`track::holds`]) is redone from the detector. No detection: an
+    /// empty mask.
     pub fn perceive_rgb(
         &mut self,
         rgb: &[u8],
         w: usize,
         h: usize,
         with_depth: bool,
+        tracked: Option<&SegmentPrompt>,
     ) -> Result<Perceived, ModelError> {
         if rgb.len() != w * h * 3 {
             return Err(ModelError::ImageSize {
@@ -259,17 +303,45 @@ impl OnnxPerception {
         } else {
             None
         };
-        let detection = self.detector.run(rgb, w, h, &mut times.detector)?;
-        let mask: Mask = match &detection {
-            Some(d) => {
-                let prompt = SegmentPrompt::from_box(d.box_px);
+        let tracked = tracked.filter(|_| self.strategy == Strategy::Tracked);
+        let mut prompted_by = None;
+        let mut mask = None;
+        if let Some(prompt) = tracked {
+            let m =
                 self.segmenter
-                    .run(rgb, w, h, &prompt, &mut times.encoder, &mut times.decoder)?
+                    .run(rgb, w, h, prompt, &mut times.encoder, &mut times.decoder)?;
+            if track::holds(&m, prompt) {
+                mask = Some(m);
+                prompted_by = Some(PromptedBy::Estimate);
             }
-            None => Grid::filled(w, h, false),
-        };
-        let detected = detection.is_some();
-        self.last = Some(FrameReport { detection, times });
+        }
+        let mut detection = None;
+        if mask.is_none() {
+            detection = self.detector.run(rgb, w, h, &mut times.detector)?;
+            if let Some(d) = &detection {
+                let prompt = SegmentPrompt::from_box(d.box_px);
+                mask = Some(self.segmenter.run(
+                    rgb,
+                    w,
+                    h,
+                    &prompt,
+                    &mut times.encoder,
+                    &mut times.decoder,
+                )?);
+                prompted_by = Some(if tracked.is_some() {
+                    PromptedBy::DetectorAfterLoss
+                } else {
+                    PromptedBy::Detector
+                });
+            }
+        }
+        let detected = mask.is_some();
+        let mask = mask.unwrap_or_else(|| Grid::filled(w, h, false));
+        self.last = Some(FrameReport {
+            detection,
+            prompted_by,
+            times,
+        });
         Ok(Perceived {
             mask,
             disparity,
@@ -291,6 +363,26 @@ impl Perception for OnnxPerception {
         with_depth: bool,
     ) -> Result<Perceived, ModelError> {
         let (w, h) = (frame.header.width as usize, frame.header.height as usize);
-        self.perceive_rgb(frame.rgb, w, h, with_depth)
+        let prompt = match (self.strategy, frame.estimate) {
+            (Strategy::Tracked, Some(spline)) => {
+                let camera = dlo_ipc::convert::camera_from_wire(&frame.header.camera);
+                let pose = dlo_ipc::convert::pose_from_wire(
+                    &frame.header.world_from_camera,
+                    "FrameHeader::world_from_camera",
+                );
+                match (camera, pose) {
+                    (Ok(camera), Ok(pose)) => track::projection_prompt(
+                        spline,
+                        &camera,
+                        &pose,
+                        TRACK_MARGIN_PX * w as f64 / 640.0,
+                    ),
+                    // A header the estimate cannot be projected with: detect instead.
+                    _ => None,
+                }
+            }
+            _ => None,
+        };
+        self.perceive_rgb(frame.rgb, w, h, with_depth, prompt.as_ref())
     }
 }
