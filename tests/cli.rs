@@ -310,7 +310,7 @@ fn bad_input_is_refused_with_a_line_naming_file_and_field() {
                 f.insert("image".into(), serde_json::json!("rgb/000.png"));
             })
         },
-        &["frames[0].mask", "ONNX"],
+        &["frames[0].mask", "dlograsp perceive"],
     );
     assert_refused(
         &capture,
