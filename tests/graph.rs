@@ -301,11 +301,9 @@ fn the_onnx_perception_serves_the_graph_to_a_grasp() {
         dlo_graph::config::SegmentationStrategy::EveryFrame,
     ] {
         let dir = tempfile::tempdir().unwrap();
-        let mut config = sim_graph_config(
-            &args("cable-black-s-curve-s1", "default", dir.path()),
-            &fresh_prefix(),
-        )
-        .unwrap();
+        let mut run_args = args("cable-black-s-curve-s1", "default", dir.path());
+        run_args.record = true;
+        let mut config = sim_graph_config(&run_args, &fresh_prefix()).unwrap();
         config.perception = dlo_graph::config::PerceptionSection::Onnx {
             models: models.clone(),
             prompt: "white bent string.".into(),
@@ -342,6 +340,22 @@ fn the_onnx_perception_serves_the_graph_to_a_grasp() {
             .iter()
             .any(|t| t.kind() == Ok(TruthKind::Grasp)));
         assert!(run.leftovers.is_empty(), "{:?}", run.leftovers);
+        // The recording times every model: one SAM 2 run per view, depth on the first only,
+        // Grounding DINO on every view for the thesis' strategy but only on the two views
+        // before a spline exists when tracking (the stand-in scene never loses the cable).
+        let recording = dlo_recorder::Recording::open(&dir.path().join("recording.mcap")).unwrap();
+        let profile = dlo_recorder::profile::Profile::from_recording(&recording).unwrap();
+        let count = |stage: &str| profile.row(stage).map_or(0, |r| r.count);
+        let views = 6;
+        assert_eq!(count("sam2 encoder inference"), views, "{strategy:?}");
+        assert_eq!(count("sam2 decoder inference"), views, "{strategy:?}");
+        assert_eq!(count("perception pre/post"), views, "{strategy:?}");
+        assert_eq!(count("depth inference"), 1, "{strategy:?}");
+        let detections = match strategy {
+            dlo_graph::config::SegmentationStrategy::Tracked => 2,
+            dlo_graph::config::SegmentationStrategy::EveryFrame => views,
+        };
+        assert_eq!(count("detector inference"), detections, "{strategy:?}");
     }
 }
 

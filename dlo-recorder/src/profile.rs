@@ -15,7 +15,9 @@
 //!   Commands with `frame_id` 0 (not from a frame) are skipped.
 //! * `cycle`: cycle events of phase [`CyclePhase::Cycle`], `end_ns − start_ns`; and one row per
 //!   other phase that occurs (`capture`, `perceive`, `optimise`, `plan`, `move`, `grasp`,
-//!   `safe-stop`).
+//!   `safe-stop`), and, from the ONNX perception-worker, each model's inference (`depth
+//!   inference`, `detector inference`, `sam2 encoder inference`, `sam2 decoder inference`) and
+//!   the pre- and post-processing of a frame's models together (`perception pre/post`).
 //!
 //! Samples go into HDR histograms from 1 µs to 60 s with 3 significant digits, so every
 //! percentile is exact to 0.1 % (it is the upper end of its histogram bucket). Samples that cannot
@@ -61,6 +63,11 @@ pub fn phase_stage(phase: CyclePhase) -> &'static str {
         CyclePhase::Grasp => "grasp",
         CyclePhase::SafeStop => "safe-stop",
         CyclePhase::Cycle => CYCLE,
+        CyclePhase::DepthInference => "depth inference",
+        CyclePhase::DetectorInference => "detector inference",
+        CyclePhase::EncoderInference => "sam2 encoder inference",
+        CyclePhase::DecoderInference => "sam2 decoder inference",
+        CyclePhase::PrePostProcessing => "perception pre/post",
     }
 }
 

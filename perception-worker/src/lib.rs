@@ -21,9 +21,11 @@ pub mod onnx;
 use dlo_core::grid::{Grid, Mask};
 use dlo_ipc::wake::TICK;
 use dlo_ipc::{monotonic_ns, GraphNode, Notify, PortError, WakeError, WakeOn};
+use shm_schema::services::CYCLE_EVENTS;
 use shm_schema::services::{self, CAMERA_FRAMES, DEPTH, MASKS, SPLINE_STATES};
 use shm_schema::{
-    DepthHeader, DepthKind, FrameHeader, MaskHeader, MaskKind, SchemaError, SplineStatus,
+    CycleEvent, CycleOutcome, CyclePhase, DepthHeader, DepthKind, FrameHeader, MaskHeader,
+    MaskKind, SchemaError, SplineStatus,
 };
 
 /// A camera frame as the perception sees it.
@@ -65,6 +67,13 @@ pub trait Perception {
         frame: &FrameView<'_>,
         with_depth: bool,
     ) -> Result<Perceived, Self::Error>;
+
+    /// How long the stages of the last [`Perception::perceive`] took, for the recording and
+    /// the profile ([`CyclePhase::DepthInference`] … [`CyclePhase::PrePostProcessing`]); a
+    /// stage that did not run is left out. None by default.
+    fn stage_times(&self) -> Vec<(CyclePhase, std::time::Duration)> {
+        Vec::new()
+    }
 }
 
 /// Serving a backend failed.
@@ -124,10 +133,12 @@ pub struct PerceptionSummary {
 
 /// Serves `backend` on `node` until a stop is requested: opens the frame subscriber and the
 /// mask and depth publishers, announces the process ready (`ready <node name>`), then for every
-/// frame publishes the backend's depth (first frame only) and mask.
+/// frame publishes the backend's depth (first frame only) and mask, and the times of its stages
+/// ([`Perception::stage_times`]) as cycle events of `episode`.
 pub fn serve<P: Perception>(
     node: &GraphNode,
     mut backend: P,
+    episode: u64,
 ) -> Result<PerceptionSummary, ServeError> {
     let frames = services::open_or_create_camera_frames(&node.node)?
         .subscriber_builder()
@@ -147,6 +158,11 @@ pub fn serve<P: Perception>(
         .subscriber_builder()
         .create()
         .map_err(|e| PortError::create(&SPLINE_STATES, "subscriber", e))?;
+    let events = services::open_or_create_cycle_events(&node.node)?
+        .publisher_builder()
+        .create()
+        .map_err(|e| PortError::create(&CYCLE_EVENTS, "publisher", e))?;
+    let events_sent = Notify::new(node, &CYCLE_EVENTS)?;
     let on_frames = WakeOn::new(node, &CAMERA_FRAMES)?;
     let masks_sent = Notify::new(node, &MASKS)?;
     let depth_sent = Notify::new(node, &DEPTH)?;
@@ -189,6 +205,7 @@ pub fn serve<P: Perception>(
             });
         }
         let with_depth = summary.masks == 0;
+        let started_ns = monotonic_ns();
         let out = backend
             .perceive(
                 &FrameView {
@@ -240,6 +257,25 @@ pub fn serve<P: Perception>(
         loan.send()
             .map_err(|e| PortError::transfer(&MASKS, "send", e))?;
         masks_sent.notify();
+        let stages = backend.stage_times();
+        for &(phase, took) in &stages {
+            let end = started_ns + took.as_nanos().min(u64::MAX as u128) as u64;
+            let mut event = CycleEvent::new(
+                episode,
+                summary.masks as u32,
+                phase,
+                started_ns,
+                end,
+                CycleOutcome::Ok,
+            );
+            event.frame_id = frame_id;
+            events
+                .send_copy(event)
+                .map_err(|e| PortError::transfer(&CYCLE_EVENTS, "send", e))?;
+        }
+        if !stages.is_empty() {
+            events_sent.notify();
+        }
         summary.masks += 1;
     }
     Ok(summary)
@@ -293,7 +329,7 @@ pub fn run(config: &dlo_graph::GraphConfig) -> Result<PerceptionSummary, WorkerE
                 .map_err(WorkerError::Onnx)?
                 .with_strategy(strategy);
             let node = GraphNode::new(&config.graph.prefix, "perception-worker")?;
-            Ok(serve(&node, backend)?)
+            Ok(serve(&node, backend, config.graph.episode)?)
         }
     }
 }

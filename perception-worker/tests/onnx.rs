@@ -13,7 +13,7 @@ use perception_worker::onnx::image::{IMAGENET_MEAN, IMAGENET_STD};
 use perception_worker::onnx::runtime::{self, RuntimeError};
 use perception_worker::onnx::{
     depth, DepthModel, Detector, Manifest, OnnxError, OnnxPerception, PromptTokenizer,
-    SegmentPrompt, Segmenter,
+    SegmentPrompt, Segmenter, TrackedPrompt,
 };
 
 fn models() -> PathBuf {
@@ -345,10 +345,14 @@ fn a_tracked_prompt_replaces_the_detector_until_it_loses_the_dlo() {
     let rgb = rectangle(200..420, 100..160);
     let want = |u: usize, v: usize| (200..420).contains(&u) && (100..160).contains(&v);
     // The projection of the estimate: a box around the object, points on it.
-    let on_it = SegmentPrompt {
-        box_px: [190.0, 90.0, 430.0, 170.0],
-        positive: vec![[250.0, 130.0], [310.0, 130.0], [380.0, 130.0]],
-        negative: vec![[310.0, 300.0]],
+    let on_it = TrackedPrompt {
+        prompt: SegmentPrompt {
+            box_px: [190.0, 90.0, 430.0, 170.0],
+            positive: vec![],
+            negative: vec![[310.0, 300.0]],
+        },
+        checkpoints: vec![[250.0, 130.0], [310.0, 130.0], [380.0, 130.0]],
+        tolerance_px: 7.5,
     };
     let out = p.perceive_rgb(&rgb, W, H, false, Some(&on_it)).unwrap();
     let report = p.last_report().unwrap();
@@ -357,10 +361,10 @@ fn a_tracked_prompt_replaces_the_detector_until_it_loses_the_dlo() {
     assert_eq!(disagreements(&out.mask, want, 3), 0);
     // An estimate that projects beside the object: the mask misses its points, so the
     // detector is asked and its box gives the object.
-    let beside = SegmentPrompt {
-        box_px: [20.0, 300.0, 200.0, 400.0],
-        positive: vec![[100.0, 350.0]],
-        negative: vec![],
+    let beside = TrackedPrompt {
+        prompt: SegmentPrompt::from_box([20.0, 300.0, 200.0, 400.0]),
+        checkpoints: vec![[100.0, 350.0]],
+        tolerance_px: 7.5,
     };
     let out = p.perceive_rgb(&rgb, W, H, false, Some(&beside)).unwrap();
     let report = p.last_report().unwrap();

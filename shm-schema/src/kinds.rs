@@ -147,6 +147,18 @@ wire_enum! {
         SafeStop = 7,
         /// A whole cycle, from capture to the end of the move.
         Cycle = 8,
+        /// Depth Anything V2's inference within a perception (the perception-worker's).
+        DepthInference = 9,
+        /// Grounding DINO's inference within a perception.
+        DetectorInference = 10,
+        /// The SAM 2 encoder's inference within a perception.
+        EncoderInference = 11,
+        /// The SAM 2 decoder's inference within a perception.
+        DecoderInference = 12,
+        /// The pre- and post-processing of all models of one perception together (resizes,
+        /// normalisation, tokens, thresholds, upsampling): the interval starts with the frame's
+        /// perception and lasts their sum.
+        PrePostProcessing = 13,
     }
 }
 
@@ -254,10 +266,10 @@ mod tests {
         round_trip(DepthKind::ALL, "DepthKind", &[0, 3]);
         round_trip(SplineStatus::ALL, "SplineStatus", &[0, 4]);
         round_trip(MotionKind::ALL, "MotionKind", &[0, 4, 255]);
-        round_trip(CyclePhase::ALL, "CyclePhase", &[0, 9]);
+        round_trip(CyclePhase::ALL, "CyclePhase", &[0, 14]);
         round_trip(CycleOutcome::ALL, "CycleOutcome", &[0, 10]);
         round_trip(RobotFault::ALL, "RobotFault", &[0, 3]);
-        assert_eq!(CyclePhase::ALL.len(), 8);
+        assert_eq!(CyclePhase::ALL.len(), 13);
         assert_eq!(CycleOutcome::ALL.len(), 9);
     }
 

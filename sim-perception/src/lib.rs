@@ -40,5 +40,9 @@ pub fn run(config: &GraphConfig) -> Result<PerceptionSummary, SimPerceptionError
     let node = GraphNode::new(&config.graph.prefix, Role::SimPerception.name())?;
     let backend = Emulated::new(&node, &sim.scene, &sim.perception, sim.image_divisor)
         .map_err(SimPerceptionError::Setup)?;
-    Ok(perception_worker::serve(&node, backend)?)
+    Ok(perception_worker::serve(
+        &node,
+        backend,
+        config.graph.episode,
+    )?)
 }

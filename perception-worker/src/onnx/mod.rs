@@ -27,6 +27,7 @@ pub use detector::{Detection, Detector, PromptError, PromptTokenizer};
 pub use manifest::{Manifest, ManifestError, Provider};
 pub use runtime::RuntimeError;
 pub use segmenter::{SegmentPrompt, Segmenter};
+pub use track::TrackedPrompt;
 
 use crate::{FrameView, Perceived, Perception};
 
@@ -287,7 +288,7 @@ impl OnnxPerception {
         w: usize,
         h: usize,
         with_depth: bool,
-        tracked: Option<&SegmentPrompt>,
+        tracked: Option<&TrackedPrompt>,
     ) -> Result<Perceived, ModelError> {
         if rgb.len() != w * h * 3 {
             return Err(ModelError::ImageSize {
@@ -306,11 +307,11 @@ impl OnnxPerception {
         let tracked = tracked.filter(|_| self.strategy == Strategy::Tracked);
         let mut prompted_by = None;
         let mut mask = None;
-        if let Some(prompt) = tracked {
+        if let Some(t) = tracked {
             let m =
                 self.segmenter
-                    .run(rgb, w, h, prompt, &mut times.encoder, &mut times.decoder)?;
-            if track::holds(&m, prompt) {
+                    .run(rgb, w, h, &t.prompt, &mut times.encoder, &mut times.decoder)?;
+            if track::holds(&m, t) {
                 mask = Some(m);
                 prompted_by = Some(PromptedBy::Estimate);
             }
@@ -355,6 +356,27 @@ impl Perception for OnnxPerception {
 
     fn name(&self) -> &'static str {
         "onnx"
+    }
+
+    fn stage_times(&self) -> Vec<(shm_schema::CyclePhase, Duration)> {
+        use shm_schema::CyclePhase as P;
+        let Some(report) = &self.last else {
+            return Vec::new();
+        };
+        let t = &report.times;
+        let mut out: Vec<(P, Duration)> = [
+            (P::DepthInference, t.depth),
+            (P::DetectorInference, t.detector),
+            (P::EncoderInference, t.encoder),
+            (P::DecoderInference, t.decoder),
+        ]
+        .into_iter()
+        .filter(|(_, s)| s.runs > 0)
+        .map(|(p, s)| (p, s.infer))
+        .collect();
+        let processing: Duration = t.by_model().iter().map(|(_, s)| s.processing()).sum();
+        out.push((P::PrePostProcessing, processing));
+        out
     }
 
     fn perceive(

@@ -4,8 +4,11 @@
 //! The projection uses the frame's own capture pose and intrinsics (from its header), so the
 //! prompt is made when the frame arrives and needs nothing but the latest spline state. The
 //! prompt is the box around the projected curve widened by a margin (odometry and the spline's
-//! own error move the DLO by a few pixels between views), positive points spread along the
-//! projection and negative points beside it, where no part of the curve comes near.
+//! own error move the DLO by a few pixels between views) and negative points beside it, where no
+//! part of the curve comes near. Points *on* the projection are not sent as positive prompts:
+//! the projection error is of the order of a thin DLO's width, and a positive point that misses
+//! it by two pixels asks SAM 2 for the table. They serve as checkpoints instead: the mask must
+//! come within half the margin of most of them, or tracking is lost.
 
 use dlo_core::bspline::BSpline;
 use dlo_core::camera::Camera;
@@ -22,6 +25,18 @@ const POSITIVES: usize = 5;
 /// mostly out of view and the detector is asked instead.
 const MIN_VISIBLE: f64 = 0.6;
 
+/// A prompt made from the estimate, with the checkpoints that tell whether its mask still holds
+/// the DLO.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrackedPrompt {
+    /// What SAM 2 is given: the box and the negative points.
+    pub prompt: SegmentPrompt,
+    /// Points along the projected estimate (not sent to SAM 2).
+    pub checkpoints: Vec<[f32; 2]>,
+    /// How far from a checkpoint the mask may pass (half the margin), px.
+    pub tolerance_px: f32,
+}
+
 /// The prompt for a view at `world_from_camera` of `camera`, from `spline`; `margin_px` widens
 /// the box and sets how far beside the curve the negative points go. `None` when too little of
 /// the spline projects into the image.
@@ -30,7 +45,7 @@ pub fn projection_prompt(
     camera: &Camera,
     world_from_camera: &Pose<World, CameraOptical>,
     margin_px: f64,
-) -> Option<SegmentPrompt> {
+) -> Option<TrackedPrompt> {
     let camera_from_world = world_from_camera.inverse();
     let (w, h) = (camera.width() as f64, camera.height() as f64);
     let (u0, u1) = spline.domain();
@@ -90,29 +105,38 @@ pub fn projection_prompt(
             }
         }
     }
-    Some(SegmentPrompt {
-        box_px,
-        positive,
-        negative,
+    Some(TrackedPrompt {
+        prompt: SegmentPrompt {
+            box_px,
+            positive: Vec::new(),
+            negative,
+        },
+        checkpoints: positive,
+        tolerance_px: (margin_px / 2.0) as f32,
     })
 }
 
-/// Whether `mask` still holds the tracked DLO: at least half of the prompt's positive points
-/// (which lie on the projected estimate) fall on the mask. Otherwise tracking is lost and the
-/// detector is asked.
-pub fn holds(mask: &Mask, prompt: &SegmentPrompt) -> bool {
-    if prompt.positive.is_empty() {
+/// Whether `mask` still holds the tracked DLO: at least half of the checkpoints (on the
+/// projected estimate) have a mask pixel within the tolerance. Otherwise tracking is lost and
+/// the detector is asked.
+pub fn holds(mask: &Mask, tracked: &TrackedPrompt) -> bool {
+    if tracked.checkpoints.is_empty() {
         return mask.count() > 0;
     }
-    let on = prompt
-        .positive
-        .iter()
-        .filter(|p| {
-            let (u, v) = (p[0] as usize, p[1] as usize);
-            mask.get(u, v).copied().unwrap_or(false)
+    let r = tracked.tolerance_px.max(0.0);
+    let ri = r.ceil() as i64;
+    let near = |p: &[f32; 2]| {
+        let (cu, cv) = (p[0].round() as i64, p[1].round() as i64);
+        (-ri..=ri).any(|dv| {
+            (-ri..=ri).any(|du| {
+                (du * du + dv * dv) as f32 <= r * r
+                    && mask.contains(cu + du, cv + dv)
+                    && *mask.at((cu + du) as usize, (cv + dv) as usize)
+            })
         })
-        .count();
-    2 * on >= prompt.positive.len()
+    };
+    let on = tracked.checkpoints.iter().filter(|p| near(p)).count();
+    2 * on >= tracked.checkpoints.len()
 }
 
 #[cfg(test)]
@@ -141,7 +165,8 @@ mod tests {
     #[test]
     fn a_line_gives_its_box_points_on_it_and_negatives_beside_it() {
         // x in [-0.1, 0.1] m at 0.5 m: u = 320 ± 100 px, v = 240.
-        let p = projection_prompt(&line(-0.1, 0.1), &camera(), &above(), 10.0).unwrap();
+        let t = projection_prompt(&line(-0.1, 0.1), &camera(), &above(), 10.0).unwrap();
+        let p = &t.prompt;
         let b = p.box_px;
         assert!(
             (b[0] - 210.0).abs() < 0.5 && (b[2] - 430.0).abs() < 0.5,
@@ -151,8 +176,10 @@ mod tests {
             (b[1] - 230.0).abs() < 0.5 && (b[3] - 250.0).abs() < 0.5,
             "{b:?}"
         );
-        assert_eq!(p.positive.len(), POSITIVES);
-        for q in &p.positive {
+        assert!(p.positive.is_empty(), "no positive points are sent");
+        assert_eq!(t.checkpoints.len(), POSITIVES);
+        assert_eq!(t.tolerance_px, 5.0);
+        for q in &t.checkpoints {
             assert!(
                 (q[1] - 240.0).abs() < 0.5 && (220.0..=420.0).contains(&q[0]),
                 "{q:?}"
@@ -173,13 +200,16 @@ mod tests {
     #[test]
     fn tracking_holds_when_the_points_are_on_the_mask() {
         let p = projection_prompt(&line(-0.1, 0.1), &camera(), &above(), 10.0).unwrap();
-        let mut mask = Mask::filled(640, 480, false);
-        for u in 200..440 {
-            for v in 236..244 {
-                mask.set(u, v, true);
-            }
-        }
-        assert!(holds(&mask, &p));
+        // A 3-px DLO 4 px beside the projection (within the 5-px tolerance): held.
+        let thin = Mask::from_fn(640, 480, |u, v| {
+            (200..440).contains(&u) && (243..246).contains(&v)
+        });
+        assert!(holds(&thin, &p));
+        // 8 px beside it: lost.
+        let off = Mask::from_fn(640, 480, |u, v| {
+            (200..440).contains(&u) && (248..251).contains(&v)
+        });
+        assert!(!holds(&off, &p));
         let elsewhere = Mask::from_fn(640, 480, |_, v| v > 400);
         assert!(!holds(&elsewhere, &p));
     }
