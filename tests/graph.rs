@@ -749,6 +749,62 @@ fn a_target_outside_the_workspace_is_never_commanded() {
 }
 
 #[test]
+fn a_view_without_a_detection_is_taken_again_then_stops_safely() {
+    // Grounding DINO's box threshold above every score of the stand-in: the prompt is never
+    // found, so every mask is empty. The rt-loop takes view 0 again from the same pose once
+    // ([rt_loop] perception_retries = 1), then ends in the safe state with the reason; the
+    // perception-worker keeps serving (no crash).
+    let dir = tempfile::tempdir().unwrap();
+    let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.cache/test-models");
+    let text = std::fs::read_to_string(models.join("models.toml"))
+        .unwrap()
+        .replace("box_threshold = 0.35", "box_threshold = 0.999");
+    let mut manifest: toml::Table = toml::from_str(&text).unwrap();
+    for (section, key) in [
+        ("depth", "file"),
+        ("detector", "file"),
+        ("detector", "tokenizer"),
+        ("segmenter", "encoder"),
+        ("segmenter", "decoder"),
+    ] {
+        let v = manifest[section][key].as_str().unwrap().to_owned();
+        manifest[section].as_table_mut().unwrap()[key] =
+            toml::Value::String(models.join(v).display().to_string());
+    }
+    let strict = dir.path().join("strict.toml");
+    std::fs::write(&strict, toml::to_string(&manifest).unwrap()).unwrap();
+    let (stop, seen) = safe_stop_of(|c| {
+        c.perception = dlo_graph::config::PerceptionSection::Onnx {
+            models: strict.clone(),
+            prompt: "white bent string.".into(),
+            strategy: Default::default(),
+        };
+    });
+    assert_eq!(
+        stop.outcome(),
+        Ok(CycleOutcome::NoDetection),
+        "{}",
+        stop.reason()
+    );
+    assert!(
+        stop.reason().contains("no DLO found in frame")
+            && stop.reason().contains("retries from the same pose: 1"),
+        "{}",
+        stop.reason()
+    );
+    // One move to where the palm already is (the retry), then the safe stop; never the second
+    // view.
+    let kinds: Vec<_> = seen.commands.iter().map(|c| c.kind().unwrap()).collect();
+    assert_eq!(kinds, vec![MotionKind::Move, MotionKind::Stop]);
+    let perceived = seen
+        .events
+        .iter()
+        .filter(|e| e.phase() == Ok(CyclePhase::Perceive))
+        .count();
+    assert_eq!(perceived, 2, "view 0 and its retry");
+}
+
+#[test]
 fn a_stale_robot_pose_is_not_planned_from() {
     // The control law may only start from a pose younger than 1 ms: never the case after the
     // camera, perception and optimiser have run, so the first plan stops.

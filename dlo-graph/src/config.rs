@@ -133,6 +133,14 @@ pub struct RtLoopSection {
     pub max_pose_age_ms: u64,
     /// Every phase's deadline.
     pub deadlines: Deadlines,
+    /// How often a view in which the perception found no DLO (an empty mask) is taken again
+    /// from the same pose before the safe state (default 1).
+    #[serde(default = "one_retry")]
+    pub perception_retries: u32,
+}
+
+fn one_retry() -> u32 {
+    1
 }
 
 /// A pose in the configuration file.
@@ -459,6 +467,7 @@ pub(crate) mod tests {
                 workspace_max: [1.1, 0.6, 1.35],
                 max_pose_age_ms: 5_000,
                 deadlines: Deadlines::simulator(),
+                perception_retries: 1,
             },
             camera: CameraSection::Sim,
             perception: PerceptionSection::Emulated,

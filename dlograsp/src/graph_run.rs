@@ -92,6 +92,7 @@ pub fn sim_graph_config(args: &RunArgs, prefix: &str) -> anyhow::Result<GraphCon
             workspace_max: grow(robot.reach_max, 1.0),
             max_pose_age_ms: 20_000,
             deadlines: Deadlines::simulator(),
+            perception_retries: 1,
         },
         camera: CameraSection::Sim,
         perception: PerceptionSection::Emulated,

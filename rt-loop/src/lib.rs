@@ -326,13 +326,13 @@ impl<'a> Scheduler<'a> {
         self.event(CyclePhase::Move, t0, t1, 0);
         // View 0.
         self.capture()?;
-        self.perceive()?;
+        self.perceive_or_retry()?;
         // View 1: the predefined second view.
         let second = self.cfg.second_view.into();
         self.check_workspace(CyclePhase::Move, &second)?;
         self.command(MotionKind::Move, second, d.move_ms)?;
         self.capture()?;
-        self.perceive()?;
+        self.perceive_or_retry()?;
         self.optimise()?;
         for cycle in 1..=self.settings.cycles {
             self.cycle = cycle;
@@ -351,7 +351,7 @@ impl<'a> Scheduler<'a> {
                 self.capture()?;
                 capture_ns = monotonic_ns() - t;
                 let t = monotonic_ns();
-                self.perceive()?;
+                self.perceive_or_retry()?;
                 perceive_ns = monotonic_ns() - t;
                 let t = monotonic_ns();
                 self.optimise()?;
@@ -551,10 +551,11 @@ impl<'a> Scheduler<'a> {
         Ok(())
     }
 
-    /// Perceive: the mask of the current frame.
-    fn perceive(&mut self) -> Result<(), SafeStop> {
+    /// Perceive: the mask of the current frame; whether it holds any DLO pixel (an empty mask
+    /// is the perception's "not found").
+    fn perceive(&mut self) -> Result<bool, SafeStop> {
         let id = self.frame_id();
-        let (_, t0, t1) = self.wait(
+        let (found, t0, t1) = self.wait(
             CyclePhase::Perceive,
             self.cfg.deadlines.perceive_ms,
             "mask of the frame",
@@ -567,14 +568,49 @@ impl<'a> Scheduler<'a> {
                     .map_err(|e| s.lost(phase, "masks", e))?
                 {
                     if sample.user_header().frame_id == id {
-                        return Ok(Some(()));
+                        return Ok(Some(sample.payload().iter().any(|&b| b != 0)));
                     }
                 }
                 Ok(None)
             },
         )?;
         self.event(CyclePhase::Perceive, t0, t1, id);
-        Ok(())
+        Ok(found)
+    }
+
+    /// Perceive, taking the view again from the same pose (a move to the robot's reported
+    /// pose, then a new frame) while the perception finds no DLO, at most
+    /// `[rt_loop] perception_retries` times; then the safe state, with the reason.
+    fn perceive_or_retry(&mut self) -> Result<(), SafeStop> {
+        let retries = self.cfg.perception_retries;
+        let mut left = retries;
+        loop {
+            if self.perceive()? {
+                return Ok(());
+            }
+            let id = self.frame_id();
+            if left == 0 {
+                return Err(self.stop(
+                    CyclePhase::Perceive,
+                    CycleOutcome::NoDetection,
+                    format_args!(
+                        "no DLO found in frame {id} (retries from the same pose: {retries})"
+                    ),
+                ));
+            }
+            left -= 1;
+            let Some(robot) = self.robot else {
+                return Err(self.stop(
+                    CyclePhase::Perceive,
+                    CycleOutcome::StalePose,
+                    format_args!("no robot state to take frame {id} again from"),
+                ));
+            };
+            let here = robot.world_from_palm;
+            self.check_workspace(CyclePhase::Move, &here)?;
+            self.command(MotionKind::Move, here, self.cfg.deadlines.move_ms)?;
+            self.capture()?;
+        }
     }
 
     /// Optimise: the spline state of the current frame, validated.

@@ -93,6 +93,7 @@ fn config(prefix: &str) -> GraphConfig {
             workspace_max: [1.15, 0.65, 1.4],
             max_pose_age_ms: 20_000,
             deadlines: Deadlines::simulator(),
+            perception_retries: 1,
         },
         camera: CameraSection::Sim,
         perception: PerceptionSection::Emulated,

@@ -183,6 +183,8 @@ wire_enum! {
         RobotFault = 8,
         /// The operator stopped the run (SIGINT/SIGTERM).
         Interrupted = 9,
+        /// The perception found no DLO in the view, nor in the retries from the same pose.
+        NoDetection = 10,
     }
 }
 
@@ -267,10 +269,10 @@ mod tests {
         round_trip(SplineStatus::ALL, "SplineStatus", &[0, 4]);
         round_trip(MotionKind::ALL, "MotionKind", &[0, 4, 255]);
         round_trip(CyclePhase::ALL, "CyclePhase", &[0, 14]);
-        round_trip(CycleOutcome::ALL, "CycleOutcome", &[0, 10]);
+        round_trip(CycleOutcome::ALL, "CycleOutcome", &[0, 11]);
         round_trip(RobotFault::ALL, "RobotFault", &[0, 3]);
         assert_eq!(CyclePhase::ALL.len(), 13);
-        assert_eq!(CycleOutcome::ALL.len(), 9);
+        assert_eq!(CycleOutcome::ALL.len(), 10);
     }
 
     #[test]
