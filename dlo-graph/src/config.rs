@@ -6,6 +6,8 @@ use dlo_core::config::Config;
 use serde::{Deserialize, Serialize};
 use shm_schema::Pose7;
 
+pub use crate::ros::RosSection;
+
 /// The configuration could not be read or is invalid.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -94,6 +96,9 @@ pub struct GraphConfig {
     /// The recording; absent: nothing is recorded.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub record: Option<RecordSection>,
+    /// The ros-adapter's topics, frames and limits; absent: the HSR's defaults.
+    #[serde(default, skip_serializing_if = "RosSection::is_default")]
+    pub ros: RosSection,
 }
 
 /// `[graph]`.
@@ -376,6 +381,9 @@ impl GraphConfig {
         {
             return Err(invalid("sim.image_divisor", "must be 1 to 8".into()));
         }
+        if let Some((field, reason)) = self.ros.invalid() {
+            return Err(invalid(field, reason));
+        }
         let needs_sim = matches!(self.camera, CameraSection::Sim)
             || matches!(self.perception, PerceptionSection::Emulated)
             || matches!(self.robot, Some(RobotSection::Sim));
@@ -447,6 +455,7 @@ pub(crate) mod tests {
             record: Some(RecordSection {
                 path: "recording.mcap".into(),
             }),
+            ros: RosSection::default(),
         }
     }
 

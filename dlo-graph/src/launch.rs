@@ -34,17 +34,6 @@ pub enum LaunchError {
         /// Where it was looked for.
         path: PathBuf,
     },
-    /// The graph asks for a process this workspace does not build (the ros-adapter, its own
-    /// issue): choose camera and robot sources the workspace has (`sim`, `recording`).
-    #[error("{name}: not found in {}: the graph's {asked_by} needs it, and this workspace does not build it yet (use `sim` or `recording`)", bin_dir.display())]
-    NotBuilt {
-        /// The process.
-        name: &'static str,
-        /// What in the graph file asks for it.
-        asked_by: &'static str,
-        /// Where it was looked for.
-        bin_dir: PathBuf,
-    },
     /// A process could not be started.
     #[error("cannot start {name}: {error}")]
     Spawn {
@@ -132,29 +121,12 @@ fn signal(child: &Child, signal: libc::c_int) {
 }
 
 /// Checks that the executable of every role of `config` exists.
-fn check_executables(
-    config: &GraphConfig,
-    roles: &[Role],
-    bin_dir: &Path,
-) -> Result<(), LaunchError> {
+fn check_executables(roles: &[Role], bin_dir: &Path) -> Result<(), LaunchError> {
     for &role in roles {
         let path = bin_dir.join(role.name());
-        if path.is_file() {
-            continue;
-        }
-        if role.is_built_here() {
+        if !path.is_file() {
             return Err(LaunchError::Missing { path });
         }
-        let asked_by = if config.capture_role() == role {
-            "[camera] source = \"ros\""
-        } else {
-            "[robot] source = \"ros\" (or no [robot])"
-        };
-        return Err(LaunchError::NotBuilt {
-            name: role.name(),
-            asked_by,
-            bin_dir: bin_dir.to_path_buf(),
-        });
     }
     Ok(())
 }
@@ -264,7 +236,7 @@ impl Graph {
     ) -> Result<Graph, LaunchError> {
         let mut roles = Role::for_config(config);
         roles.retain(|r| !options.stand_ins.contains(r));
-        check_executables(config, &roles, &options.bin_dir)?;
+        check_executables(&roles, &options.bin_dir)?;
         let prefix = config.graph.prefix.clone();
         let _ = dlo_ipc::graph::cleanup(&prefix);
         let mut running: Vec<Running> = Vec::new();
@@ -367,37 +339,6 @@ pub fn launch(
 mod tests {
     use super::*;
     use crate::config::tests::sample;
-    use crate::config::CameraSection;
-
-    #[test]
-    fn a_process_this_workspace_does_not_build_fails_the_launch_in_one_line() {
-        let dir = tempfile::tempdir().unwrap();
-        let mut config = sample();
-        config.camera = CameraSection::Ros;
-        // Every other process is there: the ros-adapter is the one missing.
-        for role in Role::for_config(&config) {
-            if role.is_built_here() {
-                std::fs::write(dir.path().join(role.name()), "").unwrap();
-            }
-        }
-        let graph_file = dir.path().join("graph.toml");
-        let e = Graph::start(&config, &graph_file, &LaunchOptions::new(dir.path().into()))
-            .err()
-            .unwrap();
-        let text = e.to_string();
-        assert!(
-            matches!(
-                e,
-                LaunchError::NotBuilt {
-                    name: "ros-adapter",
-                    ..
-                }
-            ),
-            "{text}"
-        );
-        assert!(text.contains("[camera] source = \"ros\""), "{text}");
-        assert_eq!(text.lines().count(), 1, "{text}");
-    }
 
     #[test]
     fn a_missing_executable_is_found_before_anything_starts() {

@@ -11,6 +11,7 @@
 pub mod config;
 pub mod launch;
 pub mod role;
+pub mod ros;
 
 pub use config::{ConfigError, Deadlines, GraphConfig, MethodError, MissingSim, RobotSection};
 pub use role::Role;

@@ -36,8 +36,7 @@ pub enum Role {
     SimRobot,
     /// The robot of a recording.
     RobotReplay,
-    /// The real HSR's camera and robot over ROS (its own issue: not built by this workspace
-    /// yet).
+    /// The real HSR's camera and robot over ROS 1 (the `ros-adapter` crate).
     RosAdapter,
 }
 
@@ -55,11 +54,6 @@ impl Role {
             Role::RobotReplay => "robot-replay",
             Role::RosAdapter => "ros-adapter",
         }
-    }
-
-    /// Whether this workspace builds the role's executable.
-    pub fn is_built_here(self) -> bool {
-        !matches!(self, Role::RosAdapter)
     }
 
     /// The roles of a run of `config`, in start order: the recorder (if recording), the
@@ -176,22 +170,5 @@ mod tests {
         let roles = Role::for_config(&config);
         assert!(roles.contains(&Role::RosAdapter) && roles.contains(&Role::SimRobot));
         assert!(!roles.contains(&Role::CameraCapture));
-    }
-
-    #[test]
-    fn only_the_ros_adapter_is_not_built_here() {
-        for role in [
-            Role::Recorder,
-            Role::SplineOptimiser,
-            Role::PerceptionWorker,
-            Role::SimPerception,
-            Role::CameraCapture,
-            Role::RtLoop,
-            Role::SimRobot,
-            Role::RobotReplay,
-        ] {
-            assert!(role.is_built_here(), "{role:?}");
-        }
-        assert!(!Role::RosAdapter.is_built_here());
     }
 }

@@ -105,6 +105,7 @@ pub fn sim_graph_config(args: &RunArgs, prefix: &str) -> anyhow::Result<GraphCon
         record: args.record.then(|| RecordSection {
             path: "recording.mcap".into(),
         }),
+        ros: Default::default(),
     })
 }
 

@@ -104,6 +104,7 @@ fn config(prefix: &str) -> GraphConfig {
             image_divisor: 1,
         }),
         record: None,
+        ros: Default::default(),
     }
 }
 

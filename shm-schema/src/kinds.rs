@@ -183,15 +183,42 @@ wire_enum! {
         /// The command is not a finite pose, not a unit quaternion, of an unknown kind or of
         /// another schema version: refused, no motion.
         InvalidCommand = 2,
+        /// The ros-adapter refused the command: the palm target lies outside the graph file's
+        /// workspace box. No goal was sent.
+        OutsideWorkspace = 3,
+        /// The ros-adapter refused the command: the palm would move further in one step than
+        /// its step limit (`[ros] max_step_m`). No goal was sent.
+        StepTooLarge = 4,
+        /// The robot's run-stop button is pressed: the ros-adapter is in the safe state.
+        RunStop = 5,
+        /// The hand camera fell silent (no image within `[ros] camera_timeout_ms`): the
+        /// ros-adapter is in the safe state.
+        CameraSilent = 6,
+        /// The camera's or the palm's pose in the world could not be had from TF at the image
+        /// stamp within `[ros] max_tf_age_ms` / `tf_wait_ms`: the ros-adapter is in the safe
+        /// state.
+        StaleTf = 7,
+        /// The robot's side reported that a hand goal or gripper command failed, or did not
+        /// report by the command's deadline: the ros-adapter is in the safe state.
+        GoalFailed = 8,
+        /// The ROS master stopped answering: the ros-adapter is in the safe state.
+        MasterLost = 9,
     }
 }
 
 impl RobotFault {
-    /// What the fault means, for messages: `out of reach`, `invalid command`.
+    /// What the fault means, for messages: `out of reach`, `invalid command`, …
     pub const fn name(self) -> &'static str {
         match self {
             RobotFault::OutOfReach => "out of reach",
             RobotFault::InvalidCommand => "invalid command",
+            RobotFault::OutsideWorkspace => "outside the workspace",
+            RobotFault::StepTooLarge => "step too large",
+            RobotFault::RunStop => "run-stop pressed",
+            RobotFault::CameraSilent => "camera silent",
+            RobotFault::StaleTf => "stale TF",
+            RobotFault::GoalFailed => "goal failed",
+            RobotFault::MasterLost => "ROS master lost",
         }
     }
 }
@@ -245,6 +272,13 @@ mod tests {
         assert_eq!(CycleOutcome::OutOfWorkspace.as_u32(), 7);
         assert_eq!(RobotFault::OutOfReach.as_u32(), 1);
         assert_eq!(RobotFault::InvalidCommand.as_u32(), 2);
+        assert_eq!(RobotFault::OutsideWorkspace.as_u32(), 3);
+        assert_eq!(RobotFault::StepTooLarge.as_u32(), 4);
+        assert_eq!(RobotFault::RunStop.as_u32(), 5);
+        assert_eq!(RobotFault::CameraSilent.as_u32(), 6);
+        assert_eq!(RobotFault::StaleTf.as_u32(), 7);
+        assert_eq!(RobotFault::GoalFailed.as_u32(), 8);
+        assert_eq!(RobotFault::MasterLost.as_u32(), 9);
     }
 
     #[test]
@@ -256,7 +290,7 @@ mod tests {
         round_trip(MotionKind::ALL, "MotionKind", &[0, 4, 255]);
         round_trip(CyclePhase::ALL, "CyclePhase", &[0, 9]);
         round_trip(CycleOutcome::ALL, "CycleOutcome", &[0, 10]);
-        round_trip(RobotFault::ALL, "RobotFault", &[0, 3]);
+        round_trip(RobotFault::ALL, "RobotFault", &[0, 10]);
         assert_eq!(CyclePhase::ALL.len(), 8);
         assert_eq!(CycleOutcome::ALL.len(), 9);
     }

@@ -1,0 +1,807 @@
+//! What the adapter does, as a state machine without I/O: ROS messages, motion commands and
+//! the passing of time go in, [`Action`]s (a robot state, a camera frame, a hand goal, a
+//! gripper command) come out. [`crate::node`] wires it to rosrust and iceoryx2; the tests
+//! drive it with known inputs and times.
+//!
+//! The protocol is the look-and-move one of the graph (as `sim-robot` and `camera-capture`
+//! speak it together):
+//!
+//! 1. **Settle.** At the start, and after each hand goal the robot reports reached, the adapter
+//!    waits for the first camera image stamped after that moment (the camera at rest), looks
+//!    up `map → palm` and `map → camera` in TF at the image's stamp, and publishes the robot
+//!    state (`last_done_seq` = the command) and then the frame (pose of the capture instant,
+//!    camera_info's intrinsics). After a grasp it publishes the state with the gripper closed
+//!    and no frame.
+//! 2. **Idle.** The next motion command is checked ([`crate::safety`]): a `Move` goes out as a
+//!    hand goal, a `Grasp` as a hand goal followed by a gripper close, a `Stop` sends nothing
+//!    and is answered with the last state.
+//! 3. **Moving / closing.** The adapter waits for the robot side's result (`std_msgs/Bool`) up
+//!    to the command's deadline.
+//!
+//! **The safe state** is entered, with its reason, on a refused command, a run-stop press, a
+//! lost ROS master, a camera silent for `camera_timeout`, TF that does not reach an image's stamp within
+//! `tf_wait` (or only through samples older than `max_tf_age`), a failed goal or one not
+//! reported by its deadline. It is latched for the run: the robot state carries the
+//! [`RobotFault`], every later command is answered with it, and no goal or gripper command is
+//! ever sent again.
+
+use shm_schema::{
+    CameraIntrinsics, FrameHeader, ImageEncoding, MotionCommand, Pose7, RobotFault, RobotState,
+};
+
+use crate::convert::{self, BadMessage};
+use crate::msg::{sensor_msgs, tf2_msgs};
+use crate::safety::{Checked, GoalLimits};
+use crate::tf::{TfBuffer, TfError, TfInsertError};
+use dlo_core::pose::{CameraOptical, Palm, Pose, World};
+
+/// How much TF history the adapter keeps.
+const TF_CACHE_NS: i64 = 10_000_000_000;
+
+/// The machine's settings, from the graph file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Settings {
+    /// The goal limits.
+    pub limits: GoalLimits,
+    /// The world frame.
+    pub map_frame: String,
+    /// The palm frame.
+    pub palm_frame: String,
+    /// The camera's optical frame.
+    pub camera_frame: String,
+    /// The image topic (for messages).
+    pub image_topic: String,
+    /// The camera_info topic (for messages).
+    pub camera_info_topic: String,
+    /// The oldest TF sample an interpolation may use (ns from the stamp).
+    pub max_tf_age_ns: i64,
+    /// How long TF may take to reach an image's stamp (ns).
+    pub tf_wait_ns: u64,
+    /// Silence after which the camera is lost (ns).
+    pub camera_timeout_ns: u64,
+}
+
+/// A camera image as received.
+#[derive(Debug, Clone)]
+pub struct Image {
+    /// The message.
+    pub msg: sensor_msgs::Image,
+    /// Monotonic time of receipt (ns).
+    pub received_mono_ns: u64,
+    /// ROS time of receipt (ns).
+    pub received_ros_ns: i64,
+}
+
+impl Image {
+    /// The image's stamp (ROS time, ns).
+    pub fn stamp_ns(&self) -> i64 {
+        convert::stamp_ns(&self.msg.header.stamp)
+    }
+
+    /// The capture instant on the monotonic clock: the receipt less the transport delay seen
+    /// in ROS time.
+    pub fn capture_mono_ns(&self) -> u64 {
+        let delay = self.received_ros_ns.saturating_sub(self.stamp_ns()).max(0) as u64;
+        self.received_mono_ns.saturating_sub(delay)
+    }
+}
+
+/// What the machine asks its driver to do.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Action {
+    /// Publish this robot state into the graph.
+    State(RobotState),
+    /// Publish the latest image ([`Machine::image`]) into the graph with this header.
+    Frame(FrameHeader),
+    /// Publish a hand goal: the palm pose in the map frame.
+    Goal {
+        /// The motion command it carries out.
+        seq: u64,
+        /// The palm target.
+        world_from_palm: Pose7,
+    },
+    /// Publish a gripper command (`true`: close).
+    Gripper {
+        /// The motion command it carries out.
+        seq: u64,
+        /// Close (`true`) or open.
+        close: bool,
+    },
+    /// The safe state was entered for this reason (log it, publish the status).
+    SafeState {
+        /// The fault the robot state carries.
+        fault: RobotFault,
+        /// Why, in words.
+        reason: String,
+    },
+}
+
+/// Where the machine is in the protocol.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    /// Waiting for an image stamped at or after `after_ros_ns` to report command `seq` done
+    /// (with a frame if `view`).
+    Settle {
+        /// The command being reported.
+        seq: u64,
+        /// The earliest image stamp that shows the robot at rest (ROS ns).
+        after_ros_ns: i64,
+        /// Whether a frame is due.
+        view: bool,
+        /// When the first image stamped after `after_ros_ns` arrived (monotonic ns): TF and
+        /// camera_info have `tf_wait` from then.
+        first_image_mono_ns: Option<u64>,
+    },
+    /// Waiting for a motion command.
+    Idle,
+    /// A hand goal is out.
+    Moving {
+        /// The command.
+        seq: u64,
+        /// Close the gripper after it.
+        grasp: bool,
+        /// The command's deadline (monotonic ns; 0: none).
+        deadline_ns: u64,
+    },
+    /// The gripper close is out.
+    Closing {
+        /// The command.
+        seq: u64,
+        /// The command's deadline (monotonic ns; 0: none).
+        deadline_ns: u64,
+    },
+}
+
+/// The adapter's state.
+#[derive(Debug)]
+pub struct Machine {
+    settings: Settings,
+    tf: TfBuffer,
+    camera: Option<CameraIntrinsics>,
+    image: Option<Image>,
+    last_image_mono_ns: u64,
+    palm: Option<Pose7>,
+    last_done: u64,
+    gripper_closed: bool,
+    frames: u64,
+    goals: u64,
+    phase: Phase,
+    safe: Option<(RobotFault, String)>,
+    last_bad: Option<String>,
+}
+
+impl Machine {
+    /// A machine started at `start_mono_ns` / `start_ros_ns`, settling for the first view.
+    pub fn new(settings: Settings, start_mono_ns: u64, start_ros_ns: i64) -> Self {
+        Machine {
+            settings,
+            tf: TfBuffer::new(TF_CACHE_NS),
+            camera: None,
+            image: None,
+            last_image_mono_ns: start_mono_ns,
+            palm: None,
+            last_done: 0,
+            gripper_closed: false,
+            frames: 0,
+            goals: 0,
+            phase: Phase::Settle {
+                seq: 0,
+                after_ros_ns: start_ros_ns,
+                view: true,
+                first_image_mono_ns: None,
+            },
+            safe: None,
+            last_bad: None,
+        }
+    }
+
+    /// The phase.
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    /// The safe state's fault and reason, once entered.
+    pub fn safe_state(&self) -> Option<&(RobotFault, String)> {
+        self.safe.as_ref()
+    }
+
+    /// The latest usable image.
+    pub fn image(&self) -> Option<&Image> {
+        self.image.as_ref()
+    }
+
+    /// Frames published, goals sent, the last command done.
+    pub fn counts(&self) -> (u64, u64, u64) {
+        (self.frames, self.goals, self.last_done)
+    }
+
+    /// Whether a motion command is handled now (idle, or in the safe state, which answers
+    /// every command with its fault).
+    pub fn accepts_commands(&self) -> bool {
+        self.safe.is_some() || self.phase == Phase::Idle
+    }
+
+    /// Adds the transforms of a `/tf` or `/tf_static` message; a bad one is skipped and named.
+    pub fn on_tf(&mut self, msg: &tf2_msgs::TFMessage, is_static: bool) -> Vec<TfInsertError> {
+        let mut errors = Vec::new();
+        for t in &msg.transforms {
+            let (tr, r) = (&t.transform.translation, &t.transform.rotation);
+            if let Err(e) = self.tf.insert_raw(
+                &t.header.frame_id,
+                &t.child_frame_id,
+                convert::stamp_ns(&t.header.stamp),
+                [tr.x, tr.y, tr.z],
+                [r.x, r.y, r.z, r.w],
+                is_static,
+            ) {
+                errors.push(e);
+            }
+        }
+        errors
+    }
+
+    /// Takes a camera_info.
+    pub fn on_camera_info(&mut self, info: &sensor_msgs::CameraInfo) -> Result<(), BadMessage> {
+        self.camera = Some(convert::intrinsics(info, &self.settings.camera_info_topic)?);
+        Ok(())
+    }
+
+    /// Takes an image; an unusable one is refused (and does not count as the camera alive).
+    pub fn on_image(&mut self, image: Image) -> Result<(), BadMessage> {
+        if let Err(e) = convert::rgb8_view(&image.msg, &self.settings.image_topic) {
+            self.last_bad = Some(e.to_string());
+            return Err(e);
+        }
+        self.last_image_mono_ns = image.received_mono_ns;
+        self.image = Some(image);
+        Ok(())
+    }
+
+    /// Enters the safe state (once) and reports it.
+    fn enter_safe(&mut self, fault: RobotFault, reason: String, out: &mut Vec<Action>) {
+        if self.safe.is_some() {
+            return;
+        }
+        self.safe = Some((fault, reason.clone()));
+        out.push(Action::State(self.state(fault.as_u32())));
+        out.push(Action::SafeState { fault, reason });
+    }
+
+    fn state(&self, fault: u32) -> RobotState {
+        RobotState::new(
+            dlo_ipc::monotonic_ns(),
+            self.last_done,
+            self.palm.unwrap_or(Pose7::IDENTITY),
+            false,
+            self.gripper_closed,
+            fault,
+        )
+    }
+
+    /// The run-stop's state.
+    pub fn on_runstop(&mut self, pressed: bool, topic: &str, out: &mut Vec<Action>) {
+        if pressed {
+            self.enter_safe(
+                RobotFault::RunStop,
+                format!("run-stop pressed ({topic})"),
+                out,
+            );
+        }
+    }
+
+    /// The ROS master stopped answering (`reason`: how).
+    pub fn on_master_lost(&mut self, reason: &str, out: &mut Vec<Action>) {
+        self.enter_safe(
+            RobotFault::MasterLost,
+            format!("ROS master lost: {reason}"),
+            out,
+        );
+    }
+
+    /// The robot side's result of the hand goal out (`ok`: reached), at ROS time `now_ros_ns`.
+    pub fn on_goal_result(&mut self, ok: bool, now_ros_ns: i64, out: &mut Vec<Action>) {
+        let Phase::Moving {
+            seq,
+            grasp,
+            deadline_ns,
+        } = self.phase
+        else {
+            return;
+        };
+        if self.safe.is_some() {
+            return;
+        }
+        if !ok {
+            self.enter_safe(
+                RobotFault::GoalFailed,
+                format!("the robot did not reach the hand goal of command {seq}"),
+                out,
+            );
+            return;
+        }
+        if grasp {
+            out.push(Action::Gripper { seq, close: true });
+            self.phase = Phase::Closing { seq, deadline_ns };
+        } else {
+            self.phase = Phase::Settle {
+                seq,
+                after_ros_ns: now_ros_ns,
+                view: true,
+                first_image_mono_ns: None,
+            };
+        }
+    }
+
+    /// The robot side's result of the gripper command out (`ok`: done).
+    pub fn on_gripper_result(&mut self, ok: bool, now_ros_ns: i64, out: &mut Vec<Action>) {
+        let Phase::Closing { seq, .. } = self.phase else {
+            return;
+        };
+        if self.safe.is_some() {
+            return;
+        }
+        if !ok {
+            self.enter_safe(
+                RobotFault::GoalFailed,
+                format!("the gripper did not close for command {seq}"),
+                out,
+            );
+            return;
+        }
+        self.gripper_closed = true;
+        self.phase = Phase::Settle {
+            seq,
+            after_ros_ns: now_ros_ns,
+            view: false,
+            first_image_mono_ns: None,
+        };
+    }
+
+    /// A motion command (call only when [`Machine::accepts_commands`]).
+    pub fn on_command(&mut self, command: &MotionCommand, out: &mut Vec<Action>) {
+        if let Some((fault, _)) = &self.safe {
+            out.push(Action::State(self.state(fault.as_u32())));
+            return;
+        }
+        let palm = self.palm.map_or([f64::NAN; 3], |p| p.translation);
+        match self.settings.limits.check(command, palm) {
+            Err(refusal) => self.enter_safe(refusal.fault(), refusal.to_string(), out),
+            Ok(Checked::Stop) => out.push(Action::State(self.state(0))),
+            Ok(_) if self.gripper_closed => out.push(Action::State(self.state(0))),
+            Ok(Checked::Move(target)) => self.send(command, target, false, out),
+            Ok(Checked::Grasp(target)) => self.send(command, target, true, out),
+        }
+    }
+
+    fn send(
+        &mut self,
+        command: &MotionCommand,
+        target: Pose<World, Palm>,
+        grasp: bool,
+        out: &mut Vec<Action>,
+    ) {
+        self.goals += 1;
+        out.push(Action::Goal {
+            seq: command.seq,
+            world_from_palm: dlo_ipc::convert::pose_to_wire(&target),
+        });
+        self.phase = Phase::Moving {
+            seq: command.seq,
+            grasp,
+            deadline_ns: command.deadline_ns,
+        };
+    }
+
+    /// The passing of time: the camera's silence, the command's deadline, and the settling
+    /// (TF at the new image's stamp).
+    pub fn tick(&mut self, now_mono_ns: u64, out: &mut Vec<Action>) {
+        if self.safe.is_some() {
+            return;
+        }
+        let silent_ns = now_mono_ns.saturating_sub(self.last_image_mono_ns);
+        if silent_ns > self.settings.camera_timeout_ns {
+            let mut reason = format!(
+                "camera silent: no usable image on {} for {} ms",
+                self.settings.image_topic,
+                silent_ns / 1_000_000
+            );
+            if let Some(bad) = &self.last_bad {
+                reason.push_str(&format!(" (last refused: {bad})"));
+            }
+            self.enter_safe(RobotFault::CameraSilent, reason, out);
+            return;
+        }
+        match self.phase {
+            Phase::Moving {
+                seq, deadline_ns, ..
+            }
+            | Phase::Closing { seq, deadline_ns }
+                if deadline_ns != 0 && now_mono_ns > deadline_ns =>
+            {
+                self.enter_safe(
+                    RobotFault::GoalFailed,
+                    format!("no result for command {seq} by its deadline"),
+                    out,
+                );
+            }
+            Phase::Settle {
+                seq,
+                after_ros_ns,
+                view,
+                first_image_mono_ns,
+            } => self.settle(
+                seq,
+                after_ros_ns,
+                view,
+                first_image_mono_ns,
+                now_mono_ns,
+                out,
+            ),
+            _ => {}
+        }
+    }
+
+    fn settle(
+        &mut self,
+        seq: u64,
+        after_ros_ns: i64,
+        view: bool,
+        first_image_mono_ns: Option<u64>,
+        now_mono_ns: u64,
+        out: &mut Vec<Action>,
+    ) {
+        let s = &self.settings;
+        let Some(image) = self.image.as_ref().filter(|i| i.stamp_ns() >= after_ros_ns) else {
+            return;
+        };
+        let first = first_image_mono_ns.unwrap_or(image.received_mono_ns);
+        if first_image_mono_ns.is_none() {
+            self.phase = Phase::Settle {
+                seq,
+                after_ros_ns,
+                view,
+                first_image_mono_ns: Some(first),
+            };
+        }
+        let waited = now_mono_ns.saturating_sub(first);
+        let stamp = image.stamp_ns();
+        let lookup = |frame: &str| -> Result<nalgebra::Isometry3<f64>, TfError> {
+            self.tf.lookup(&s.map_frame, frame, stamp, s.max_tf_age_ns)
+        };
+        let poses = lookup(&s.palm_frame).and_then(|palm| Ok((palm, lookup(&s.camera_frame)?)));
+        let (palm, camera) = match poses {
+            Ok(p) => p,
+            Err(e) => {
+                if waited > s.tf_wait_ns {
+                    let reason = format!(
+                        "stale TF at the image stamp after {} ms: {e}",
+                        waited / 1_000_000
+                    );
+                    self.enter_safe(RobotFault::StaleTf, reason, out);
+                }
+                return;
+            }
+        };
+        let intrinsics = match self.camera {
+            Some(c) if c.width == image.msg.width && c.height == image.msg.height => c,
+            other => {
+                if waited > s.tf_wait_ns {
+                    let reason = match other {
+                        None => format!("camera silent: no camera_info on {}", s.camera_info_topic),
+                        Some(c) => format!(
+                            "{}: camera_info is {} x {}, the image {} x {}",
+                            s.camera_info_topic,
+                            c.width,
+                            c.height,
+                            image.msg.width,
+                            image.msg.height
+                        ),
+                    };
+                    self.enter_safe(RobotFault::CameraSilent, reason, out);
+                }
+                return;
+            }
+        };
+        let capture_mono_ns = image.capture_mono_ns();
+        let header = FrameHeader::new(
+            self.frames,
+            capture_mono_ns,
+            image.msg.width,
+            image.msg.height,
+            ImageEncoding::Rgb8,
+            convert::pose7::<World, CameraOptical>(&camera),
+            intrinsics,
+        );
+        self.palm = Some(convert::pose7::<World, Palm>(&palm));
+        self.last_done = seq;
+        self.phase = Phase::Idle;
+        out.push(Action::State(self.state(0)));
+        if view {
+            self.frames += 1;
+            out.push(Action::Frame(header));
+        }
+    }
+
+    /// The status: whether in the safe state, the message, and key–value details.
+    pub fn status(&self) -> (bool, String, Vec<(&'static str, String)>) {
+        let message = match &self.safe {
+            Some((_, reason)) => format!("safe state: {reason}"),
+            None => match self.phase {
+                Phase::Settle { seq, .. } => format!("settling after command {seq}"),
+                Phase::Idle => "waiting for a motion command".into(),
+                Phase::Moving { seq, .. } => format!("hand goal of command {seq} out"),
+                Phase::Closing { seq, .. } => format!("closing the gripper for command {seq}"),
+            },
+        };
+        let fault = self.safe.as_ref().map_or(0, |(f, _)| f.as_u32());
+        let values = vec![
+            ("frames", self.frames.to_string()),
+            ("goals", self.goals.to_string()),
+            ("last_done_seq", self.last_done.to_string()),
+            ("fault", fault.to_string()),
+            ("gripper_closed", self.gripper_closed.to_string()),
+        ];
+        (self.safe.is_some(), message, values)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::msg::{geometry_msgs, std_msgs};
+    use shm_schema::MotionKind;
+
+    const MS: u64 = 1_000_000;
+    const DOWN: [f64; 4] = [1.0, 0.0, 0.0, 0.0];
+
+    fn settings() -> Settings {
+        Settings {
+            limits: GoalLimits {
+                workspace_min: [0.0, -0.6, 0.3],
+                workspace_max: [1.1, 0.6, 1.35],
+                max_step_m: 0.5,
+            },
+            map_frame: "map".into(),
+            palm_frame: "hand_palm_link".into(),
+            camera_frame: "hand_camera_frame".into(),
+            image_topic: "/image".into(),
+            camera_info_topic: "/info".into(),
+            max_tf_age_ns: 200 * MS as i64,
+            tf_wait_ns: 500 * MS,
+            camera_timeout_ns: 2_000 * MS,
+        }
+    }
+
+    fn tf(
+        parent: &str,
+        child: &str,
+        stamp_ns: i64,
+        t: [f64; 3],
+        q: [f64; 4],
+    ) -> tf2_msgs::TFMessage {
+        let mut m = geometry_msgs::TransformStamped::default();
+        m.header.frame_id = parent.into();
+        m.header.stamp = rosrust::Time::from_nanos(stamp_ns);
+        m.child_frame_id = child.into();
+        m.transform.translation = geometry_msgs::Vector3 {
+            x: t[0],
+            y: t[1],
+            z: t[2],
+        };
+        m.transform.rotation = geometry_msgs::Quaternion {
+            x: q[0],
+            y: q[1],
+            z: q[2],
+            w: q[3],
+        };
+        tf2_msgs::TFMessage {
+            transforms: vec![m],
+        }
+    }
+
+    fn image(stamp_ns: i64, mono_ns: u64) -> Image {
+        let msg = sensor_msgs::Image {
+            header: std_msgs::Header {
+                stamp: rosrust::Time::from_nanos(stamp_ns),
+                ..Default::default()
+            },
+            width: 4,
+            height: 2,
+            encoding: "rgb8".into(),
+            step: 12,
+            data: vec![7; 24],
+            ..Default::default()
+        };
+        Image {
+            msg,
+            received_mono_ns: mono_ns,
+            received_ros_ns: mono_ns as i64,
+        }
+    }
+
+    fn info() -> sensor_msgs::CameraInfo {
+        sensor_msgs::CameraInfo {
+            width: 4,
+            height: 2,
+            K: [5.0, 0.0, 1.5, 0.0, 5.0, 0.5, 0.0, 0.0, 1.0],
+            ..Default::default()
+        }
+    }
+
+    /// A machine started at time 0 whose palm is at `palm` in TF from 0 to `until_ns` (ROS ns
+    /// = monotonic ns here), the camera mounted 5 cm along the palm's z.
+    fn machine(palm: [f64; 3], until_ns: i64) -> Machine {
+        let mut m = Machine::new(settings(), 0, 0);
+        m.on_tf(
+            &tf(
+                "hand_palm_link",
+                "hand_camera_frame",
+                0,
+                [0.0, 0.0, 0.05],
+                [0.0, 0.0, 0.0, 1.0],
+            ),
+            true,
+        );
+        for stamp in (0..=until_ns).step_by(10 * MS as usize) {
+            m.on_tf(&tf("map", "hand_palm_link", stamp, palm, DOWN), false);
+        }
+        m.on_camera_info(&info()).unwrap();
+        m
+    }
+
+    fn command(seq: u64, kind: MotionKind, t: [f64; 3], deadline_ns: u64) -> MotionCommand {
+        let pose = Pose7 {
+            translation: t,
+            rotation_xyzw: DOWN,
+        };
+        MotionCommand::new(seq, 0, kind, pose, deadline_ns)
+    }
+
+    fn step(m: &mut Machine, now_ns: u64) -> Vec<Action> {
+        let mut out = Vec::new();
+        m.tick(now_ns, &mut out);
+        out
+    }
+
+    #[test]
+    fn the_first_image_with_tf_at_its_stamp_gives_the_first_state_and_frame() {
+        let mut m = machine([0.4, 0.0, 0.9], 1_000 * MS as i64);
+        assert_eq!(step(&mut m, 10 * MS), [], "no image yet");
+        m.on_image(image(105 * MS as i64, 110 * MS)).unwrap();
+        let out = step(&mut m, 120 * MS);
+        let [Action::State(s), Action::Frame(h)] = out.as_slice() else {
+            panic!("{out:?}")
+        };
+        assert_eq!((s.last_done_seq, s.fault), (0, 0));
+        assert_eq!(s.world_from_palm.translation, [0.4, 0.0, 0.9]);
+        // The camera 5 cm along the palm's z, which points down.
+        let t = h.world_from_camera.translation;
+        assert!(
+            (t[0] - 0.4).abs() < 1e-12 && (t[2] - 0.85).abs() < 1e-12,
+            "{t:?}"
+        );
+        assert_eq!((h.frame_id, h.stamp_ns, h.camera.fx), (0, 105 * MS, 5.0));
+        assert_eq!(m.phase(), Phase::Idle);
+    }
+
+    #[test]
+    fn a_move_waits_for_its_result_and_an_image_after_it() {
+        let mut m = machine([0.4, 0.0, 0.9], 2_000 * MS as i64);
+        m.on_image(image(100 * MS as i64, 100 * MS)).unwrap();
+        step(&mut m, 100 * MS);
+        let mut out = Vec::new();
+        m.on_command(&command(1, MotionKind::Move, [0.5, 0.0, 0.8], 0), &mut out);
+        assert_eq!(
+            out,
+            [Action::Goal {
+                seq: 1,
+                world_from_palm: Pose7 {
+                    translation: [0.5, 0.0, 0.8],
+                    rotation_xyzw: DOWN
+                }
+            }]
+        );
+        assert!(!m.accepts_commands());
+        out.clear();
+        m.on_goal_result(true, 500 * MS as i64, &mut out);
+        // The image from before the result shows the robot moving: not used.
+        assert_eq!(step(&mut m, 510 * MS), []);
+        m.on_image(image(520 * MS as i64, 520 * MS)).unwrap();
+        let out = step(&mut m, 530 * MS);
+        assert!(
+            matches!(out.as_slice(), [Action::State(s), Action::Frame(h)] if s.last_done_seq == 1 && h.frame_id == 1),
+            "{out:?}"
+        );
+    }
+
+    #[test]
+    fn a_grasp_closes_the_gripper_and_reports_without_a_frame() {
+        let mut m = machine([0.4, 0.0, 0.9], 2_000 * MS as i64);
+        m.on_image(image(100 * MS as i64, 100 * MS)).unwrap();
+        step(&mut m, 100 * MS);
+        let mut out = Vec::new();
+        m.on_command(&command(1, MotionKind::Grasp, [0.4, 0.0, 0.7], 0), &mut out);
+        m.on_goal_result(true, 300 * MS as i64, &mut out);
+        assert_eq!(
+            out[1],
+            Action::Gripper {
+                seq: 1,
+                close: true
+            }
+        );
+        out.clear();
+        m.on_gripper_result(true, 400 * MS as i64, &mut out);
+        m.on_image(image(410 * MS as i64, 410 * MS)).unwrap();
+        let out = step(&mut m, 420 * MS);
+        assert!(
+            matches!(out.as_slice(), [Action::State(s)] if s.is_gripper_closed() && s.last_done_seq == 1),
+            "{out:?}"
+        );
+    }
+
+    #[test]
+    fn silence_stale_tf_failures_and_deadlines_end_in_the_latched_safe_state() {
+        let fault_of = |out: &[Action]| {
+            out.iter().find_map(|a| match a {
+                Action::SafeState { fault, .. } => Some(*fault),
+                _ => None,
+            })
+        };
+        // Silent camera.
+        let mut m = machine([0.4, 0.0, 0.9], 5_000 * MS as i64);
+        assert_eq!(
+            fault_of(&step(&mut m, 2_001 * MS)),
+            Some(RobotFault::CameraSilent)
+        );
+        // Stale TF: TF ends at 1 s, the image is at 1.5 s; refused after tf_wait.
+        let mut m = machine([0.4, 0.0, 0.9], 1_000 * MS as i64);
+        m.on_image(image(1_500 * MS as i64, 1_500 * MS)).unwrap();
+        assert_eq!(step(&mut m, 1_900 * MS), []);
+        // Newer images do not restart the wait.
+        m.on_image(image(1_950 * MS as i64, 1_950 * MS)).unwrap();
+        let out = step(&mut m, 2_001 * MS + 1);
+        assert_eq!(fault_of(&out), Some(RobotFault::StaleTf));
+        // A failed goal, and a goal without result by its deadline.
+        for result in [Some(false), None] {
+            let mut m = machine([0.4, 0.0, 0.9], 2_000 * MS as i64);
+            m.on_image(image(100 * MS as i64, 100 * MS)).unwrap();
+            step(&mut m, 100 * MS);
+            let mut out = Vec::new();
+            m.on_command(
+                &command(1, MotionKind::Move, [0.5, 0.0, 0.8], 900 * MS),
+                &mut out,
+            );
+            out.clear();
+            m.on_image(image(800 * MS as i64, 800 * MS)).unwrap();
+            match result {
+                Some(ok) => m.on_goal_result(ok, 500 * MS as i64, &mut out),
+                None => m.tick(901 * MS, &mut out),
+            }
+            assert_eq!(fault_of(&out), Some(RobotFault::GoalFailed), "{result:?}");
+            // Latched: the next command is answered with the fault, nothing is sent.
+            let mut out = Vec::new();
+            m.on_command(&command(2, MotionKind::Move, [0.5, 0.0, 0.8], 0), &mut out);
+            assert!(
+                matches!(out.as_slice(), [Action::State(s)] if s.fault == RobotFault::GoalFailed.as_u32()),
+                "{out:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_command_before_the_first_state_cannot_pass_the_step_check() {
+        let mut m = machine([0.4, 0.0, 0.9], 1_000 * MS as i64);
+        let mut out = Vec::new();
+        m.on_command(&command(1, MotionKind::Move, [0.5, 0.0, 0.8], 0), &mut out);
+        assert!(
+            matches!(
+                out.last(),
+                Some(Action::SafeState {
+                    fault: RobotFault::StepTooLarge,
+                    ..
+                })
+            ),
+            "{out:?}"
+        );
+    }
+}

@@ -1,0 +1,478 @@
+//! The ros-adapter process: the [`Machine`] wired to rosrust (subscribers, publishers) and to
+//! the graph's iceoryx2 services.
+//!
+//! rosrust calls each subscription's callback on a thread of its own; the callbacks only move
+//! the message into one bounded channel, and the main loop (this thread) drains it, advances
+//! the machine, carries out its actions, and waits on the motion-command wake-up event between
+//! passes (at most [`TICK`]). Every 500 ms, and on every change of the safe state, it
+//! publishes the status.
+
+use std::time::Duration;
+
+use crossbeam_channel::{Receiver, Sender, TrySendError};
+use dlo_graph::config::{CameraSection, RobotSection};
+use dlo_graph::GraphConfig;
+use dlo_ipc::wake::TICK;
+use dlo_ipc::{monotonic_ns, GraphError, GraphNode, Notify, PortError, WakeError, WakeOn};
+use iceoryx2::port::publisher::Publisher as ShmPublisher;
+use iceoryx2::port::subscriber::Subscriber as ShmSubscriber;
+use iceoryx2::service::ipc;
+use shm_schema::services::{self, CAMERA_FRAMES, MOTION_COMMANDS, ROBOT_STATE, SPLINE_STATES};
+use shm_schema::{FrameHeader, MotionCommand, RobotState, SchemaError, SplineState};
+
+use crate::convert::{self, stamp_ns};
+use crate::machine::{Action, Image, Machine, Settings};
+use crate::msg::{
+    diagnostic_msgs, geometry_msgs, sensor_msgs, std_msgs, tf2_msgs, visualization_msgs,
+};
+use crate::safety::GoalLimits;
+
+/// The node's name in the graph.
+pub const NAME: &str = "ros-adapter";
+
+/// How many ROS messages may wait for the main loop.
+const INBOX: usize = 256;
+
+/// How often the status is published.
+const STATUS_PERIOD_NS: u64 = 500_000_000;
+
+/// The adapter could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum AdapterError {
+    /// The adapter is the camera and the robot together: a graph with only one of them from
+    /// ROS has no use for it.
+    #[error("the ros-adapter serves camera and robot together: set [camera] source = \"ros\" and [robot] source = \"ros\" (or no [robot])")]
+    Roles,
+    /// The ROS master cannot be reached or the node cannot register: is `roscore` running at
+    /// `ROS_MASTER_URI`?
+    #[error("cannot join the ROS master at {uri}: {detail}")]
+    Master {
+        /// `ROS_MASTER_URI`.
+        uri: String,
+        /// rosrust's reason.
+        detail: String,
+    },
+    /// A topic could not be advertised or subscribed.
+    #[error("{topic}: cannot {action}: {detail}")]
+    Topic {
+        /// The topic.
+        topic: String,
+        /// `advertise` or `subscribe`.
+        action: &'static str,
+        /// rosrust's reason.
+        detail: String,
+    },
+    /// The node could not be created.
+    #[error(transparent)]
+    Node(#[from] GraphError),
+    /// A service could not be opened.
+    #[error(transparent)]
+    Schema(#[from] SchemaError),
+    /// A port could not be created or used.
+    #[error(transparent)]
+    Port(#[from] PortError),
+    /// A wake-up event could not be set up or waited on.
+    #[error(transparent)]
+    Wake(#[from] WakeError),
+}
+
+/// What the adapter did in a run.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Summary {
+    /// Frames published into the graph.
+    pub frames: u64,
+    /// Hand goals sent.
+    pub goals: u64,
+    /// Why it entered the safe state, if it did.
+    pub safe_state: Option<String>,
+}
+
+/// A ROS message for the main loop.
+enum Inbox {
+    Image(Box<Image>),
+    Info(Box<sensor_msgs::CameraInfo>),
+    Tf(tf2_msgs::TFMessage, bool),
+    RunStop(bool),
+    GoalResult(bool),
+    GripperResult(bool),
+    MasterLost(String),
+}
+
+/// How often the master is asked whether it is there.
+const MASTER_PERIOD: Duration = Duration::from_secs(1);
+
+/// Asks the master for its topics every [`MASTER_PERIOD`] on a thread of its own (the call
+/// may block on a lost network); the first failure goes to the main loop, once.
+fn watch_master(tx: Sender<Inbox>) -> Result<(), AdapterError> {
+    std::thread::Builder::new()
+        .name("master-watch".into())
+        .spawn(move || loop {
+            std::thread::sleep(MASTER_PERIOD);
+            if let Err(e) = rosrust::topics() {
+                let _ = tx.send(Inbox::MasterLost(e.to_string()));
+                return;
+            }
+        })
+        .map(|_| ())
+        .map_err(|e| AdapterError::Topic {
+            topic: "(master)".into(),
+            action: "watch",
+            detail: e.to_string(),
+        })
+}
+
+/// The machine's settings from the graph file.
+pub fn settings(config: &GraphConfig) -> Settings {
+    let ros = &config.ros;
+    Settings {
+        limits: GoalLimits {
+            workspace_min: config.rt_loop.workspace_min,
+            workspace_max: config.rt_loop.workspace_max,
+            max_step_m: ros.max_step_m,
+        },
+        map_frame: ros.map_frame.clone(),
+        palm_frame: ros.palm_frame.clone(),
+        camera_frame: ros.camera_frame.clone(),
+        image_topic: ros.image_topic.clone(),
+        camera_info_topic: ros.camera_info_topic.clone(),
+        max_tf_age_ns: ros.max_tf_age_ms as i64 * 1_000_000,
+        tf_wait_ns: ros.tf_wait_ms * 1_000_000,
+        camera_timeout_ns: ros.camera_timeout_ms * 1_000_000,
+    }
+}
+
+fn advertise<T: rosrust::Message>(topic: &str) -> Result<rosrust::Publisher<T>, AdapterError> {
+    rosrust::publish(topic, 4).map_err(|e| AdapterError::Topic {
+        topic: topic.into(),
+        action: "advertise",
+        detail: e.to_string(),
+    })
+}
+
+fn subscribe<T: rosrust::Message>(
+    topic: &str,
+    queue: usize,
+    tx: &Sender<Inbox>,
+    wrap: impl Fn(T) -> Inbox + Send + 'static,
+) -> Result<rosrust::Subscriber, AdapterError> {
+    let tx = tx.clone();
+    let name = topic.to_string();
+    rosrust::subscribe(topic, queue, move |m: T| {
+        if let Err(TrySendError::Full(_)) = tx.try_send(wrap(m)) {
+            eprintln!("{NAME}: {name}: message dropped (the main loop is behind)");
+        }
+    })
+    .map_err(|e| AdapterError::Topic {
+        topic: topic.into(),
+        action: "subscribe",
+        detail: e.to_string(),
+    })
+}
+
+/// The ROS side: subscriptions (kept alive) and publishers.
+struct Ros {
+    _subscribers: Vec<rosrust::Subscriber>,
+    inbox: Receiver<Inbox>,
+    goals: rosrust::Publisher<geometry_msgs::PoseStamped>,
+    gripper: rosrust::Publisher<std_msgs::Bool>,
+    markers: rosrust::Publisher<visualization_msgs::MarkerArray>,
+    grasp: rosrust::Publisher<geometry_msgs::PoseStamped>,
+    status: rosrust::Publisher<diagnostic_msgs::DiagnosticArray>,
+}
+
+impl Ros {
+    fn open(config: &GraphConfig) -> Result<Self, AdapterError> {
+        let ros = &config.ros;
+        rosrust::try_init_with_options(&ros.node_name, false).map_err(|e| {
+            AdapterError::Master {
+                uri: std::env::var("ROS_MASTER_URI")
+                    .unwrap_or_else(|_| "(ROS_MASTER_URI unset)".into()),
+                detail: e.to_string(),
+            }
+        })?;
+        let (tx, inbox) = crossbeam_channel::bounded(INBOX);
+        let subscribers = vec![
+            subscribe(&ros.image_topic, 2, &tx, |msg: sensor_msgs::Image| {
+                Inbox::Image(Box::new(Image {
+                    msg,
+                    received_mono_ns: monotonic_ns(),
+                    received_ros_ns: stamp_ns(&rosrust::now()),
+                }))
+            })?,
+            subscribe(&ros.camera_info_topic, 2, &tx, |m| Inbox::Info(Box::new(m)))?,
+            subscribe("/tf", 100, &tx, |m| Inbox::Tf(m, false))?,
+            subscribe("/tf_static", 100, &tx, |m| Inbox::Tf(m, true))?,
+            subscribe(&ros.runstop_topic, 4, &tx, |m: std_msgs::Bool| {
+                Inbox::RunStop(m.data)
+            })?,
+            subscribe(&ros.hand_goal_result_topic, 4, &tx, |m: std_msgs::Bool| {
+                Inbox::GoalResult(m.data)
+            })?,
+            subscribe(&ros.gripper_result_topic, 4, &tx, |m: std_msgs::Bool| {
+                Inbox::GripperResult(m.data)
+            })?,
+        ];
+        watch_master(tx.clone())?;
+        let mut markers = advertise(&ros.markers_topic)?;
+        markers.set_latching(true);
+        let mut grasp = advertise(&ros.grasp_pose_topic)?;
+        grasp.set_latching(true);
+        let mut status = advertise(&ros.status_topic)?;
+        status.set_latching(true);
+        Ok(Ros {
+            _subscribers: subscribers,
+            inbox,
+            goals: advertise(&ros.hand_goal_topic)?,
+            gripper: advertise(&ros.gripper_topic)?,
+            markers,
+            grasp,
+            status,
+        })
+    }
+}
+
+/// The graph side: the ports, built once.
+struct Shm {
+    frames: ShmPublisher<ipc::Service, [u8], FrameHeader>,
+    states: ShmPublisher<ipc::Service, RobotState, ()>,
+    commands: ShmSubscriber<ipc::Service, MotionCommand, ()>,
+    splines: ShmSubscriber<ipc::Service, SplineState, ()>,
+    on_commands: WakeOn,
+    frames_sent: Notify,
+    states_sent: Notify,
+}
+
+impl Shm {
+    fn open(node: &GraphNode) -> Result<Self, AdapterError> {
+        let n = &node.node;
+        Ok(Shm {
+            frames: services::open_or_create_camera_frames(n)?
+                .publisher_builder()
+                .initial_max_slice_len(CAMERA_FRAMES.max_slice_len)
+                .create()
+                .map_err(|e| PortError::create(&CAMERA_FRAMES, "publisher", e))?,
+            states: services::open_or_create_robot_state(n)?
+                .publisher_builder()
+                .create()
+                .map_err(|e| PortError::create(&ROBOT_STATE, "publisher", e))?,
+            commands: services::open_or_create_motion_commands(n)?
+                .subscriber_builder()
+                .create()
+                .map_err(|e| PortError::create(&MOTION_COMMANDS, "subscriber", e))?,
+            splines: services::open_or_create_spline_states(n)?
+                .subscriber_builder()
+                .create()
+                .map_err(|e| PortError::create(&SPLINE_STATES, "subscriber", e))?,
+            on_commands: WakeOn::new(node, &MOTION_COMMANDS)?,
+            frames_sent: Notify::new(node, &CAMERA_FRAMES)?,
+            states_sent: Notify::new(node, &ROBOT_STATE)?,
+        })
+    }
+
+    fn send_state(&self, state: RobotState) -> Result<(), PortError> {
+        self.states
+            .send_copy(state)
+            .map_err(|e| PortError::transfer(&ROBOT_STATE, "send", e))?;
+        self.states_sent.notify();
+        Ok(())
+    }
+
+    /// The frame: `header` and the image's pixels as RGB8, written straight into the loan.
+    fn send_frame(
+        &self,
+        header: FrameHeader,
+        image: &Image,
+        topic: &str,
+    ) -> Result<(), AdapterError> {
+        // The machine only keeps images that pass this check.
+        let view = convert::rgb8_view(&image.msg, topic).map_err(|e| AdapterError::Topic {
+            topic: topic.into(),
+            action: "read",
+            detail: e.to_string(),
+        })?;
+        let mut loan = self
+            .frames
+            .loan_slice_uninit(view.len())
+            .map_err(|e| PortError::transfer(&CAMERA_FRAMES, "loan", e))?;
+        *loan.user_header_mut() = header;
+        loan.write_from_fn(|i| view.byte(i))
+            .send()
+            .map_err(|e| PortError::transfer(&CAMERA_FRAMES, "send", e))?;
+        self.frames_sent.notify();
+        Ok(())
+    }
+}
+
+/// A command for the robot side waiting for its subscriber.
+enum Pending {
+    Goal(u64, geometry_msgs::PoseStamped),
+    Gripper(u64, std_msgs::Bool),
+}
+
+/// Sends `pending` if its topic has a subscriber; else gives it back.
+fn send_pending(
+    ros: &Ros,
+    topics: &dlo_graph::config::RosSection,
+    pending: Pending,
+) -> Option<Pending> {
+    let (result, topic, seq) = match pending {
+        Pending::Goal(seq, goal) => {
+            if ros.goals.subscriber_count() == 0 {
+                return Some(Pending::Goal(seq, goal));
+            }
+            (ros.goals.send(goal), &topics.hand_goal_topic, seq)
+        }
+        Pending::Gripper(seq, command) => {
+            if ros.gripper.subscriber_count() == 0 {
+                return Some(Pending::Gripper(seq, command));
+            }
+            (ros.gripper.send(command), &topics.gripper_topic, seq)
+        }
+    };
+    if let Err(e) = result {
+        eprintln!("{NAME}: {topic}: command {seq}: {e}");
+    }
+    None
+}
+
+/// Publishes the machine's status on ROS.
+fn publish_status(ros: &Ros, machine: &Machine) {
+    let (safe, message, values) = machine.status();
+    let msg = convert::status(rosrust::now(), safe, &message, &values);
+    if let Err(e) = ros.status.send(msg) {
+        eprintln!("{NAME}: status: {e}");
+    }
+}
+
+/// Runs the adapter until a stop is requested (SIGINT/SIGTERM).
+pub fn run(config: &GraphConfig) -> Result<Summary, AdapterError> {
+    let camera_is_ros = matches!(config.camera, CameraSection::Ros);
+    let robot_is_ros = matches!(config.robot, Some(RobotSection::Ros) | None);
+    if !(camera_is_ros && robot_is_ros) {
+        return Err(AdapterError::Roles);
+    }
+    let node = GraphNode::new(&config.graph.prefix, NAME)?;
+    let shm = Shm::open(&node)?;
+    let ros = Ros::open(config)?;
+    let topics = &config.ros;
+    let mut machine = Machine::new(settings(config), monotonic_ns(), stamp_ns(&rosrust::now()));
+    dlo_ipc::graph::announce_ready(NAME);
+
+    let mut actions = Vec::new();
+    let mut pending: Option<Pending> = None;
+    let mut next_status_ns = 0u64;
+    while !dlo_ipc::stop::requested() {
+        while let Ok(message) = ros.inbox.try_recv() {
+            let now_ros = stamp_ns(&rosrust::now());
+            match message {
+                Inbox::Image(image) => {
+                    if let Err(e) = machine.on_image(*image) {
+                        eprintln!("{NAME}: {e}");
+                    }
+                }
+                Inbox::Info(info) => {
+                    if let Err(e) = machine.on_camera_info(&info) {
+                        eprintln!("{NAME}: {e}");
+                    }
+                }
+                Inbox::Tf(tf, is_static) => {
+                    for e in machine.on_tf(&tf, is_static) {
+                        let topic = if is_static { "/tf_static" } else { "/tf" };
+                        eprintln!("{NAME}: {topic}: {e}");
+                    }
+                }
+                Inbox::RunStop(pressed) => {
+                    machine.on_runstop(pressed, &topics.runstop_topic, &mut actions)
+                }
+                Inbox::GoalResult(ok) => machine.on_goal_result(ok, now_ros, &mut actions),
+                Inbox::GripperResult(ok) => machine.on_gripper_result(ok, now_ros, &mut actions),
+                Inbox::MasterLost(reason) => machine.on_master_lost(&reason, &mut actions),
+            }
+        }
+        while machine.accepts_commands() {
+            let Some(sample) = shm
+                .commands
+                .receive()
+                .map_err(|e| PortError::transfer(&MOTION_COMMANDS, "receive", e))?
+            else {
+                break;
+            };
+            let command = *sample.payload();
+            drop(sample);
+            machine.on_command(&command, &mut actions);
+            if !actions.is_empty() {
+                break;
+            }
+        }
+        machine.tick(monotonic_ns(), &mut actions);
+        let mut changed = false;
+        for action in actions.drain(..) {
+            changed = true;
+            match action {
+                Action::State(state) => shm.send_state(state)?,
+                Action::Frame(header) => {
+                    if let Some(image) = machine.image() {
+                        shm.send_frame(header, image, &topics.image_topic)?;
+                    }
+                }
+                Action::Goal {
+                    seq,
+                    world_from_palm,
+                } => {
+                    let goal = geometry_msgs::PoseStamped {
+                        header: convert::header(&topics.map_frame, rosrust::now()),
+                        pose: convert::ros_pose(&world_from_palm),
+                    };
+                    pending = Some(Pending::Goal(seq, goal));
+                }
+                Action::Gripper { seq, close } => {
+                    pending = Some(Pending::Gripper(seq, std_msgs::Bool { data: close }));
+                }
+                Action::SafeState { fault, reason } => {
+                    eprintln!("{NAME}: safe state ({fault}): {reason}");
+                }
+            }
+        }
+        // A command leaves only once the robot side listens (rosrust drops a message nobody is
+        // connected to yet), and never once the safe state is entered; the command's deadline
+        // bounds the wait.
+        if machine.safe_state().is_some() {
+            pending = None;
+        }
+        pending = pending.and_then(|p| send_pending(&ros, topics, p));
+        let mut latest = None;
+        while let Some(sample) = shm
+            .splines
+            .receive()
+            .map_err(|e| PortError::transfer(&SPLINE_STATES, "receive", e))?
+        {
+            latest = Some(*sample.payload());
+        }
+        if let Some(state) = latest {
+            let now = rosrust::now();
+            if let Some(markers) = convert::spline_markers(&state, &topics.map_frame, now) {
+                if let Err(e) = ros.markers.send(markers) {
+                    eprintln!("{NAME}: {}: {e}", topics.markers_topic);
+                }
+            }
+            if let Some(grasp) = convert::grasp_pose(&state, &topics.map_frame, now) {
+                if let Err(e) = ros.grasp.send(grasp) {
+                    eprintln!("{NAME}: {}: {e}", topics.grasp_pose_topic);
+                }
+            }
+        }
+        let now = monotonic_ns();
+        if changed || now >= next_status_ns {
+            publish_status(&ros, &machine);
+            next_status_ns = now + STATUS_PERIOD_NS;
+        }
+        shm.on_commands.wait(Duration::from_millis(5).min(TICK))?;
+    }
+    let (frames, goals, _) = machine.counts();
+    rosrust::shutdown();
+    Ok(Summary {
+        frames,
+        goals,
+        safe_state: machine.safe_state().map(|(_, r)| r.clone()),
+    })
+}

@@ -1,0 +1,321 @@
+//! The ros-adapter against a real `roscore`, with the HSR's topics served by a rospy node
+//! (`tests/ros/fake_hsr.py`), checked with real ROS tools (`rostopic echo`, rospy) on the ROS
+//! side and real iceoryx2 ports on the graph's side. Each test has a master and a prefix of its
+//! own, so they run in parallel.
+
+mod support;
+
+use std::f64::consts::FRAC_1_SQRT_2;
+use std::time::Duration;
+
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+use serde_json::Value;
+use shm_schema::{ImageEncoding, MotionKind, RobotFault, SplineState};
+use support::{Graph, Master};
+
+/// The fake HSR's palm at the start and the camera's mounting (tests/ros/fake_hsr.py; its
+/// quaternion there is the same double as `FRAC_1_SQRT_2`).
+const START: ([f64; 3], [f64; 4]) = ([0.4, 0.0, 0.9], [1.0, 0.0, 0.0, 0.0]);
+const MOUNT: ([f64; 3], [f64; 4]) = ([0.0, 0.03, 0.05], [0.0, 0.0, FRAC_1_SQRT_2, FRAC_1_SQRT_2]);
+const DOWN: [f64; 4] = [1.0, 0.0, 0.0, 0.0];
+
+fn iso((t, q): ([f64; 3], [f64; 4])) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(t[0], t[1], t[2]),
+        UnitQuaternion::new_normalize(Quaternion::new(q[3], q[0], q[1], q[2])),
+    )
+}
+
+fn assert_pose(got: &shm_schema::Pose7, want: &Isometry3<f64>) {
+    let got_iso = iso((got.translation, got.rotation_xyzw));
+    assert!(
+        (got_iso.translation.vector - want.translation.vector).norm() < 1e-9
+            && got_iso.rotation.angle_to(&want.rotation) < 1e-9,
+        "{got:?} is not {want}"
+    );
+}
+
+/// The RGB8 bytes of the fake camera's bgr8 image (byte i of it is 7 i mod 251).
+fn expected_pixels() -> Vec<u8> {
+    let bgr = |i: usize| ((7 * i) % 251) as u8;
+    (0..64 * 48 * 3)
+        .map(|i| bgr(i - i % 3 + (2 - i % 3)))
+        .collect()
+}
+
+fn goals(hsr: &support::Proc, wait: Duration) -> Vec<Value> {
+    hsr.lines_within(wait)
+        .iter()
+        .filter_map(|l| serde_json::from_str::<Value>(l).ok())
+        .filter_map(|v| v.get("goal").cloned())
+        .collect()
+}
+
+#[test]
+fn frames_and_states_enter_the_graph_and_a_move_goes_out_as_a_hand_goal() {
+    let master = Master::start();
+    let hsr = master.fake_hsr();
+    let mut graph = Graph::new("move");
+    let adapter = master.adapter(&master.graph_file(&graph.prefix, ""));
+
+    // The first state and view: the palm and camera from TF at the image stamp.
+    let state = graph.state();
+    assert_eq!((state.last_done_seq, state.fault), (0, 0));
+    assert!(!state.is_gripper_closed() && !state.is_moving());
+    assert_pose(&state.world_from_palm, &iso(START));
+    let (header, pixels) = graph.frame();
+    // Measured, not asserted: from the capture instant to the frame in the graph (ROS
+    // transport, TF lookup, the copy into shared memory, the adapter's 5 ms poll).
+    let latency_ms = dlo_ipc::monotonic_ns().saturating_sub(header.stamp_ns) as f64 / 1e6;
+    eprintln!("frame 0: capture to graph {latency_ms:.1} ms");
+    assert_eq!(header.frame_id, 0);
+    assert_eq!((header.width, header.height), (64, 48));
+    assert_eq!(header.encoding(), Ok(ImageEncoding::Rgb8));
+    assert_pose(&header.world_from_camera, &(iso(START) * iso(MOUNT)));
+    let c = header.camera;
+    assert_eq!(
+        (c.width, c.height, c.fx, c.fy, c.cx, c.cy),
+        (64, 48, 50.0, 51.0, 31.5, 23.5)
+    );
+    assert_eq!(c.distortion, [0.01, -0.02, 0.001, 0.002, 0.003]);
+    assert_eq!(pixels, expected_pixels(), "bgr8 becomes RGB8");
+
+    // A move: one hand goal of hand_palm_link in map, exactly the command's pose.
+    let target = [0.5, 0.05, 0.8];
+    let seq = graph.command(MotionKind::Move, target);
+    let goal = hsr.line(|l| l.contains("\"goal\""));
+    let goal: Value = serde_json::from_str::<Value>(&goal).unwrap()["goal"].clone();
+    assert_eq!(goal["frame"], "map");
+    assert_eq!(goal["t"], serde_json::json!(target));
+    assert_eq!(goal["q"], serde_json::json!(DOWN));
+    // Reached: the state names the command, the palm is where TF says, a new view follows.
+    let state = graph.state();
+    assert_eq!((state.last_done_seq, state.fault), (seq, 0));
+    let at_target = iso((target, DOWN));
+    assert_pose(&state.world_from_palm, &at_target);
+    let (header, _) = graph.frame();
+    let latency_ms = dlo_ipc::monotonic_ns().saturating_sub(header.stamp_ns) as f64 / 1e6;
+    eprintln!("frame 1: capture to graph {latency_ms:.1} ms");
+    assert_eq!(header.frame_id, 1);
+    assert_pose(&header.world_from_camera, &(at_target * iso(MOUNT)));
+
+    // A grasp: the goal, then the gripper closes; the state says so and no view follows.
+    let seq = graph.command(MotionKind::Grasp, [0.5, 0.05, 0.7]);
+    hsr.line(|l| l.contains("\"goal\""));
+    let gripper = hsr.line(|l| l.contains("\"gripper\""));
+    assert_eq!(gripper, r#"{"gripper": {"close": true}}"#);
+    let state = graph.state();
+    assert_eq!((state.last_done_seq, state.fault), (seq, 0));
+    assert!(state.is_gripper_closed());
+    assert!(!graph.frame_within(Duration::from_millis(500)));
+
+    // The status, as rostopic shows it.
+    let status = master.rostopic_echo("/dlograsp/status");
+    assert!(
+        status.contains("name: \"dlograsp/ros-adapter\""),
+        "{status}"
+    );
+    assert!(status.contains("level: 0"), "{status}");
+    assert_eq!(adapter.stop(), Some(0), "{}", master.log("ros-adapter"));
+}
+
+#[test]
+fn the_spline_and_the_grasp_go_to_rviz() {
+    let master = Master::start();
+    let _hsr = master.fake_hsr();
+    let graph = Graph::new("rviz");
+    let _adapter = master.adapter(&master.graph_file(&graph.prefix, ""));
+    let control: Vec<[f64; 3]> = (0..6).map(|i| [0.4 + 0.05 * i as f64, 0.1, 0.45]).collect();
+    let knots = [0.0, 0.0, 0.0, 0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0, 1.0, 1.0, 1.0];
+    let mut state = SplineState::from_parts(&knots, &control).unwrap();
+    let mut palm = shm_schema::Pose7::IDENTITY;
+    palm.translation = [0.52, 0.1, 0.53];
+    palm.rotation_xyzw = DOWN;
+    state.grasp = shm_schema::GraspState::new([0.52, 0.1, 0.45], 0.0, palm, palm);
+    graph.spline(state);
+
+    let markers = master.echo_json("/dlograsp/markers", "visualization_msgs/MarkerArray");
+    let line = &markers["markers"][0];
+    assert_eq!(line["ns"], "spline");
+    assert_eq!(line["type"], 4, "LINE_STRIP");
+    assert_eq!(line["header"]["frame_id"], "map");
+    let points = line["points"].as_array().unwrap();
+    assert_eq!(points.len(), 100);
+    // A clamped spline runs from its first to its last control point.
+    let xyz = |p: &Value| {
+        [
+            p["x"].as_f64().unwrap(),
+            p["y"].as_f64().unwrap(),
+            p["z"].as_f64().unwrap(),
+        ]
+    };
+    for (got, want) in [
+        (xyz(&points[0]), control[0]),
+        (xyz(&points[99]), control[5]),
+    ] {
+        assert!(
+            (0..3).all(|i| (got[i] - want[i]).abs() < 1e-9),
+            "{got:?} {want:?}"
+        );
+    }
+    let dots = &markers["markers"][1];
+    assert_eq!(
+        (dots["ns"].as_str(), dots["type"].as_i64()),
+        (Some("control_points"), Some(7))
+    );
+    assert_eq!(dots["points"].as_array().unwrap().len(), 6);
+
+    let grasp = master.rostopic_echo("/dlograsp/grasp_pose");
+    assert!(grasp.contains("frame_id: \"map\""), "{grasp}");
+    assert!(
+        grasp.contains("x: 0.52") && grasp.contains("z: 0.53"),
+        "{grasp}"
+    );
+}
+
+/// Waits for the state that carries a fault and returns it with the status shown by rostopic.
+fn fault_and_status(graph: &Graph, master: &Master) -> (u32, String) {
+    let fault = loop {
+        let s = graph.state();
+        if s.fault != 0 {
+            break s.fault;
+        }
+    };
+    (fault, master.rostopic_echo("/dlograsp/status"))
+}
+
+#[test]
+fn a_goal_outside_the_workspace_is_refused_and_never_published() {
+    let master = Master::start();
+    let hsr = master.fake_hsr();
+    let mut graph = Graph::new("refuse");
+    let _adapter = master.adapter(&master.graph_file(&graph.prefix, ""));
+    graph.state();
+    graph.frame();
+    graph.command(MotionKind::Move, [0.5, 0.0, 0.1]);
+    let (fault, status) = fault_and_status(&graph, &master);
+    assert_eq!(fault, RobotFault::OutsideWorkspace.as_u32());
+    assert!(status.contains("level: 2"), "{status}");
+    assert!(
+        status.contains(
+            "safe state: command 1: target (0.500, 0.000, 0.100) m is outside the workspace"
+        ),
+        "{status}"
+    );
+    // Latched: a valid command now is answered with the fault, and no goal ever reached ROS.
+    graph.command(MotionKind::Move, [0.45, 0.0, 0.85]);
+    assert_eq!(graph.state().fault, RobotFault::OutsideWorkspace.as_u32());
+    assert_eq!(goals(&hsr, Duration::from_secs(1)), Vec::<Value>::new());
+}
+
+#[test]
+fn a_goal_beyond_the_step_limit_is_refused() {
+    let master = Master::start();
+    let hsr = master.fake_hsr();
+    let mut graph = Graph::new("step");
+    let _adapter = master.adapter(&master.graph_file(&graph.prefix, "max_step_m = 0.1"));
+    graph.state();
+    graph.command(MotionKind::Move, [0.4, 0.0, 0.7]);
+    let (fault, status) = fault_and_status(&graph, &master);
+    assert_eq!(fault, RobotFault::StepTooLarge.as_u32());
+    assert!(
+        status.contains("a step of 0.200 m exceeds the limit of 0.100 m"),
+        "{status}"
+    );
+    assert_eq!(goals(&hsr, Duration::from_secs(1)), Vec::<Value>::new());
+}
+
+#[test]
+fn a_silent_camera_ends_in_the_safe_state() {
+    let master = Master::start();
+    let mut hsr = master.fake_hsr();
+    let mut graph = Graph::new("silent");
+    let _adapter = master.adapter(&master.graph_file(&graph.prefix, "camera_timeout_ms = 1000"));
+    graph.state();
+    graph.frame();
+    hsr.say("stop_camera");
+    let (fault, status) = fault_and_status(&graph, &master);
+    assert_eq!(fault, RobotFault::CameraSilent.as_u32());
+    assert!(
+        status.contains("camera silent: no usable image on /hsrb/hand_camera/image_raw"),
+        "{status}"
+    );
+    graph.command(MotionKind::Move, [0.45, 0.0, 0.85]);
+    assert_eq!(graph.state().fault, RobotFault::CameraSilent.as_u32());
+    assert_eq!(goals(&hsr, Duration::from_secs(1)), Vec::<Value>::new());
+}
+
+#[test]
+fn the_run_stop_ends_in_the_safe_state() {
+    let master = Master::start();
+    let hsr = master.fake_hsr();
+    let mut graph = Graph::new("runstop");
+    let _adapter = master.adapter(&master.graph_file(&graph.prefix, ""));
+    graph.state();
+    let out = master
+        .command("rostopic")
+        .args([
+            "pub",
+            "-1",
+            "/hsrb/runstop_button",
+            "std_msgs/Bool",
+            "data: true",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let (fault, status) = fault_and_status(&graph, &master);
+    assert_eq!(fault, RobotFault::RunStop.as_u32());
+    assert!(
+        status.contains("safe state: run-stop pressed (/hsrb/runstop_button)"),
+        "{status}"
+    );
+    graph.command(MotionKind::Move, [0.45, 0.0, 0.85]);
+    assert_eq!(graph.state().fault, RobotFault::RunStop.as_u32());
+    assert_eq!(goals(&hsr, Duration::from_secs(1)), Vec::<Value>::new());
+}
+
+#[test]
+fn stale_tf_after_a_move_ends_in_the_safe_state() {
+    let master = Master::start();
+    let mut hsr = master.fake_hsr();
+    let mut graph = Graph::new("staletf");
+    let _adapter = master.adapter(&master.graph_file(&graph.prefix, "tf_wait_ms = 300"));
+    graph.state();
+    graph.frame();
+    hsr.say("stop_tf");
+    hsr.line(|l| l.contains("stop_tf"));
+    graph.command(MotionKind::Move, [0.45, 0.0, 0.85]);
+    hsr.line(|l| l.contains("\"goal\""));
+    let (fault, status) = fault_and_status(&graph, &master);
+    assert_eq!(fault, RobotFault::StaleTf.as_u32());
+    assert!(status.contains("stale TF at the image stamp"), "{status}");
+    assert!(status.contains("no extrapolation"), "{status}");
+}
+
+#[test]
+fn a_lost_master_ends_in_the_safe_state() {
+    let mut master = Master::start();
+    let hsr = master.fake_hsr();
+    let mut graph = Graph::new("master");
+    let _adapter = master.adapter(&master.graph_file(&graph.prefix, ""));
+    graph.state();
+    master.stop_core();
+    let fault = loop {
+        let s = graph.state();
+        if s.fault != 0 {
+            break s.fault;
+        }
+    };
+    assert_eq!(fault, RobotFault::MasterLost.as_u32());
+    graph.command(MotionKind::Move, [0.45, 0.0, 0.85]);
+    assert_eq!(graph.state().fault, RobotFault::MasterLost.as_u32());
+    assert_eq!(goals(&hsr, Duration::from_secs(1)), Vec::<Value>::new());
+    assert!(master
+        .log("ros-adapter")
+        .contains("safe state (ROS master lost): ROS master lost"));
+}
