@@ -4,7 +4,7 @@
 //! rosrust calls each subscription's callback on a thread of its own; the callbacks only move
 //! the message into one bounded channel, and the main loop (this thread) drains it, advances
 //! the machine, carries out its actions, and waits on the motion-command wake-up event between
-//! passes (at most [`TICK`]). Every 500 ms, and on every change of the safe state, it
+//! passes (at most [`TICK`]). Every 500 ms, and after every action it carried out, it
 //! publishes the status.
 
 use std::time::Duration;
