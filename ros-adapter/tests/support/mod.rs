@@ -338,14 +338,19 @@ impl Drop for Master {
 /// The graph's side: what the rt-loop and the optimiser would send and read.
 pub struct Graph {
     pub prefix: String,
-    _node: GraphNode,
+    ports: Option<Ports>,
+    seq: u64,
+}
+
+struct Ports {
     commands: Publisher<ipc::Service, MotionCommand, ()>,
     splines: Publisher<ipc::Service, SplineState, ()>,
     states: Subscriber<ipc::Service, RobotState, ()>,
     frames: Subscriber<ipc::Service, [u8], FrameHeader>,
     commands_sent: Notify,
     splines_sent: Notify,
-    seq: u64,
+    // Last: the ports go before their node.
+    _node: GraphNode,
 }
 
 impl Graph {
@@ -354,7 +359,7 @@ impl Graph {
         dlo_ipc::graph::cleanup(&prefix).unwrap();
         let node = GraphNode::new(&prefix, "test").unwrap();
         let n = &node.node;
-        Graph {
+        let ports = Ports {
             commands: services::open_or_create_motion_commands(n)
                 .unwrap()
                 .publisher_builder()
@@ -378,16 +383,23 @@ impl Graph {
             commands_sent: Notify::new(&node, &MOTION_COMMANDS).unwrap(),
             splines_sent: Notify::new(&node, &SPLINE_STATES).unwrap(),
             _node: node,
+        };
+        Graph {
             prefix,
+            ports: Some(ports),
             seq: 0,
         }
+    }
+
+    fn ports(&self) -> &Ports {
+        self.ports.as_ref().unwrap()
     }
 
     /// The next robot state.
     pub fn state(&self) -> RobotState {
         let end = Instant::now() + PATIENCE;
         loop {
-            if let Some(s) = self.states.receive().unwrap() {
+            if let Some(s) = self.ports().states.receive().unwrap() {
                 return *s.payload();
             }
             assert!(
@@ -403,7 +415,7 @@ impl Graph {
     pub fn frame(&self) -> (FrameHeader, Vec<u8>) {
         let end = Instant::now() + PATIENCE;
         loop {
-            if let Some(s) = self.frames.receive().unwrap() {
+            if let Some(s) = self.ports().frames.receive().unwrap() {
                 return (*s.user_header(), s.payload().to_vec());
             }
             assert!(Instant::now() < end, "no frame on {}", CAMERA_FRAMES.name);
@@ -415,7 +427,7 @@ impl Graph {
     pub fn frame_within(&self, wait: Duration) -> bool {
         let end = Instant::now() + wait;
         while Instant::now() < end {
-            if self.frames.receive().unwrap().is_some() {
+            if self.ports().frames.receive().unwrap().is_some() {
                 return true;
             }
             std::thread::sleep(Duration::from_millis(5));
@@ -433,19 +445,22 @@ impl Graph {
         };
         let now = monotonic_ns();
         let command = MotionCommand::new(self.seq, now, kind, pose, now + 60_000_000_000);
-        self.commands.send_copy(command).unwrap();
-        self.commands_sent.notify();
+        self.ports().commands.send_copy(command).unwrap();
+        self.ports().commands_sent.notify();
         self.seq
     }
 
     pub fn spline(&self, state: SplineState) {
-        self.splines.send_copy(state).unwrap();
-        self.splines_sent.notify();
+        self.ports().splines.send_copy(state).unwrap();
+        self.ports().splines_sent.notify();
     }
 }
 
 impl Drop for Graph {
+    /// The ports and the node first, then everything of the prefix (the adapter, declared
+    /// after the graph in every test, has ended by now).
     fn drop(&mut self) {
+        drop(self.ports.take());
         let _ = dlo_ipc::graph::cleanup(&self.prefix);
     }
 }
