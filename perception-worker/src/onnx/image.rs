@@ -7,7 +7,11 @@
 //! the source footprint instead. The models were trained and exported with OpenCV's rule, so
 //! it is kept exactly (in `f32`; OpenCV rounds the resized `u8` image, within ½ of a grey level).
 //! Both passes are separable with precomputed taps, and the normalisation is fused into the
-//! second pass.
+//! second pass. The horizontal pass runs on a source row only when the vertical pass first
+//! needs it, into a ring of as many rows as the filter has taps, so that the rows stay in the
+//! cache and each is filtered once; the vertical pass is a plain loop over contiguous rows that
+//! the compiler vectorises. The sums are taken in the same order as the textbook two-pass
+//! formula, so the results are those of that formula to the bit.
 
 /// ImageNet mean of the RGB channels (of values in `[0, 1]`).
 pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
@@ -74,10 +78,73 @@ impl Taps {
         Taps { n, index, weight }
     }
 
+    /// The taps of output `d` as arrays (`N` = [`Taps::n`]).
     #[inline]
-    fn of(&self, d: usize) -> (&[usize], &[f32]) {
-        let r = d * self.n..(d + 1) * self.n;
-        (&self.index[r.clone()], &self.weight[r])
+    fn of<const N: usize>(&self, d: usize) -> ([usize; N], [f32; N]) {
+        let (i, w) = (&self.index[d * N..][..N], &self.weight[d * N..][..N]);
+        (std::array::from_fn(|k| i[k]), std::array::from_fn(|k| w[k]))
+    }
+
+    /// Every output's taps, in order.
+    fn all<const N: usize>(&self) -> impl Iterator<Item = (&[usize], &[f32])> {
+        self.index.chunks_exact(N).zip(self.weight.chunks_exact(N))
+    }
+}
+
+/// The horizontal pass's rows, each computed when the vertical pass first asks for it: slot
+/// `r % n` holds source row `r`. A vertical window is `n` consecutive source rows (repeated at a
+/// clamped edge) and moves down monotonically, so the rows of one window never share a slot and
+/// each source row is filtered at most once.
+#[derive(Debug, Clone, Default)]
+struct RowRing {
+    /// Values per row.
+    len: usize,
+    data: Vec<f32>,
+    holds: Vec<Option<usize>>,
+}
+
+impl RowRing {
+    fn reset(&mut self, n: usize, len: usize) {
+        self.len = len;
+        self.data.clear();
+        self.data.resize(n * len, 0.0);
+        self.holds.clear();
+        self.holds.resize(n, None);
+    }
+
+    /// Makes sure source row `r` is held, filling its slot with `fill` if not.
+    fn ensure(&mut self, r: usize, fill: impl FnOnce(usize, &mut [f32])) {
+        let slot = r % self.holds.len();
+        if self.holds[slot] != Some(r) {
+            fill(r, &mut self.data[slot * self.len..][..self.len]);
+            self.holds[slot] = Some(r);
+        }
+    }
+
+    /// Source row `r` (held).
+    fn row(&self, r: usize) -> &[f32] {
+        &self.data[(r % self.holds.len()) * self.len..][..self.len]
+    }
+}
+
+/// `out[x] = (Σ_k w[k] · rows[k][x]) · scale + shift`, the sum in tap order from the first
+/// product.
+#[inline]
+fn vertical<const N: usize>(
+    rows: [&[f32]; N],
+    w: [f32; N],
+    scale: f32,
+    shift: f32,
+    out: &mut [f32],
+) {
+    let n = out.len();
+    let rows = rows.map(|r| &r[..n]);
+    for x in 0..n {
+        let mut acc = w[0] * rows[0][x];
+        for k in 1..N {
+            acc += w[k] * rows[k][x];
+        }
+        out[x] = acc * scale + shift;
     }
 }
 
@@ -89,7 +156,11 @@ pub struct ImageResize {
     dst: (usize, usize),
     x: Taps,
     y: Taps,
-    row: Vec<f32>,
+    /// One source row as `f32`, a pixel's R, G, B and a pad (one load and one multiply per
+    /// tap for the three channels).
+    src_row: Vec<[f32; 4]>,
+    /// Horizontally filtered rows, planar: R, G, B of the output width each.
+    rows: RowRing,
 }
 
 impl ImageResize {
@@ -100,7 +171,8 @@ impl ImageResize {
             dst,
             x: Taps::new(src.0, dst.0, filter),
             y: Taps::new(src.1, dst.1, filter),
-            row: Vec::new(),
+            src_row: Vec::new(),
+            rows: RowRing::default(),
         }
     }
 
@@ -117,47 +189,64 @@ impl ImageResize {
     /// Resizes `rgb` (row-major RGB8 of the source size) into `out` (`3 × h × w`, channel-major,
     /// ImageNet-normalised: `(v / 255 − mean) / std`), reusing `out`'s allocation.
     pub fn run(&mut self, rgb: &[u8], out: &mut Vec<f32>) {
+        match self.x.n {
+            2 => self.run_taps::<2>(rgb, out),
+            _ => self.run_taps::<4>(rgb, out),
+        }
+    }
+
+    fn run_taps<const N: usize>(&mut self, rgb: &[u8], out: &mut Vec<f32>) {
         let (sw, sh) = self.src;
         let (dw, dh) = self.dst;
         debug_assert_eq!(rgb.len(), sw * sh * 3);
-        // Horizontal pass: every source row to the output width, interleaved RGB.
-        self.row.clear();
-        self.row.resize(sh * dw * 3, 0.0);
-        for (y, row_out) in self.row.chunks_exact_mut(dw * 3).enumerate() {
-            let row_in = &rgb[y * sw * 3..(y + 1) * sw * 3];
-            for (d, px) in row_out.chunks_exact_mut(3).enumerate() {
-                let (idx, w) = self.x.of(d);
-                let mut acc = [0.0f32; 3];
-                for (&i, &wi) in idx.iter().zip(w) {
-                    let p = &row_in[i * 3..i * 3 + 3];
-                    acc[0] += wi * p[0] as f32;
-                    acc[1] += wi * p[1] as f32;
-                    acc[2] += wi * p[2] as f32;
-                }
-                px.copy_from_slice(&acc);
-            }
-        }
-        // Vertical pass, normalised, into the planes.
+        debug_assert_eq!((self.x.n, self.y.n), (N, N));
         let scale: [f32; 3] = std::array::from_fn(|c| 1.0 / (255.0 * IMAGENET_STD[c]));
         let shift: [f32; 3] = std::array::from_fn(|c| -IMAGENET_MEAN[c] / IMAGENET_STD[c]);
-        out.clear();
+        // Every value is written below: only a new size fills (the first frame).
         out.resize(3 * dw * dh, 0.0);
+        self.rows.reset(N, 3 * dw);
+        self.src_row.resize(sw, [0.0; 4]);
+        let (x_taps, src_row) = (&self.x, &mut self.src_row);
+        // Horizontal pass of source row `y`: interleaved RGB8 in, planar R | G | B out.
+        let mut horizontal = |y: usize, planes: &mut [f32]| {
+            let row_in = &rgb[y * sw * 3..(y + 1) * sw * 3];
+            for (f, v) in src_row.iter_mut().zip(row_in.chunks_exact(3)) {
+                *f = [f32::from(v[0]), f32::from(v[1]), f32::from(v[2]), 0.0];
+            }
+            let (r, gb) = planes.split_at_mut(dw);
+            let (g, b) = gb.split_at_mut(dw);
+            for (((r, g), b), (idx, w)) in r.iter_mut().zip(g).zip(b).zip(x_taps.all::<N>()) {
+                // The sum in tap order, starting from the first product (not from 0.0, which
+                // the compiler must keep: it turns −0 into +0).
+                let tap = |k: usize| src_row[idx[k]].map(|v| w[k] * v);
+                let mut acc = tap(0);
+                for k in 1..N {
+                    let p = tap(k);
+                    acc = std::array::from_fn(|c| acc[c] + p[c]);
+                }
+                *r = acc[0];
+                *g = acc[1];
+                *b = acc[2];
+            }
+        };
+        // Vertical pass, normalised, into the planes.
         let (r_plane, rest) = out.split_at_mut(dw * dh);
         let (g_plane, b_plane) = rest.split_at_mut(dw * dh);
+        let mut planes = [r_plane, g_plane, b_plane];
         for d in 0..dh {
-            let (idx, w) = self.y.of(d);
-            let base = d * dw;
-            for x in 0..dw {
-                let mut acc = [0.0f32; 3];
-                for (&i, &wi) in idx.iter().zip(w) {
-                    let p = &self.row[(i * dw + x) * 3..(i * dw + x) * 3 + 3];
-                    acc[0] += wi * p[0];
-                    acc[1] += wi * p[1];
-                    acc[2] += wi * p[2];
-                }
-                r_plane[base + x] = acc[0] * scale[0] + shift[0];
-                g_plane[base + x] = acc[1] * scale[1] + shift[1];
-                b_plane[base + x] = acc[2] * scale[2] + shift[2];
+            let (idx, w) = self.y.of::<N>(d);
+            for &i in &idx {
+                self.rows.ensure(i, &mut horizontal);
+            }
+            for (c, plane) in planes.iter_mut().enumerate() {
+                let rows = idx.map(|i| &self.rows.row(i)[c * dw..(c + 1) * dw]);
+                vertical(
+                    rows,
+                    w,
+                    scale[c],
+                    shift[c],
+                    &mut plane[d * dw..(d + 1) * dw],
+                );
             }
         }
     }
@@ -171,7 +260,8 @@ pub struct PlaneResize {
     dst: (usize, usize),
     x: Taps,
     y: Taps,
-    row: Vec<f32>,
+    rows: RowRing,
+    out_row: Vec<f32>,
 }
 
 impl PlaneResize {
@@ -182,7 +272,8 @@ impl PlaneResize {
             dst,
             x: Taps::new(src.0, dst.0, Filter::Linear),
             y: Taps::new(src.1, dst.1, Filter::Linear),
-            row: Vec::new(),
+            rows: RowRing::default(),
+            out_row: Vec::new(),
         }
     }
 
@@ -197,23 +288,24 @@ impl PlaneResize {
         let (sw, sh) = self.src;
         let (dw, dh) = self.dst;
         debug_assert_eq!(plane.len(), sw * sh);
-        self.row.clear();
-        self.row.resize(sh * dw, 0.0);
-        for (y, row_out) in self.row.chunks_exact_mut(dw).enumerate() {
+        self.rows.reset(2, dw);
+        self.out_row.resize(dw, 0.0);
+        let x_taps = &self.x;
+        let horizontal = |y: usize, out: &mut [f32]| {
             let row_in = &plane[y * sw..(y + 1) * sw];
-            for (d, v) in row_out.iter_mut().enumerate() {
-                let (idx, w) = self.x.of(d);
+            for (v, (idx, w)) in out.iter_mut().zip(x_taps.all::<2>()) {
                 *v = w[0] * row_in[idx[0]] + w[1] * row_in[idx[1]];
             }
-        }
+        };
         for d in 0..dh {
-            let (idx, w) = self.y.of(d);
-            let (a, b) = (
-                &self.row[idx[0] * dw..][..dw],
-                &self.row[idx[1] * dw..][..dw],
-            );
-            for x in 0..dw {
-                emit(d * dw + x, w[0] * a[x] + w[1] * b[x]);
+            let (idx, w) = self.y.of::<2>(d);
+            for &i in &idx {
+                self.rows.ensure(i, horizontal);
+            }
+            let rows = idx.map(|i| self.rows.row(i));
+            vertical(rows, w, 1.0, 0.0, &mut self.out_row);
+            for (x, &v) in self.out_row.iter().enumerate() {
+                emit(d * dw + x, v);
             }
         }
     }
@@ -264,6 +356,67 @@ mod tests {
                             normalised(c, want[c])
                         );
                     }
+                }
+            }
+        }
+    }
+
+    /// The textbook two-pass sums, straight from the taps (every source row, no ring).
+    fn two_pass(rgb: &[u8], src: (usize, usize), dst: (usize, usize), filter: Filter) -> Vec<f32> {
+        let (x, y) = (
+            Taps::new(src.0, dst.0, filter),
+            Taps::new(src.1, dst.1, filter),
+        );
+        let n = x.n;
+        let row: Vec<[f32; 3]> = (0..src.1 * dst.0)
+            .map(|i| {
+                let (sy, dx) = (i / dst.0, i % dst.0);
+                let mut acc = [0.0f32; 3];
+                for k in 0..n {
+                    let p = (sy * src.0 + x.index[dx * n + k]) * 3;
+                    for c in 0..3 {
+                        acc[c] += x.weight[dx * n + k] * f32::from(rgb[p + c]);
+                    }
+                }
+                acc
+            })
+            .collect();
+        let mut out = vec![0.0; 3 * dst.0 * dst.1];
+        for c in 0..3 {
+            let scale = 1.0 / (255.0 * IMAGENET_STD[c]);
+            let shift = -IMAGENET_MEAN[c] / IMAGENET_STD[c];
+            for dy in 0..dst.1 {
+                for dx in 0..dst.0 {
+                    let mut acc = 0.0f32;
+                    for k in 0..n {
+                        acc += y.weight[dy * n + k] * row[y.index[dy * n + k] * dst.0 + dx][c];
+                    }
+                    out[(c * dst.1 + dy) * dst.0 + dx] = acc * scale + shift;
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn the_row_ring_gives_the_two_pass_sums_to_the_bit() {
+        // Growing and shrinking on each axis (a shrink skips source rows), both filters, the
+        // same resize run twice (the ring is reset between frames).
+        let (sw, sh) = (40usize, 30usize);
+        let rgb: Vec<u8> = (0..sw * sh * 3).map(|i| (i * 37 % 251) as u8).collect();
+        for dst in [(64, 48), (17, 11), (23, 57), (61, 9), (40, 30)] {
+            for filter in [Filter::Linear, Filter::Cubic] {
+                let want = two_pass(&rgb, (sw, sh), dst, filter);
+                let mut r = ImageResize::new((sw, sh), dst, filter);
+                let mut out = Vec::new();
+                for _ in 0..2 {
+                    r.run(&rgb, &mut out);
+                    assert_eq!(out.len(), want.len());
+                    let differ = out
+                        .iter()
+                        .zip(&want)
+                        .filter(|(a, b)| a.to_bits() != b.to_bits());
+                    assert_eq!(differ.count(), 0, "{dst:?} {filter:?}");
                 }
             }
         }
