@@ -139,12 +139,9 @@ fn vertical<const N: usize>(
 ) {
     let n = out.len();
     let rows = rows.map(|r| &r[..n]);
-    for x in 0..n {
-        let mut acc = w[0] * rows[0][x];
-        for k in 1..N {
-            acc += w[k] * rows[k][x];
-        }
-        out[x] = acc * scale + shift;
+    for (x, o) in out.iter_mut().enumerate() {
+        let acc = (1..N).fold(w[0] * rows[0][x], |acc, k| acc + w[k] * rows[k][x]);
+        *o = acc * scale + shift;
     }
 }
 
@@ -374,17 +371,17 @@ mod tests {
                 let mut acc = [0.0f32; 3];
                 for k in 0..n {
                     let p = (sy * src.0 + x.index[dx * n + k]) * 3;
-                    for c in 0..3 {
-                        acc[c] += x.weight[dx * n + k] * f32::from(rgb[p + c]);
+                    for (c, a) in acc.iter_mut().enumerate() {
+                        *a += x.weight[dx * n + k] * f32::from(rgb[p + c]);
                     }
                 }
                 acc
             })
             .collect();
         let mut out = vec![0.0; 3 * dst.0 * dst.1];
-        for c in 0..3 {
-            let scale = 1.0 / (255.0 * IMAGENET_STD[c]);
-            let shift = -IMAGENET_MEAN[c] / IMAGENET_STD[c];
+        for (c, (mean, std)) in IMAGENET_MEAN.into_iter().zip(IMAGENET_STD).enumerate() {
+            let scale = 1.0 / (255.0 * std);
+            let shift = -mean / std;
             for dy in 0..dst.1 {
                 for dx in 0..dst.0 {
                     let mut acc = 0.0f32;
