@@ -1,5 +1,6 @@
 //! The perception-worker: for every camera frame, the DLO mask; for the first frame of the
-//! episode also the relative depth (disparity, as Depth Anything V2's relative models predict).
+//! episode that shows the DLO (and each one before it) also the relative depth (disparity, as
+//! Depth Anything V2's relative models predict).
 //!
 //! The models sit behind [`Perception`], the interface the ONNX models (Grounded SAM 2 for the
 //! mask, Depth Anything V2 for the depth, run through `ort`) implement: a frame in, a mask and
@@ -129,11 +130,13 @@ pub struct PerceptionSummary {
     pub masks: u64,
     /// Depth maps published.
     pub depths: u64,
+    /// Masks in which the DLO was found.
+    pub found: u64,
 }
 
 /// Serves `backend` on `node` until a stop is requested: opens the frame subscriber and the
 /// mask and depth publishers, announces the process ready (`ready <node name>`), then for every
-/// frame publishes the backend's depth (first frame only) and mask, and the times of its stages
+/// frame publishes the backend's depth (until a frame shows the DLO) and mask, and the times of its stages
 /// ([`Perception::stage_times`]) as cycle events of `episode`.
 pub fn serve<P: Perception>(
     node: &GraphNode,
@@ -204,7 +207,8 @@ pub fn serve<P: Perception>(
                 expected,
             });
         }
-        let with_depth = summary.masks == 0;
+        // Depth until the DLO is found: the first view that shows it is the anchor.
+        let with_depth = summary.found == 0;
         let started_ns = monotonic_ns();
         let out = backend
             .perceive(
@@ -257,6 +261,9 @@ pub fn serve<P: Perception>(
         loan.send()
             .map_err(|e| PortError::transfer(&MASKS, "send", e))?;
         masks_sent.notify();
+        if out.detected {
+            summary.found += 1;
+        }
         let stages = backend.stage_times();
         for &(phase, took) in &stages {
             let end = started_ns + took.as_nanos().min(u64::MAX as u128) as u64;

@@ -85,7 +85,7 @@ pub struct Optimiser {
     config: dlo_core::config::Config,
     estimator: Option<Estimator>,
     frame_ids: Vec<u64>,
-    depth: Option<RelativeDepth>,
+    depth: Option<(u64, RelativeDepth)>,
     episode: u64,
     clock: MonotonicClock,
 }
@@ -112,18 +112,22 @@ impl Optimiser {
         }
     }
 
-    /// Takes the relative depth of the episode's first frame (the perception-worker computes
-    /// it for that frame only); it goes into the estimator with the first mask.
-    pub fn depth(&mut self, kind: DepthKind, values: Grid<f32>) {
+    /// Takes the relative depth of frame `frame_id` (the perception-worker computes it for the
+    /// frames until one shows the DLO); it goes into the estimator with that frame's mask if
+    /// the estimator still waits for its anchor view.
+    pub fn depth(&mut self, frame_id: u64, kind: DepthKind, values: Grid<f32>) {
         let kind = match kind {
             DepthKind::Disparity => CoreDepthKind::Disparity,
             DepthKind::Depth => CoreDepthKind::Depth,
         };
-        self.depth = Some(RelativeDepth {
-            frame: 0,
-            kind,
-            values,
-        });
+        self.depth = Some((
+            frame_id,
+            RelativeDepth {
+                frame: 0,
+                kind,
+                values,
+            },
+        ));
     }
 
     /// The views so far and what became of each (skipped ones with the reason).
@@ -169,7 +173,18 @@ impl Optimiser {
         let pose: Result<Pose<World, CameraOptical>, _> =
             pose_from_wire(&header.world_from_camera, "FrameHeader::world_from_camera");
         let mask = mask_from_bytes(header.width as usize, header.height as usize, mask_bytes);
-        let depth = if index == 0 { self.depth.take() } else { None };
+        // The depth of this very frame, while no anchor view exists (a view skipped for want of
+        // the DLO is taken again, and the new frame gets its own depth).
+        let depth = match self.depth.take() {
+            Some((id, mut d)) if id == frame && estimator.views().is_empty() => {
+                d.frame = index;
+                Some(d)
+            }
+            other => {
+                self.depth = other;
+                None
+            }
+        };
         let used = match (pose, mask) {
             (Ok(world_from_camera), Ok(mask)) => {
                 let view = Frame {
@@ -383,7 +398,7 @@ pub fn run(config: &GraphConfig) -> Result<OptimiserSummary, OptimiserError> {
                     height: h.height,
                     len: d.payload().len(),
                 })?;
-            optimiser.depth(kind, values);
+            optimiser.depth(h.frame_id, kind, values);
         }
         let Some(m) = masks
             .receive()

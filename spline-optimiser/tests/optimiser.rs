@@ -50,7 +50,11 @@ fn state(step: Step) -> SplineState {
 
 fn optimiser(ep: &Synthetic) -> Optimiser {
     let mut o = Optimiser::new(Config::default_config(), 7);
-    o.depth(DepthKind::Disparity, ep.depth.values.clone());
+    o.depth(
+        header(ep, 0).frame_id,
+        DepthKind::Disparity,
+        ep.depth.values.clone(),
+    );
     o
 }
 
