@@ -4,7 +4,7 @@
 //! (before the sigmoid) and `boxes` [1, Q, 4] (normalised cx, cy, w, h).
 //!
 //! As the export's reference code: the caption lowercased and ending in "."; BERT WordPiece
-//! tokens; the sub-sentence masks and position ids from the special tokens ([CLS], [SEP], ".",
+//! tokens; the sub-sentence masks and position ids from the special tokens (`[CLS]`, `[SEP]`, ".",
 //! "?"); at most 256 tokens; the image resized straight (bilinear) to the export's size,
 //! ImageNet-normalised; the sigmoid of the logits; a query whose best token score exceeds the
 //! box threshold is a detection, its phrase the prompt's tokens scoring above the text

@@ -1,7 +1,7 @@
 //! SAM 2 / 2.1, as vietanhdev/samexporter exports it: an encoder `image` [1, 3, 1024, 1024] →
 //! `high_res_feats_0` [1, 32, 256, 256], `high_res_feats_1` [1, 64, 128, 128], `image_embed`
 //! [1, 256, 64, 64]; a decoder of those three plus `point_coords` [1, N, 2] (in the 1024
-//! frame), `point_labels` [1, N], `mask_input` [1, 1, 256, 256], `has_mask_input` [1] →
+//! frame), `point_labels` [1, N], `mask_input` [1, 1, 256, 256], `has_mask_input` `[1]` →
 //! `masks` [1, 3, 256, 256] (logits) and `iou_predictions` [1, 3].
 //!
 //! As the reference: the image resized straight to the encoder's size (bilinear),
