@@ -419,8 +419,13 @@ pub fn run(config: &GraphConfig) -> Result<Summary, AdapterError> {
                     seq,
                     world_from_palm,
                 } => {
+                    // The header's seq is the rt-loop's command sequence (rosrust keeps a
+                    // non-zero seq), so the robot side can name the command it carries out.
                     let goal = geometry_msgs::PoseStamped {
-                        header: convert::header(&topics.map_frame, rosrust::now()),
+                        header: std_msgs::Header {
+                            seq: seq as u32,
+                            ..convert::header(&topics.map_frame, rosrust::now())
+                        },
                         pose: convert::ros_pose(&world_from_palm),
                     };
                     pending = Some(Pending::Goal(seq, goal));
