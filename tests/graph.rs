@@ -66,6 +66,7 @@ fn args(scene: &str, config: &str, out: &Path) -> RunArgs {
         out: out.to_path_buf(),
         record: false,
         image_divisor: 1,
+        ros: false,
     }
 }
 

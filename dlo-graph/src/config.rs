@@ -239,6 +239,56 @@ pub enum RobotSection {
     },
     /// The real HSR, through the ros-adapter (as no `[robot]` section).
     Ros,
+    /// The simulated HSR served on the HSR's ROS topics by `hsr-ros-sim` (needs `[sim]`, a
+    /// ROS master and `[camera] source = "ros"`): the graph talks to it through the
+    /// ros-adapter exactly as to the robot.
+    #[serde(rename = "ros-sim")]
+    RosSim(RosSimSection),
+}
+
+/// `[robot] source = "ros-sim"`: how the simulated HSR behaves on ROS.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RosSimSection {
+    /// The hand camera's frame rate (the HSR's hand camera streams at 30 Hz; the renderer may
+    /// not keep up, then it streams as fast as it renders).
+    pub camera_hz: f64,
+    /// How often the palm's TF is published (Hz).
+    pub tf_hz: f64,
+    /// The palm's speed along a move (m/s); each move follows a minimum-jerk profile.
+    pub speed_m_s: f64,
+    /// How long the gripper takes to close or open (ms).
+    pub gripper_ms: u64,
+}
+
+impl Default for RosSimSection {
+    fn default() -> Self {
+        RosSimSection {
+            camera_hz: 15.0,
+            tf_hz: 50.0,
+            speed_m_s: 0.3,
+            gripper_ms: 500,
+        }
+    }
+}
+
+impl RosSimSection {
+    /// The first invalid key and why.
+    pub fn invalid(&self) -> Option<(&'static str, String)> {
+        for (key, v) in [
+            ("robot.camera_hz", self.camera_hz),
+            ("robot.tf_hz", self.tf_hz),
+            ("robot.speed_m_s", self.speed_m_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Some((key, "must be a positive number".into()));
+            }
+        }
+        if self.gripper_ms == 0 {
+            return Some(("robot.gripper_ms", "must be > 0".into()));
+        }
+        None
+    }
 }
 
 /// `[perception]`.
@@ -417,13 +467,27 @@ impl GraphConfig {
         if let Some((field, reason)) = self.ros.invalid() {
             return Err(invalid(field, reason));
         }
+        if let Some(RobotSection::RosSim(ros_sim)) = &self.robot {
+            if let Some((field, reason)) = ros_sim.invalid() {
+                return Err(invalid(field, reason));
+            }
+            if !matches!(self.camera, CameraSection::Ros) {
+                return Err(invalid(
+                    "camera.source",
+                    "must be `ros` with robot source `ros-sim` (the simulated HSR's camera is on ROS)".into(),
+                ));
+            }
+        }
         let needs_sim = matches!(self.camera, CameraSection::Sim)
             || matches!(self.perception, PerceptionSection::Emulated)
-            || matches!(self.robot, Some(RobotSection::Sim));
+            || matches!(
+                self.robot,
+                Some(RobotSection::Sim | RobotSection::RosSim(_))
+            );
         if needs_sim && self.sim.is_none() {
             return Err(invalid(
                 "sim",
-                "is required by camera source `sim`, robot source `sim` and perception backend `emulated`".into(),
+                "is required by camera source `sim`, robot sources `sim` and `ros-sim` and perception backend `emulated`".into(),
             ));
         }
         Ok(())
@@ -528,6 +592,39 @@ pub(crate) mod tests {
             }
             other => panic!("{other:?}"),
         }
+    }
+
+    #[test]
+    fn the_simulated_hsr_on_ros_reads_back_and_needs_the_ros_camera() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("graph.toml");
+        let mut config = sample();
+        config.camera = CameraSection::Ros;
+        config.robot = Some(RobotSection::RosSim(RosSimSection {
+            camera_hz: 10.0,
+            ..Default::default()
+        }));
+        config.save(&path).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(text.contains("source = \"ros-sim\""), "{text}");
+        assert_eq!(GraphConfig::load(&path).unwrap().robot, config.robot);
+        // Keys left out are the defaults; unknown keys and bad values are named.
+        let text = text.replace("camera_hz = 10.0\n", "");
+        std::fs::write(&path, &text).unwrap();
+        assert_eq!(
+            GraphConfig::load(&path).unwrap().robot,
+            Some(RobotSection::RosSim(RosSimSection::default()))
+        );
+        std::fs::write(&path, text.replace("speed_m_s = 0.3", "speed_m_s = -1.0")).unwrap();
+        let e = GraphConfig::load(&path).unwrap_err().to_string();
+        assert!(e.contains("robot.speed_m_s"), "{e}");
+        std::fs::write(&path, text.replace("speed_m_s", "sped_m_s")).unwrap();
+        let e = GraphConfig::load(&path).unwrap_err().to_string();
+        assert!(e.contains("sped_m_s"), "{e}");
+        config.camera = CameraSection::Sim;
+        config.save(&path).unwrap();
+        let e = GraphConfig::load(&path).unwrap_err().to_string();
+        assert!(e.contains("camera.source"), "{e}");
     }
 
     #[test]

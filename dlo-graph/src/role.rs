@@ -15,6 +15,7 @@
 //! | `[robot] source = "sim"` | `sim-robot` |
 //! | `[robot] source = "recording"` | `robot-replay` |
 //! | `[robot] source = "ros"`, or no `[robot]` | `ros-adapter` |
+//! | `[robot] source = "ros-sim"` | `hsr-ros-sim` (the HSR on ROS) and `ros-adapter` |
 
 use crate::config::{CameraSection, GraphConfig, PerceptionSection, RobotSection};
 
@@ -39,6 +40,8 @@ pub enum Role {
     RobotReplay,
     /// The real HSR's camera and robot over ROS 1 (the `ros-adapter` crate).
     RosAdapter,
+    /// The simulated HSR on the HSR's ROS topics (`[robot] source = "ros-sim"`).
+    HsrRosSim,
 }
 
 impl Role {
@@ -54,13 +57,14 @@ impl Role {
             Role::SimRobot => "sim-robot",
             Role::RobotReplay => "robot-replay",
             Role::RosAdapter => "ros-adapter",
+            Role::HsrRosSim => "hsr-ros-sim",
         }
     }
 
     /// The roles of a run of `config`, in start order: the recorder (if recording), the
     /// consumers before their producers (spline-optimiser, perception, capture), the rt-loop,
     /// and the robot last. A process that is both capture and robot (the ros-adapter) is
-    /// started once, as the robot.
+    /// started once, as the robot; the simulated HSR on ROS comes just before it.
     pub fn for_config(config: &GraphConfig) -> Vec<Role> {
         let mut roles = Vec::new();
         if config.record.is_some() {
@@ -71,7 +75,11 @@ impl Role {
         if capture != robot {
             roles.push(capture);
         }
-        roles.extend([Role::RtLoop, robot]);
+        roles.push(Role::RtLoop);
+        if matches!(config.robot, Some(RobotSection::RosSim(_))) {
+            roles.push(Role::HsrRosSim);
+        }
+        roles.push(robot);
         roles
     }
 }
@@ -98,7 +106,7 @@ impl GraphConfig {
         match self.robot {
             Some(RobotSection::Sim) => Role::SimRobot,
             Some(RobotSection::Recording { .. }) => Role::RobotReplay,
-            Some(RobotSection::Ros) | None => Role::RosAdapter,
+            Some(RobotSection::Ros | RobotSection::RosSim(_)) | None => Role::RosAdapter,
         }
     }
 }
@@ -172,6 +180,25 @@ mod tests {
         let roles = Role::for_config(&config);
         assert!(roles.contains(&Role::RosAdapter) && roles.contains(&Role::SimRobot));
         assert!(!roles.contains(&Role::CameraCapture));
+    }
+
+    #[test]
+    fn the_simulated_hsr_on_ros_starts_before_the_adapter() {
+        let mut config = sample();
+        config.record = None;
+        config.camera = CameraSection::Ros;
+        config.robot = Some(RobotSection::RosSim(Default::default()));
+        assert_eq!(config.robot_role(), Role::RosAdapter);
+        assert_eq!(
+            Role::for_config(&config),
+            [
+                Role::SplineOptimiser,
+                Role::SimPerception,
+                Role::RtLoop,
+                Role::HsrRosSim,
+                Role::RosAdapter
+            ]
+        );
     }
 
     #[test]

@@ -44,6 +44,7 @@ pub fn run(out: &Path, jobs: usize) -> anyhow::Result<()> {
             out: graph_dir.clone(),
             record: true,
             image_divisor: 1,
+            ros: false,
         },
         None,
     )?;

@@ -187,7 +187,7 @@ pub fn write(run_dir: &Path) -> anyhow::Result<GraphReport> {
             .iter()
             .position(|s| s.frame_ids().last().is_some_and(|&f| f >= id))
             .unwrap_or(0);
-        if let Some(t) = camera_truths.iter().find(|t| t.id == id) {
+        if let Some(t) = SimTruth::for_frame(&camera_truths, &header) {
             let true_camera: Pose<World, CameraOptical> =
                 pose_from_wire(&t.pose, "SimTruth::pose")?;
             for r in &references {

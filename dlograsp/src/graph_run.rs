@@ -1,6 +1,7 @@
 //! `dlograsp run`: one episode as the real process graph (camera capture, sim-perception,
 //! spline-optimiser, rt-loop, the simulated robot and the recorder, each its own process,
-//! talking over iceoryx2), against the built-in simulator.
+//! talking over iceoryx2), against the built-in simulator; with `--ros` the simulator is the HSR
+//! on ROS (`hsr-ros-sim`) and the ros-adapter is the graph's camera and robot.
 
 use std::path::{Path, PathBuf};
 
@@ -38,6 +39,9 @@ pub struct RunArgs {
     pub record: bool,
     /// Divides the camera resolution (1: 640 × 480).
     pub image_divisor: u32,
+    /// Through ROS: the simulator as the HSR on its ROS topics (`hsr-ros-sim`) and the
+    /// ros-adapter as the graph's camera and robot, instead of camera-capture and sim-robot.
+    pub ros: bool,
 }
 
 /// A unique iceoryx2 prefix for a run of this process.
@@ -94,9 +98,17 @@ pub fn sim_graph_config(args: &RunArgs, prefix: &str) -> anyhow::Result<GraphCon
             deadlines: Deadlines::simulator(),
             perception_retries: 1,
         },
-        camera: CameraSection::Sim,
+        camera: if args.ros {
+            CameraSection::Ros
+        } else {
+            CameraSection::Sim
+        },
         perception: PerceptionSection::Emulated,
-        robot: Some(RobotSection::Sim),
+        robot: Some(if args.ros {
+            RobotSection::RosSim(Default::default())
+        } else {
+            RobotSection::Sim
+        }),
         sim: Some(SimSection {
             scene: args.scene.clone(),
             perception: args.perception.clone(),
@@ -147,6 +159,11 @@ pub fn run(args: &RunArgs, graph: Option<&Path>) -> anyhow::Result<RunOutcome> {
         Some(file) => GraphConfig::load(file)?,
         None => sim_graph_config(args, &fresh_prefix())?,
     };
+    // A run through ROS needs a master: the one at ROS_MASTER_URI, else one started here.
+    let _master = match config.robot {
+        Some(RobotSection::RosSim(_)) => Some(ros_master(&args.out)?),
+        _ => None,
+    };
     let outcome = run_graph(&config, &args.out, None, true)?;
     if !outcome.leftovers.is_empty() {
         eprintln!(
@@ -155,6 +172,25 @@ pub fn run(args: &RunArgs, graph: Option<&Path>) -> anyhow::Result<RunOutcome> {
         );
     }
     Ok(outcome)
+}
+
+/// The ROS master of a run through ROS ([`crate::roscore::Master::ensure`], its log in
+/// `out/roscore.log`). The processes inherit `ROS_MASTER_URI`, and `ROS_IP` = 127.0.0.1 for a
+/// master on this machine when neither `ROS_IP` nor `ROS_HOSTNAME` says how to reach them.
+pub fn ros_master(out: &Path) -> anyhow::Result<crate::roscore::Master> {
+    let uri =
+        std::env::var("ROS_MASTER_URI").unwrap_or_else(|_| crate::roscore::DEFAULT_URI.into());
+    let master = crate::roscore::Master::ensure(&uri, &out.join("roscore.log"))?;
+    let (host, _) = crate::roscore::host_port(&uri)?;
+    // Set before any process (or thread that reads the environment) is started.
+    std::env::set_var("ROS_MASTER_URI", &uri);
+    if crate::roscore::is_local(&host)
+        && std::env::var_os("ROS_IP").is_none()
+        && std::env::var_os("ROS_HOSTNAME").is_none()
+    {
+        std::env::set_var("ROS_IP", "127.0.0.1");
+    }
+    Ok(master)
 }
 
 /// One line: outcome, final error against the truth, where the report is.

@@ -20,6 +20,7 @@ pub mod profile;
 pub mod reconstruct;
 pub mod replay;
 pub mod report;
+pub mod roscore;
 pub mod simulate;
 pub mod synth;
 
@@ -198,6 +199,11 @@ pub enum Command {
         /// Divide the simulated camera's resolution by this (1 to 8), for small recordings.
         #[arg(long, default_value_t = 1)]
         image_divisor: u32,
+        /// Through ROS 1: the simulator serves the HSR's ROS topics (`hsr-ros-sim`) and the
+        /// ros-adapter is the graph's camera and robot, as on the robot. Uses the master at
+        /// ROS_MASTER_URI, or starts `roscore` when none answers there.
+        #[arg(long)]
+        ros: bool,
     },
     /// The latency profile of a recording of the process graph: a table, latency.csv and
     /// latency.png.
@@ -350,6 +356,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             no_record,
             graph,
             image_divisor,
+            ros,
         } => {
             let args = graph_run::RunArgs {
                 scene,
@@ -359,6 +366,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 out,
                 record: !no_record,
                 image_divisor,
+                ros,
             };
             let out = args.out.clone();
             let outcome = graph_run::run(&args, graph.as_deref())?;

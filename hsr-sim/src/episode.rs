@@ -260,6 +260,8 @@ pub fn best_match(
 pub const ROBOT_STREAM: u64 = 1;
 /// The random stream of the emulated perception's errors ([`stream_seed`]).
 pub const PERCEPTION_STREAM: u64 = 2;
+/// The random stream of the wrist force sensor's noise on ROS (`hsr-ros-sim`, [`stream_seed`]).
+pub const WRENCH_STREAM: u64 = 3;
 
 /// Seed of one of the episode's random streams, from the scene's seed and spec. The process
 /// graph draws from the same streams in the same order, so it reproduces the episode exactly.

@@ -43,7 +43,7 @@ impl NoiseSpec {
 }
 
 /// A standard normal draw (Box–Muller on the reproducible ChaCha stream).
-pub(crate) fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
+pub fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
     // Box–Muller; the ChaCha stream keeps it reproducible.
     let u1: f64 = rng.random_range(f64::EPSILON..1.0);
     let u2: f64 = rng.random_range(0.0..1.0);

@@ -347,7 +347,10 @@ fn publish_status(ros: &Ros, machine: &Machine) {
 /// Runs the adapter until a stop is requested (SIGINT/SIGTERM).
 pub fn run(config: &GraphConfig) -> Result<Summary, AdapterError> {
     let camera_is_ros = matches!(config.camera, CameraSection::Ros);
-    let robot_is_ros = matches!(config.robot, Some(RobotSection::Ros) | None);
+    let robot_is_ros = matches!(
+        config.robot,
+        Some(RobotSection::Ros | RobotSection::RosSim(_)) | None
+    );
     if !(camera_is_ros && robot_is_ros) {
         return Err(AdapterError::Roles);
     }

@@ -101,6 +101,10 @@ wire_enum! {
         Camera = 2,
         /// The true palm pose when the gripper closed for command `id`, and the verdict.
         Grasp = 3,
+        /// The true camera pose of an image the simulated HSR streamed on ROS (`hsr-ros-sim`):
+        /// `id` is the image's ROS header seq and `stamp_ns` the monotonic instant it was taken,
+        /// by which [`crate::SimTruth::for_frame`] finds the camera frame it became.
+        CameraImage = 4,
     }
 }
 

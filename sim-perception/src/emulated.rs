@@ -124,7 +124,7 @@ impl Emulated {
             .map_err(|e| PortError::transfer(&SIM_CAMERA_TRUTH, "receive", e))?
         {
             let truth = *t.payload();
-            if truth.kind() == Ok(TruthKind::Camera) {
+            if matches!(truth.kind(), Ok(TruthKind::Camera | TruthKind::CameraImage)) {
                 if self.truths.len() == TRUTHS_KEPT {
                     self.truths.pop_front();
                 }
@@ -149,11 +149,7 @@ impl Perception for Emulated {
     ) -> Result<Perceived, EmulatedError> {
         self.receive_truths()?;
         let frame_id = frame.header.frame_id;
-        let truth = self
-            .truths
-            .iter()
-            .rev()
-            .find(|t| t.id == frame_id)
+        let truth = SimTruth::for_frame(&self.truths, frame.header)
             .ok_or(EmulatedError::NoTruth { frame_id })?;
         let true_camera: Pose<World, CameraOptical> = pose_from_wire(&truth.pose, "SimTruth::pose")
             .map_err(|source| EmulatedError::TruthPose { frame_id, source })?;
