@@ -86,6 +86,21 @@ impl SimTruth {
 /// tens of milliseconds apart, so 2 ms cannot pick a neighbour.
 pub const IMAGE_TRUTH_TOLERANCE_NS: u64 = 2_000_000;
 
+impl Default for SimTruth {
+    /// All zeros except `schema_version`; `kind` 0 is invalid until set.
+    fn default() -> Self {
+        SimTruth {
+            schema_version: SCHEMA_VERSION,
+            kind: 0,
+            id: 0,
+            stamp_ns: 0,
+            pose: Pose7::IDENTITY,
+            grasp_code: 0,
+            reserved: 0,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -133,20 +148,5 @@ mod tests {
         // A palm truth never stands in for a camera's.
         let palm = [SimTruth::new(TruthKind::Palm, 0, 7, Pose7::IDENTITY, 0)];
         assert!(SimTruth::for_frame(&palm, &frame(0, 7)).is_none());
-    }
-}
-
-impl Default for SimTruth {
-    /// All zeros except `schema_version`; `kind` 0 is invalid until set.
-    fn default() -> Self {
-        SimTruth {
-            schema_version: SCHEMA_VERSION,
-            kind: 0,
-            id: 0,
-            stamp_ns: 0,
-            pose: Pose7::IDENTITY,
-            grasp_code: 0,
-            reserved: 0,
-        }
     }
 }
