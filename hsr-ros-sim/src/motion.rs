@@ -74,7 +74,7 @@ impl Kinematics {
     pub fn start(&mut self, to: Palms, now_ns: u64) -> u64 {
         let from = self.at(now_ns);
         let distance = (to.truth.translation() - from.truth.translation()).norm();
-        let duration_ns = ((distance / self.speed_m_s * 1e9) as u64).max(MIN_MOVE_NS);
+        let duration_ns = ((distance / self.speed_m_s * 1e9).round() as u64).max(MIN_MOVE_NS);
         self.motion = Some(Move {
             from,
             to,
