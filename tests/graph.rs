@@ -1015,3 +1015,38 @@ fn a_non_finite_spline_state_ends_in_the_safe_state() {
         "spline state of frame 1 is not finite",
     );
 }
+
+#[test]
+fn a_short_soak_leaves_nothing_behind_and_repeats_itself() {
+    let _one = ONE_GRAPH_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let args = dlograsp::soak::SoakArgs {
+        episodes: 4,
+        config: "default".into(),
+        image_divisor: 4,
+        repeat_every: 2,
+        out: dir.path().to_path_buf(),
+        bin_dir: Some(bin_dir()),
+    };
+    let mut seen = 0;
+    let summary = dlograsp::soak::run(&args, |_| seen += 1).unwrap();
+    assert_eq!(seen, 4);
+    assert_eq!(summary.failed(), 0, "{}", summary.line());
+    assert_eq!(summary.with_leftovers(), 0, "{}", summary.line());
+    // Episode 3 runs episode 1's scene again: the same states and commands, stamps aside.
+    assert_eq!(summary.repeats(), 1);
+    assert_eq!(summary.episodes[3].repeat, Some((1, true)), "{}", summary.line());
+    assert_eq!(summary.episodes[3].scene, summary.episodes[1].scene);
+    assert_ne!(summary.episodes[0].scene, summary.episodes[1].scene);
+    let csv = std::fs::read_to_string(dir.path().join("soak.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 5, "{csv}");
+    // Only the last episode's run is kept.
+    let kept: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .flatten()
+        .filter(|e| e.path().is_dir())
+        .collect();
+    assert_eq!(kept.len(), 1, "{kept:?}");
+}

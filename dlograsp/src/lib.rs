@@ -22,6 +22,7 @@ pub mod replay;
 pub mod report;
 pub mod roscore;
 pub mod simulate;
+pub mod soak;
 pub mod synth;
 
 /// Command line.
@@ -224,6 +225,25 @@ pub enum Command {
         #[arg(long, default_value = "out/replay")]
         out: PathBuf,
     },
+    /// Many simulated episodes back to back through the process graph: the launcher's memory,
+    /// shared-memory leftovers, and repeated scenes compared with their first run.
+    Soak {
+        /// How many episodes.
+        #[arg(long, default_value_t = 500)]
+        episodes: usize,
+        /// `thesis`, `default` or a TOML file.
+        #[arg(long, default_value = "default")]
+        config: String,
+        /// Every this many episodes, one runs an earlier scene again and is compared with it.
+        #[arg(long, default_value_t = 10)]
+        repeat_every: usize,
+        /// Divide the simulated camera's resolution by this (1 to 8).
+        #[arg(long, default_value_t = 4)]
+        image_divisor: u32,
+        /// Output folder: soak.csv, soak.md, the last episode's run.
+        #[arg(long, default_value = "out/soak")]
+        out: PathBuf,
+    },
     /// The main job: the 54-scene simulated matrix with `thesis` and `default` side by side,
     /// and one episode exported and replayed offline.
     Demo {
@@ -380,6 +400,45 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 let report = graph_report::write(&out)?;
                 println!("{}", graph_run::summary_line(&report));
             }
+            Ok(())
+        }
+        Command::Soak {
+            episodes,
+            config,
+            repeat_every,
+            image_divisor,
+            out,
+        } => {
+            let args = soak::SoakArgs {
+                episodes,
+                config,
+                image_divisor,
+                repeat_every,
+                out,
+                bin_dir: None,
+            };
+            let summary = soak::run(&args, |e| {
+                println!(
+                    "episode {} {}: rt-loop {:?}, verdict {:?}, {} leftovers, launcher {} kB, {:.1} s{}",
+                    e.index,
+                    e.scene,
+                    e.rt_loop,
+                    e.grasp_code,
+                    e.leftovers,
+                    e.launcher_rss_kb,
+                    e.seconds,
+                    e.repeat.map_or(String::new(), |(o, same)| format!(
+                        ", repeats {o}: {}",
+                        if same { "identical" } else { "DIFFERENT" }
+                    ))
+                );
+            })?;
+            println!("soak: {}", summary.line());
+            anyhow::ensure!(
+                summary.failed() == 0 && summary.with_leftovers() == 0 && summary.diverged() == 0,
+                "the soak found a problem (see {})",
+                args.out.join("soak.csv").display()
+            );
             Ok(())
         }
         Command::Replay { run, out } => {
