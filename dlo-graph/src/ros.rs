@@ -18,6 +18,12 @@ pub struct RosSection {
     pub camera_info_topic: String,
     /// The run-stop (`std_msgs/Bool`, `true` while pressed).
     pub runstop_topic: String,
+    /// The robot's joint states (`sensor_msgs/JointState`): the driver is alive while they
+    /// come, and the gripper's opening is read from them.
+    pub joint_states_topic: String,
+    /// The wrist force-torque sensor (`geometry_msgs/WrenchStamped`, uncompensated), for
+    /// contact sensing.
+    pub wrench_topic: String,
     /// Hand goals out (`geometry_msgs/PoseStamped` of the palm frame in the map frame).
     pub hand_goal_topic: String,
     /// The result of each hand goal (`std_msgs/Bool`, `true`: reached).
@@ -31,6 +37,9 @@ pub struct RosSection {
     pub markers_topic: String,
     /// RViz: the grasp pose (`geometry_msgs/PoseStamped`).
     pub grasp_pose_topic: String,
+    /// RViz: the camera pose of every view sent into the graph (`geometry_msgs/PoseArray` in
+    /// the map frame, latched, republished after each view).
+    pub view_poses_topic: String,
     /// The adapter's status (`diagnostic_msgs/DiagnosticArray`).
     pub status_topic: String,
     /// The world frame.
@@ -39,12 +48,22 @@ pub struct RosSection {
     pub palm_frame: String,
     /// The hand camera's optical frame.
     pub camera_frame: String,
+    /// The joint whose position is the gripper's opening (rad), reported in the status.
+    pub gripper_joint: String,
     /// The oldest TF sample an interpolation may use, from the image stamp (ms).
     pub max_tf_age_ms: u64,
     /// How long to wait for TF to reach an image's stamp before it is stale (ms).
     pub tf_wait_ms: u64,
     /// The camera is silent after this long without an image (ms).
     pub camera_timeout_ms: u64,
+    /// The robot's driver is silent after this long without joint states (ms). Counted from
+    /// the start too: the first state waits for the first joint state.
+    pub joint_states_timeout_ms: u64,
+    /// The wrist sensor is silent after this long without a wrench (ms); as for joint states.
+    pub wrench_timeout_ms: u64,
+    /// The largest contact force (N) allowed while a hand goal or gripper command is out: the
+    /// magnitude of the wrist force less its reading before the command.
+    pub max_contact_force_n: f64,
     /// The farthest the palm may be sent in one goal (m).
     pub max_step_m: f64,
 }
@@ -57,19 +76,32 @@ impl Default for RosSection {
             image_topic: "/hsrb/hand_camera/image_raw".into(),
             camera_info_topic: "/hsrb/hand_camera/camera_info".into(),
             runstop_topic: "/hsrb/runstop_button".into(),
+            joint_states_topic: "/hsrb/joint_states".into(),
+            wrench_topic: "/hsrb/wrist_wrench/raw".into(),
             hand_goal_topic: "/dlograsp/hand_goal".into(),
             hand_goal_result_topic: "/dlograsp/hand_goal/result".into(),
             gripper_topic: "/dlograsp/gripper".into(),
             gripper_result_topic: "/dlograsp/gripper/result".into(),
             markers_topic: "/dlograsp/markers".into(),
             grasp_pose_topic: "/dlograsp/grasp_pose".into(),
+            view_poses_topic: "/dlograsp/view_poses".into(),
             status_topic: "/dlograsp/status".into(),
             map_frame: "map".into(),
             palm_frame: "hand_palm_link".into(),
             camera_frame: "hand_camera_frame".into(),
+            gripper_joint: "hand_motor_joint".into(),
             max_tf_age_ms: 200,
             tf_wait_ms: 500,
             camera_timeout_ms: 2_000,
+            // The HSR publishes both at about 100 Hz: a second of silence is a dead driver,
+            // not jitter.
+            joint_states_timeout_ms: 1_000,
+            wrench_timeout_ms: 1_000,
+            // Above the arm's rated payload (1.2 kg, 11.8 N, which a held cable never nears)
+            // plus the sensor's drift and the hand's inertial forces during a slow move (a
+            // few N); a light contact with the table reaches it long before the arm could
+            // press hard.
+            max_contact_force_n: 20.0,
             max_step_m: 0.5,
         }
     }
@@ -88,12 +120,15 @@ impl RosSection {
             ("ros.image_topic", &self.image_topic),
             ("ros.camera_info_topic", &self.camera_info_topic),
             ("ros.runstop_topic", &self.runstop_topic),
+            ("ros.joint_states_topic", &self.joint_states_topic),
+            ("ros.wrench_topic", &self.wrench_topic),
             ("ros.hand_goal_topic", &self.hand_goal_topic),
             ("ros.hand_goal_result_topic", &self.hand_goal_result_topic),
             ("ros.gripper_topic", &self.gripper_topic),
             ("ros.gripper_result_topic", &self.gripper_result_topic),
             ("ros.markers_topic", &self.markers_topic),
             ("ros.grasp_pose_topic", &self.grasp_pose_topic),
+            ("ros.view_poses_topic", &self.view_poses_topic),
             ("ros.status_topic", &self.status_topic),
         ];
         for (key, topic) in topics {
@@ -106,6 +141,7 @@ impl RosSection {
             ("ros.map_frame", &self.map_frame),
             ("ros.palm_frame", &self.palm_frame),
             ("ros.camera_frame", &self.camera_frame),
+            ("ros.gripper_joint", &self.gripper_joint),
         ] {
             if name.is_empty() || name.contains(char::is_whitespace) || name.contains('/') {
                 return Some((
@@ -118,6 +154,8 @@ impl RosSection {
             ("ros.max_tf_age_ms", self.max_tf_age_ms),
             ("ros.tf_wait_ms", self.tf_wait_ms),
             ("ros.camera_timeout_ms", self.camera_timeout_ms),
+            ("ros.joint_states_timeout_ms", self.joint_states_timeout_ms),
+            ("ros.wrench_timeout_ms", self.wrench_timeout_ms),
         ] {
             if v == 0 {
                 return Some((key, "must be > 0".into()));
@@ -127,6 +165,12 @@ impl RosSection {
             return Some((
                 "ros.max_step_m",
                 "must be a positive number of metres".into(),
+            ));
+        }
+        if !(self.max_contact_force_n.is_finite() && self.max_contact_force_n > 0.0) {
+            return Some((
+                "ros.max_contact_force_n",
+                "must be a positive number of newtons".into(),
             ));
         }
         None
@@ -142,6 +186,9 @@ mod tests {
         let ros = RosSection::default();
         assert_eq!(ros.image_topic, "/hsrb/hand_camera/image_raw");
         assert_eq!(ros.runstop_topic, "/hsrb/runstop_button");
+        assert_eq!(ros.joint_states_topic, "/hsrb/joint_states");
+        assert_eq!(ros.wrench_topic, "/hsrb/wrist_wrench/raw");
+        assert_eq!(ros.gripper_joint, "hand_motor_joint");
         assert_eq!(
             (ros.map_frame.as_str(), ros.palm_frame.as_str()),
             ("map", "hand_palm_link")
@@ -176,5 +223,15 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(bad.invalid().unwrap().0, "ros.tf_wait_ms");
+        let bad = RosSection {
+            max_contact_force_n: f64::NAN,
+            ..Default::default()
+        };
+        assert_eq!(bad.invalid().unwrap().0, "ros.max_contact_force_n");
+        let bad = RosSection {
+            joint_states_timeout_ms: 0,
+            ..Default::default()
+        };
+        assert_eq!(bad.invalid().unwrap().0, "ros.joint_states_timeout_ms");
     }
 }

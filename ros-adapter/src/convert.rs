@@ -260,6 +260,19 @@ pub fn grasp_pose(
     })
 }
 
+/// RViz: the camera poses of the views sent into the graph (`world_from_camera` of each
+/// frame, in order) as a PoseArray in `frame`, stamped with the latest view's capture.
+pub fn view_poses(
+    world_from_camera: &[Pose7],
+    frame: &str,
+    stamp: rosrust::Time,
+) -> geometry_msgs::PoseArray {
+    geometry_msgs::PoseArray {
+        header: header(frame, stamp),
+        poses: world_from_camera.iter().map(ros_pose).collect(),
+    }
+}
+
 /// The adapter's status as a one-entry DiagnosticArray: name `dlograsp/ros-adapter`, level OK
 /// or ERROR (in the safe state), the message, and `values` as key–value pairs.
 pub fn status(

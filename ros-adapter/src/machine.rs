@@ -18,19 +18,33 @@
 //! 3. **Moving / closing.** The adapter waits for the robot side's result (`std_msgs/Bool`) up
 //!    to the command's deadline.
 //!
+//! **The robot's driver** must be alive before and while the robot is driven: the joint states
+//! and the wrist wrench are watched like the camera, each silent for its timeout
+//! (`joint_states_timeout`, `wrench_timeout`, counted from the start as well) is a fault. The
+//! first state and view wait for the first joint state and the first wrench, so a robot whose
+//! driver never spoke is never sent a goal; the timeouts bound that wait as `camera_timeout`
+//! bounds the wait for the first image. The joint states also give the gripper's opening
+//! (`gripper_joint`, reported in the status).
+//!
+//! **Contact sensing.** The wrist sensor's raw force carries an offset and the hand's weight,
+//! so the force is measured against a bias: the latest wrench before each hand goal or gripper
+//! command is sent (the robot at rest). While the goal or the gripper command is out, a
+//! wrench whose force differs from the bias by more than `max_contact_force_n` (the magnitude
+//! of the difference) is a contact, and a fault.
+//!
 //! **The safe state** is entered, with its reason, on a refused command, a run-stop press, a
 //! lost ROS master, a camera silent for `camera_timeout`, TF that does not reach an image's stamp within
 //! `tf_wait` (or only through samples older than `max_tf_age`), a failed goal or one not
-//! reported by its deadline. It is latched for the run: the robot state carries the
-//! [`RobotFault`], every later command is answered with it, and no goal or gripper command is
-//! ever sent again.
+//! reported by its deadline, silent joint states or wrench, or a contact force beyond the
+//! limit. It is latched for the run: the robot state carries the [`RobotFault`], every later
+//! command is answered with it, and no goal or gripper command is ever sent again.
 
 use shm_schema::{
     CameraIntrinsics, FrameHeader, ImageEncoding, MotionCommand, Pose7, RobotFault, RobotState,
 };
 
 use crate::convert::{self, BadMessage};
-use crate::msg::{sensor_msgs, tf2_msgs};
+use crate::msg::{geometry_msgs, sensor_msgs, tf2_msgs};
 use crate::safety::{Checked, GoalLimits};
 use crate::tf::{TfBuffer, TfError, TfInsertError};
 use dlo_core::pose::{CameraOptical, Palm, Pose, World};
@@ -59,6 +73,61 @@ pub struct Settings {
     pub tf_wait_ns: u64,
     /// Silence after which the camera is lost (ns).
     pub camera_timeout_ns: u64,
+    /// The joint states topic (for messages).
+    pub joint_states_topic: String,
+    /// The wrist wrench topic (for messages).
+    pub wrench_topic: String,
+    /// The joint whose position is the gripper's opening.
+    pub gripper_joint: String,
+    /// Silence after which the robot's driver is lost (ns).
+    pub joint_states_timeout_ns: u64,
+    /// Silence after which the wrist sensor is lost (ns).
+    pub wrench_timeout_ns: u64,
+    /// The largest contact force while a command is out (N, against the bias).
+    pub max_contact_force_n: f64,
+}
+
+/// A message stream that must keep coming: when its last usable message arrived (or the
+/// start), whether one ever did, and the last one refused.
+#[derive(Debug, Clone)]
+struct Liveness {
+    last_mono_ns: u64,
+    seen: bool,
+    last_bad: Option<String>,
+}
+
+impl Liveness {
+    fn new(start_mono_ns: u64) -> Self {
+        Liveness {
+            last_mono_ns: start_mono_ns,
+            seen: false,
+            last_bad: None,
+        }
+    }
+
+    fn alive(&mut self, mono_ns: u64) {
+        self.last_mono_ns = mono_ns;
+        self.seen = true;
+    }
+
+    /// Why the stream (`what` on `topic`) counts as silent at `now_mono_ns`, if it does.
+    fn silent(&self, what: &str, topic: &str, now_mono_ns: u64, timeout_ns: u64) -> Option<String> {
+        let silent_ns = now_mono_ns.saturating_sub(self.last_mono_ns);
+        if silent_ns <= timeout_ns {
+            return None;
+        }
+        let mut reason = format!(
+            "{what} silent: no usable message on {topic} for {} ms",
+            silent_ns / 1_000_000
+        );
+        if !self.seen {
+            reason.push_str(" (none since the start)");
+        }
+        if let Some(bad) = &self.last_bad {
+            reason.push_str(&format!(" (last refused: {bad})"));
+        }
+        Some(reason)
+    }
 }
 
 /// A camera image as received.
@@ -168,6 +237,15 @@ pub struct Machine {
     phase: Phase,
     safe: Option<(RobotFault, String)>,
     last_bad: Option<String>,
+    joints: Liveness,
+    gripper_opening_rad: Option<f64>,
+    wrench: Liveness,
+    /// The latest wrist force (N, the sensor's frame).
+    force_n: Option<[f64; 3]>,
+    /// The force before the command out, while one is out.
+    force_bias_n: Option<[f64; 3]>,
+    /// The largest contact force measured during the latest command (N).
+    peak_contact_n: f64,
 }
 
 impl Machine {
@@ -192,6 +270,12 @@ impl Machine {
             },
             safe: None,
             last_bad: None,
+            joints: Liveness::new(start_mono_ns),
+            gripper_opening_rad: None,
+            wrench: Liveness::new(start_mono_ns),
+            force_n: None,
+            force_bias_n: None,
+            peak_contact_n: 0.0,
         }
     }
 
@@ -255,6 +339,110 @@ impl Machine {
         self.last_image_mono_ns = image.received_mono_ns;
         self.image = Some(image);
         Ok(())
+    }
+
+    /// Takes a joint state received at `received_mono_ns`: the driver is alive, and the
+    /// gripper's opening is its `gripper_joint` position (when it carries that joint). One whose
+    /// positions do not match its names, or with a non-finite gripper position, is refused and
+    /// does not count as alive.
+    pub fn on_joint_states(
+        &mut self,
+        msg: &sensor_msgs::JointState,
+        received_mono_ns: u64,
+    ) -> Result<(), BadMessage> {
+        let topic = &self.settings.joint_states_topic;
+        let refuse = |field, reason: String| BadMessage {
+            topic: topic.clone(),
+            field,
+            reason,
+        };
+        let checked = if !msg.position.is_empty() && msg.position.len() != msg.name.len() {
+            Err(refuse(
+                "position",
+                format!(
+                    "has {} values for {} names",
+                    msg.position.len(),
+                    msg.name.len()
+                ),
+            ))
+        } else {
+            let gripper = msg
+                .name
+                .iter()
+                .position(|n| *n == self.settings.gripper_joint)
+                .and_then(|i| msg.position.get(i).copied());
+            match gripper {
+                Some(p) if !p.is_finite() => Err(refuse(
+                    "position",
+                    format!("of {} is {p}", self.settings.gripper_joint),
+                )),
+                other => Ok(other),
+            }
+        };
+        match checked {
+            Ok(gripper) => {
+                self.joints.alive(received_mono_ns);
+                if gripper.is_some() {
+                    self.gripper_opening_rad = gripper;
+                }
+                Ok(())
+            }
+            Err(e) => {
+                self.joints.last_bad = Some(e.to_string());
+                Err(e)
+            }
+        }
+    }
+
+    /// Takes a wrist wrench received at `received_mono_ns`; while a hand goal or gripper
+    /// command is out, a force beyond `max_contact_force_n` from the bias ends in the safe
+    /// state. A non-finite force is refused and does not count as alive.
+    pub fn on_wrench(
+        &mut self,
+        msg: &geometry_msgs::WrenchStamped,
+        received_mono_ns: u64,
+        out: &mut Vec<Action>,
+    ) -> Result<(), BadMessage> {
+        let f = &msg.wrench.force;
+        let force = [f.x, f.y, f.z];
+        if !force.iter().all(|v| v.is_finite()) {
+            let e = BadMessage {
+                topic: self.settings.wrench_topic.clone(),
+                field: "wrench.force",
+                reason: format!("is not finite: {force:?}"),
+            };
+            self.wrench.last_bad = Some(e.to_string());
+            return Err(e);
+        }
+        self.wrench.alive(received_mono_ns);
+        self.force_n = Some(force);
+        let Some(bias) = self.force_bias_n else {
+            return Ok(());
+        };
+        let contact_n = (0..3)
+            .map(|i| (force[i] - bias[i]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        self.peak_contact_n = self.peak_contact_n.max(contact_n);
+        if contact_n > self.settings.max_contact_force_n {
+            let during = match self.phase {
+                Phase::Moving { seq, .. } => format!("the hand goal of command {seq}"),
+                Phase::Closing { seq, .. } => format!("the gripper close of command {seq}"),
+                _ => "a command".into(),
+            };
+            let reason = format!(
+                "contact force {contact_n:.1} N on {} during {during} exceeds the limit of {:.1} N",
+                self.settings.wrench_topic, self.settings.max_contact_force_n
+            );
+            self.enter_safe(RobotFault::ContactForce, reason, out);
+        }
+        Ok(())
+    }
+
+    /// A command goes out now: the force at rest is the bias of its contact check.
+    fn start_contact_check(&mut self) {
+        self.force_bias_n = self.force_n;
+        self.peak_contact_n = 0.0;
     }
 
     /// Enters the safe state (once) and reports it.
@@ -322,7 +510,10 @@ impl Machine {
         if grasp {
             out.push(Action::Gripper { seq, close: true });
             self.phase = Phase::Closing { seq, deadline_ns };
+            // The arm is at rest at the grasp pose: the hand's weight there is the new bias.
+            self.start_contact_check();
         } else {
+            self.force_bias_n = None;
             self.phase = Phase::Settle {
                 seq,
                 after_ros_ns: now_ros_ns,
@@ -349,6 +540,7 @@ impl Machine {
             return;
         }
         self.gripper_closed = true;
+        self.force_bias_n = None;
         self.phase = Phase::Settle {
             seq,
             after_ros_ns: now_ros_ns,
@@ -381,6 +573,7 @@ impl Machine {
         out: &mut Vec<Action>,
     ) {
         self.goals += 1;
+        self.start_contact_check();
         out.push(Action::Goal {
             seq: command.seq,
             world_from_palm: dlo_ipc::convert::pose_to_wire(&target),
@@ -392,10 +585,31 @@ impl Machine {
         };
     }
 
-    /// The passing of time: the camera's silence, the command's deadline, and the settling
-    /// (TF at the new image's stamp).
+    /// The passing of time: the camera's, the joint states' and the wrench's silence, the
+    /// command's deadline, and the settling (TF at the new image's stamp).
     pub fn tick(&mut self, now_mono_ns: u64, out: &mut Vec<Action>) {
         if self.safe.is_some() {
+            return;
+        }
+        let s = &self.settings;
+        let driver = self
+            .joints
+            .silent(
+                "joint states",
+                &s.joint_states_topic,
+                now_mono_ns,
+                s.joint_states_timeout_ns,
+            )
+            .or_else(|| {
+                self.wrench.silent(
+                    "wrist wrench",
+                    &s.wrench_topic,
+                    now_mono_ns,
+                    s.wrench_timeout_ns,
+                )
+            });
+        if let Some(reason) = driver {
+            self.enter_safe(RobotFault::RobotSilent, reason, out);
             return;
         }
         let silent_ns = now_mono_ns.saturating_sub(self.last_image_mono_ns);
@@ -451,6 +665,10 @@ impl Machine {
         out: &mut Vec<Action>,
     ) {
         let s = &self.settings;
+        // No state, and so no command, before the driver has spoken (the timeouts bound this).
+        if !self.joints.seen || !self.wrench.seen {
+            return;
+        }
         let Some(image) = self.image.as_ref().filter(|i| i.stamp_ns() >= after_ros_ns) else {
             return;
         };
@@ -540,6 +758,15 @@ impl Machine {
             ("last_done_seq", self.last_done.to_string()),
             ("fault", fault.to_string()),
             ("gripper_closed", self.gripper_closed.to_string()),
+            (
+                "gripper_opening_rad",
+                self.gripper_opening_rad
+                    .map_or_else(|| "unknown".into(), |p| format!("{p:.4}")),
+            ),
+            (
+                "peak_contact_force_n",
+                format!("{:.2}", self.peak_contact_n),
+            ),
         ];
         (self.safe.is_some(), message, values)
     }
@@ -569,7 +796,43 @@ mod tests {
             max_tf_age_ns: 200 * MS as i64,
             tf_wait_ns: 500 * MS,
             camera_timeout_ns: 2_000 * MS,
+            joint_states_topic: "/joints".into(),
+            wrench_topic: "/wrench".into(),
+            gripper_joint: "hand_motor_joint".into(),
+            joint_states_timeout_ns: 1_000 * MS,
+            wrench_timeout_ns: 1_000 * MS,
+            max_contact_force_n: 20.0,
         }
+    }
+
+    fn joints(names: &[&str], position: &[f64]) -> sensor_msgs::JointState {
+        sensor_msgs::JointState {
+            name: names.iter().map(|n| n.to_string()).collect(),
+            position: position.to_vec(),
+            ..Default::default()
+        }
+    }
+
+    fn wrench(force: [f64; 3]) -> geometry_msgs::WrenchStamped {
+        let mut w = geometry_msgs::WrenchStamped::default();
+        w.wrench.force = geometry_msgs::Vector3 {
+            x: force[0],
+            y: force[1],
+            z: force[2],
+        };
+        w
+    }
+
+    /// The raw wrist force at rest: an offset and the hand's weight, 28 N in all (beyond the
+    /// limit itself: only the difference to it counts).
+    const AT_REST: [f64; 3] = [3.0, -4.0, -27.4];
+
+    /// The wrench `delta` away from [`AT_REST`], at `mono_ns`.
+    fn push(m: &mut Machine, delta: [f64; 3], mono_ns: u64) -> Vec<Action> {
+        let mut out = Vec::new();
+        let f = [0, 1, 2].map(|i| AT_REST[i] + delta[i]);
+        m.on_wrench(&wrench(f), mono_ns, &mut out).unwrap();
+        out
     }
 
     fn tf(
@@ -646,7 +909,34 @@ mod tests {
             m.on_tf(&tf("map", "hand_palm_link", stamp, palm, DOWN), false);
         }
         m.on_camera_info(&info()).unwrap();
+        m.on_joint_states(
+            &joints(&["arm_lift_joint", "hand_motor_joint"], &[0.1, 1.2]),
+            0,
+        )
+        .unwrap();
+        assert_eq!(push(&mut m, [0.0; 3], 0), []);
         m
+    }
+
+    /// [`machine`] after its first state and view (at 100 ms).
+    fn started(palm: [f64; 3], until_ns: i64) -> Machine {
+        let mut m = machine(palm, until_ns);
+        m.on_image(image(100 * MS as i64, 100 * MS)).unwrap();
+        assert_eq!(step(&mut m, 100 * MS).len(), 2);
+        m
+    }
+
+    /// The driver's joint states and wrench (at rest) at `mono_ns`.
+    fn alive(m: &mut Machine, mono_ns: u64) {
+        m.on_joint_states(&joints(&[], &[]), mono_ns).unwrap();
+        push(m, [0.0; 3], mono_ns);
+    }
+
+    fn fault_of(out: &[Action]) -> Option<(RobotFault, &str)> {
+        out.iter().find_map(|a| match a {
+            Action::SafeState { fault, reason } => Some((*fault, reason.as_str())),
+            _ => None,
+        })
     }
 
     fn command(seq: u64, kind: MotionKind, t: [f64; 3], deadline_ns: u64) -> MotionCommand {
@@ -749,6 +1039,7 @@ mod tests {
         };
         // Silent camera.
         let mut m = machine([0.4, 0.0, 0.9], 5_000 * MS as i64);
+        alive(&mut m, 2_000 * MS);
         assert_eq!(
             fault_of(&step(&mut m, 2_001 * MS)),
             Some(RobotFault::CameraSilent)
@@ -756,6 +1047,7 @@ mod tests {
         // Stale TF: TF ends at 1 s, the image is at 1.5 s; refused after tf_wait.
         let mut m = machine([0.4, 0.0, 0.9], 1_000 * MS as i64);
         m.on_image(image(1_500 * MS as i64, 1_500 * MS)).unwrap();
+        alive(&mut m, 1_500 * MS);
         assert_eq!(step(&mut m, 1_900 * MS), []);
         // Newer images do not restart the wait.
         m.on_image(image(1_950 * MS as i64, 1_950 * MS)).unwrap();
@@ -803,5 +1095,154 @@ mod tests {
             ),
             "{out:?}"
         );
+    }
+
+    #[test]
+    fn a_contact_force_during_a_goal_ends_in_the_safe_state_measured_from_the_bias() {
+        let mut m = started([0.4, 0.0, 0.9], 2_000 * MS as i64);
+        // Idle: no command out, so even a large force is no contact.
+        assert_eq!(push(&mut m, [0.0, 0.0, 40.0], 110 * MS), []);
+        push(&mut m, [0.0; 3], 120 * MS);
+        let mut out = Vec::new();
+        m.on_command(&command(1, MotionKind::Move, [0.5, 0.0, 0.8], 0), &mut out);
+        assert!(matches!(out.as_slice(), [Action::Goal { seq: 1, .. }]));
+        // 12 N, 16 N from the bias (the raw magnitude is far beyond 20 N all along): allowed.
+        assert_eq!(push(&mut m, [0.0, 0.0, 12.0], 130 * MS), []);
+        assert_eq!(push(&mut m, [0.0, 9.6, 12.8], 140 * MS), []);
+        // 20 N exactly is still allowed.
+        assert_eq!(push(&mut m, [12.0, 0.0, 16.0], 150 * MS), []);
+        assert_eq!(m.status().2[6], ("peak_contact_force_n", "20.00".into()));
+        let out = push(&mut m, [0.0, 15.0, 15.0], 160 * MS);
+        let (fault, reason) = fault_of(&out).unwrap();
+        assert_eq!(fault, RobotFault::ContactForce);
+        assert_eq!(
+            reason,
+            "contact force 21.2 N on /wrench during the hand goal of command 1 exceeds the limit of 20.0 N"
+        );
+        // Latched: the result and the next command send nothing.
+        let mut out = Vec::new();
+        m.on_goal_result(true, 200 * MS as i64, &mut out);
+        m.on_command(&command(2, MotionKind::Move, [0.5, 0.0, 0.8], 0), &mut out);
+        assert!(
+            matches!(out.as_slice(), [Action::State(s)] if s.fault == RobotFault::ContactForce.as_u32()),
+            "{out:?}"
+        );
+    }
+
+    #[test]
+    fn the_gripper_close_is_checked_against_the_force_at_the_grasp_pose() {
+        let mut m = started([0.4, 0.0, 0.9], 2_000 * MS as i64);
+        let mut out = Vec::new();
+        m.on_command(&command(1, MotionKind::Grasp, [0.4, 0.0, 0.7], 0), &mut out);
+        // At the grasp pose the hand's weight reads differently (13.4 N from the first bias,
+        // allowed); the arm is at rest there when the gripper command goes out.
+        assert_eq!(push(&mut m, [6.0, 0.0, 12.0], 150 * MS), []);
+        m.on_goal_result(true, 300 * MS as i64, &mut out);
+        assert_eq!(fault_of(&out), None);
+        // 15 N from the new bias: allowed (27.7 N from the first one would not be).
+        assert_eq!(push(&mut m, [6.0, 0.0, 27.0], 310 * MS), []);
+        let out = push(&mut m, [6.0, 0.0, 38.0], 320 * MS);
+        let (fault, reason) = fault_of(&out).unwrap();
+        assert_eq!(fault, RobotFault::ContactForce);
+        assert!(
+            reason.contains("26.0 N on /wrench during the gripper close of command 1"),
+            "{reason}"
+        );
+    }
+
+    #[test]
+    fn no_state_before_the_first_joint_state_and_wrench_and_their_silence_is_a_fault() {
+        // Neither ever came: the image and TF are there, but no state; after the timeout, the
+        // safe state names the joint states.
+        let mut m = Machine::new(settings(), 0, 0);
+        m.on_tf(&tf("map", "hand_palm_link", 0, [0.4, 0.0, 0.9], DOWN), true);
+        m.on_tf(
+            &tf("hand_palm_link", "hand_camera_frame", 0, [0.0; 3], DOWN),
+            true,
+        );
+        m.on_camera_info(&info()).unwrap();
+        m.on_image(image(100 * MS as i64, 100 * MS)).unwrap();
+        assert_eq!(step(&mut m, 200 * MS), []);
+        // A joint state whose positions do not match its names is refused.
+        let e = m
+            .on_joint_states(&joints(&["a", "b"], &[0.1]), 300 * MS)
+            .unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "/joints: `position` has 1 values for 2 names"
+        );
+        m.on_image(image(900 * MS as i64, 900 * MS)).unwrap();
+        let out = step(&mut m, 1_001 * MS);
+        let (fault, reason) = fault_of(&out).unwrap();
+        assert_eq!(fault, RobotFault::RobotSilent);
+        assert_eq!(
+            reason,
+            "joint states silent: no usable message on /joints for 1001 ms (none since the start) \
+             (last refused: /joints: `position` has 1 values for 2 names)"
+        );
+        assert!(!out.iter().any(|a| matches!(a, Action::Frame(_))));
+
+        // Joint states but no wrench: still no state, then the wrench's silence.
+        let mut m = Machine::new(settings(), 0, 0);
+        m.on_tf(&tf("map", "hand_palm_link", 0, [0.4, 0.0, 0.9], DOWN), true);
+        m.on_tf(
+            &tf("hand_palm_link", "hand_camera_frame", 0, [0.0; 3], DOWN),
+            true,
+        );
+        m.on_camera_info(&info()).unwrap();
+        m.on_image(image(100 * MS as i64, 100 * MS)).unwrap();
+        m.on_joint_states(&joints(&[], &[]), 100 * MS).unwrap();
+        assert_eq!(step(&mut m, 200 * MS), []);
+        m.on_joint_states(&joints(&[], &[]), 900 * MS).unwrap();
+        m.on_image(image(900 * MS as i64, 900 * MS)).unwrap();
+        let (fault, reason) = fault_of(&step(&mut m, 1_001 * MS))
+            .map(|(f, r)| (f, r.to_string()))
+            .unwrap();
+        assert_eq!(fault, RobotFault::RobotSilent);
+        assert!(
+            reason.starts_with("wrist wrench silent: no usable message on /wrench"),
+            "{reason}"
+        );
+    }
+
+    #[test]
+    fn joint_states_going_silent_during_a_goal_end_in_the_safe_state() {
+        let mut m = started([0.4, 0.0, 0.9], 3_000 * MS as i64);
+        let mut out = Vec::new();
+        m.on_command(&command(1, MotionKind::Move, [0.5, 0.0, 0.8], 0), &mut out);
+        // The wrench keeps coming, the joint states stopped at 0 ms.
+        for t in [500, 900] {
+            push(&mut m, [0.0; 3], t * MS);
+            m.on_image(image(t as i64 * MS as i64, t * MS)).unwrap();
+        }
+        assert_eq!(step(&mut m, 1_000 * MS), []);
+        let out = step(&mut m, 1_001 * MS);
+        let (fault, reason) = fault_of(&out).unwrap();
+        assert_eq!(fault, RobotFault::RobotSilent);
+        assert_eq!(
+            reason,
+            "joint states silent: no usable message on /joints for 1001 ms"
+        );
+    }
+
+    #[test]
+    fn the_gripper_opening_comes_from_its_joint() {
+        let mut m = machine([0.4, 0.0, 0.9], 1_000 * MS as i64);
+        let value = |m: &Machine| m.status().2[5].1.clone();
+        assert_eq!(value(&m), "1.2000");
+        // A joint state without the gripper joint keeps the last opening.
+        m.on_joint_states(&joints(&["arm_lift_joint"], &[0.2]), 10 * MS)
+            .unwrap();
+        assert_eq!(value(&m), "1.2000");
+        m.on_joint_states(&joints(&["hand_motor_joint"], &[-0.05]), 20 * MS)
+            .unwrap();
+        assert_eq!(value(&m), "-0.0500");
+        let e = m
+            .on_joint_states(&joints(&["hand_motor_joint"], &[f64::NAN]), 30 * MS)
+            .unwrap_err();
+        assert_eq!(e.field, "position");
+        assert_eq!(value(&m), "-0.0500");
+        assert_eq!(m.status().2[5].0, "gripper_opening_rad");
+        assert_eq!(Machine::new(settings(), 0, 0).status().2[5].1, "unknown");
     }
 }

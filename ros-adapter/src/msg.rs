@@ -14,6 +14,7 @@ rosrust::rosmsg_include!(
     std_msgs / ColorRGBA,
     geometry_msgs / Point,
     geometry_msgs / Pose,
+    geometry_msgs / PoseArray,
     geometry_msgs / PoseStamped,
     geometry_msgs / Quaternion,
     geometry_msgs / Transform,
@@ -43,6 +44,10 @@ pub fn md5sums() -> Vec<(&'static str, String)> {
         ("std_msgs/ColorRGBA", std_msgs::ColorRGBA::md5sum()),
         ("geometry_msgs/Point", geometry_msgs::Point::md5sum()),
         ("geometry_msgs/Pose", geometry_msgs::Pose::md5sum()),
+        (
+            "geometry_msgs/PoseArray",
+            geometry_msgs::PoseArray::md5sum(),
+        ),
         (
             "geometry_msgs/PoseStamped",
             geometry_msgs::PoseStamped::md5sum(),

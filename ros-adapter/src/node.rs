@@ -5,7 +5,14 @@
 //! the message into one bounded channel, and the main loop (this thread) drains it, advances
 //! the machine, carries out its actions, and waits on the motion-command wake-up event between
 //! passes (at most [`TICK`]). Every 500 ms, and after every action it carried out, it
-//! publishes the status.
+//! publishes the status. After each frame sent into the graph it republishes the camera poses
+//! of every view so far (latched, for RViz).
+//!
+//! It records the latency it adds per cycle ([`Latencies`]): from an image's callback to its
+//! frame in shared memory (the wait for TF at the image's stamp and the 5 ms poll included),
+//! and from a motion command's receipt from shared memory to its hand goal's `send()` on ROS
+//! (the wait for the bridge's subscription included). [`Summary`] carries both; the exit line
+//! prints their p50 and max.
 
 use std::time::Duration;
 
@@ -18,9 +25,10 @@ use iceoryx2::port::publisher::Publisher as ShmPublisher;
 use iceoryx2::port::subscriber::Subscriber as ShmSubscriber;
 use iceoryx2::service::ipc;
 use shm_schema::services::{self, CAMERA_FRAMES, MOTION_COMMANDS, ROBOT_STATE, SPLINE_STATES};
-use shm_schema::{FrameHeader, MotionCommand, RobotState, SchemaError, SplineState};
+use shm_schema::{FrameHeader, MotionCommand, Pose7, RobotState, SchemaError, SplineState};
 
 use crate::convert::{self, stamp_ns};
+use crate::latency::Latencies;
 use crate::machine::{Action, Image, Machine, Settings};
 use crate::msg::{
     diagnostic_msgs, geometry_msgs, sensor_msgs, std_msgs, tf2_msgs, visualization_msgs,
@@ -35,6 +43,9 @@ const INBOX: usize = 256;
 
 /// How often the status is published.
 const STATUS_PERIOD_NS: u64 = 500_000_000;
+
+/// Views (and goals) the run keeps room for before it allocates again.
+const EXPECTED_VIEWS: usize = 64;
 
 /// The adapter could not run.
 #[derive(Debug, thiserror::Error)]
@@ -85,6 +96,25 @@ pub struct Summary {
     pub goals: u64,
     /// Why it entered the safe state, if it did.
     pub safe_state: Option<String>,
+    /// Per frame: from the image's receipt (its callback) to the frame sent into the graph.
+    pub frame_latency: Latencies,
+    /// Per hand goal: from the motion command's receipt from the graph to the goal sent on ROS.
+    pub goal_latency: Latencies,
+}
+
+impl std::fmt::Display for Summary {
+    /// The exit line: counts, the latencies added, and the safe state's reason.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} frames, {} goals; image to frame: {}; command to goal: {}",
+            self.frames, self.goals, self.frame_latency, self.goal_latency
+        )?;
+        if let Some(reason) = &self.safe_state {
+            write!(f, "; safe state: {reason}")?;
+        }
+        Ok(())
+    }
 }
 
 /// A ROS message for the main loop.
@@ -92,6 +122,8 @@ enum Inbox {
     Image(Box<Image>),
     Info(Box<sensor_msgs::CameraInfo>),
     Tf(tf2_msgs::TFMessage, bool),
+    Joints(Box<sensor_msgs::JointState>, u64),
+    Wrench(Box<geometry_msgs::WrenchStamped>, u64),
     RunStop(bool),
     GoalResult(bool),
     GripperResult(bool),
@@ -138,6 +170,12 @@ pub fn settings(config: &GraphConfig) -> Settings {
         max_tf_age_ns: ros.max_tf_age_ms as i64 * 1_000_000,
         tf_wait_ns: ros.tf_wait_ms * 1_000_000,
         camera_timeout_ns: ros.camera_timeout_ms * 1_000_000,
+        joint_states_topic: ros.joint_states_topic.clone(),
+        wrench_topic: ros.wrench_topic.clone(),
+        gripper_joint: ros.gripper_joint.clone(),
+        joint_states_timeout_ns: ros.joint_states_timeout_ms * 1_000_000,
+        wrench_timeout_ns: ros.wrench_timeout_ms * 1_000_000,
+        max_contact_force_n: ros.max_contact_force_n,
     }
 }
 
@@ -177,6 +215,7 @@ struct Ros {
     gripper: rosrust::Publisher<std_msgs::Bool>,
     markers: rosrust::Publisher<visualization_msgs::MarkerArray>,
     grasp: rosrust::Publisher<geometry_msgs::PoseStamped>,
+    view_poses: rosrust::Publisher<geometry_msgs::PoseArray>,
     status: rosrust::Publisher<diagnostic_msgs::DiagnosticArray>,
 }
 
@@ -202,6 +241,12 @@ impl Ros {
             subscribe(&ros.camera_info_topic, 2, &tx, |m| Inbox::Info(Box::new(m)))?,
             subscribe("/tf", 100, &tx, |m| Inbox::Tf(m, false))?,
             subscribe("/tf_static", 100, &tx, |m| Inbox::Tf(m, true))?,
+            subscribe(&ros.joint_states_topic, 10, &tx, |m| {
+                Inbox::Joints(Box::new(m), monotonic_ns())
+            })?,
+            subscribe(&ros.wrench_topic, 10, &tx, |m| {
+                Inbox::Wrench(Box::new(m), monotonic_ns())
+            })?,
             subscribe(&ros.runstop_topic, 4, &tx, |m: std_msgs::Bool| {
                 Inbox::RunStop(m.data)
             })?,
@@ -217,6 +262,8 @@ impl Ros {
         markers.set_latching(true);
         let mut grasp = advertise(&ros.grasp_pose_topic)?;
         grasp.set_latching(true);
+        let mut view_poses = advertise(&ros.view_poses_topic)?;
+        view_poses.set_latching(true);
         let mut status = advertise(&ros.status_topic)?;
         status.set_latching(true);
         Ok(Ros {
@@ -226,6 +273,7 @@ impl Ros {
             gripper: advertise(&ros.gripper_topic)?,
             markers,
             grasp,
+            view_poses,
             status,
         })
     }
@@ -305,22 +353,27 @@ impl Shm {
 
 /// A command for the robot side waiting for its subscriber.
 enum Pending {
-    Goal(u64, geometry_msgs::PoseStamped),
+    /// A hand goal, and when its motion command was received from the graph (monotonic ns).
+    Goal(u64, geometry_msgs::PoseStamped, u64),
     Gripper(u64, std_msgs::Bool),
 }
 
-/// Sends `pending` if its topic has a subscriber; else gives it back.
+/// Sends `pending` if its topic has a subscriber (a hand goal's latency into `goal_latency`);
+/// else gives it back.
 fn send_pending(
     ros: &Ros,
     topics: &dlo_graph::config::RosSection,
     pending: Pending,
+    goal_latency: &mut Latencies,
 ) -> Option<Pending> {
     let (result, topic, seq) = match pending {
-        Pending::Goal(seq, goal) => {
+        Pending::Goal(seq, goal, received_ns) => {
             if ros.goals.subscriber_count() == 0 {
-                return Some(Pending::Goal(seq, goal));
+                return Some(Pending::Goal(seq, goal, received_ns));
             }
-            (ros.goals.send(goal), &topics.hand_goal_topic, seq)
+            let result = ros.goals.send(goal);
+            goal_latency.record(monotonic_ns().saturating_sub(received_ns));
+            (result, &topics.hand_goal_topic, seq)
         }
         Pending::Gripper(seq, command) => {
             if ros.gripper.subscriber_count() == 0 {
@@ -361,6 +414,10 @@ pub fn run(config: &GraphConfig) -> Result<Summary, AdapterError> {
     let mut actions = Vec::new();
     let mut pending: Option<Pending> = None;
     let mut next_status_ns = 0u64;
+    let mut views: Vec<Pose7> = Vec::with_capacity(EXPECTED_VIEWS);
+    let mut frame_latency = Latencies::with_capacity(EXPECTED_VIEWS);
+    let mut goal_latency = Latencies::with_capacity(EXPECTED_VIEWS);
+    let mut command_received_ns = 0u64;
     while !dlo_ipc::stop::requested() {
         while let Ok(message) = ros.inbox.try_recv() {
             let now_ros = stamp_ns(&rosrust::now());
@@ -381,6 +438,16 @@ pub fn run(config: &GraphConfig) -> Result<Summary, AdapterError> {
                         eprintln!("{NAME}: {topic}: {e}");
                     }
                 }
+                Inbox::Joints(joints, received_ns) => {
+                    if let Err(e) = machine.on_joint_states(&joints, received_ns) {
+                        eprintln!("{NAME}: {e}");
+                    }
+                }
+                Inbox::Wrench(wrench, received_ns) => {
+                    if let Err(e) = machine.on_wrench(&wrench, received_ns, &mut actions) {
+                        eprintln!("{NAME}: {e}");
+                    }
+                }
                 Inbox::RunStop(pressed) => {
                     machine.on_runstop(pressed, &topics.runstop_topic, &mut actions)
                 }
@@ -399,6 +466,7 @@ pub fn run(config: &GraphConfig) -> Result<Summary, AdapterError> {
             };
             let command = *sample.payload();
             drop(sample);
+            command_received_ns = monotonic_ns();
             machine.on_command(&command, &mut actions);
             if !actions.is_empty() {
                 break;
@@ -413,6 +481,13 @@ pub fn run(config: &GraphConfig) -> Result<Summary, AdapterError> {
                 Action::Frame(header) => {
                     if let Some(image) = machine.image() {
                         shm.send_frame(header, image, &topics.image_topic)?;
+                        frame_latency.record(monotonic_ns().saturating_sub(image.received_mono_ns));
+                        views.push(header.world_from_camera);
+                        let poses =
+                            convert::view_poses(&views, &topics.map_frame, image.msg.header.stamp);
+                        if let Err(e) = ros.view_poses.send(poses) {
+                            eprintln!("{NAME}: {}: {e}", topics.view_poses_topic);
+                        }
                     }
                 }
                 Action::Goal {
@@ -428,7 +503,7 @@ pub fn run(config: &GraphConfig) -> Result<Summary, AdapterError> {
                         },
                         pose: convert::ros_pose(&world_from_palm),
                     };
-                    pending = Some(Pending::Goal(seq, goal));
+                    pending = Some(Pending::Goal(seq, goal, command_received_ns));
                 }
                 Action::Gripper { seq, close } => {
                     pending = Some(Pending::Gripper(seq, std_msgs::Bool { data: close }));
@@ -444,7 +519,7 @@ pub fn run(config: &GraphConfig) -> Result<Summary, AdapterError> {
         if machine.safe_state().is_some() {
             pending = None;
         }
-        pending = pending.and_then(|p| send_pending(&ros, topics, p));
+        pending = pending.and_then(|p| send_pending(&ros, topics, p, &mut goal_latency));
         let mut latest = None;
         while let Some(sample) = shm
             .splines
@@ -479,5 +554,7 @@ pub fn run(config: &GraphConfig) -> Result<Summary, AdapterError> {
         frames,
         goals,
         safe_state: machine.safe_state().map(|(_, r)| r.clone()),
+        frame_latency,
+        goal_latency,
     })
 }

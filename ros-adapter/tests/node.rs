@@ -58,7 +58,8 @@ fn frames_and_states_enter_the_graph_and_a_move_goes_out_as_a_hand_goal() {
     let mut graph = Graph::new("move");
     let adapter = master.adapter(&master.graph_file(&graph.prefix, ""));
 
-    // The first state and view: the palm and camera from TF at the image stamp.
+    // The first state and view: the palm and camera from TF at the image stamp (the raw
+    // wrench at rest is beyond the contact limit: only its change counts).
     let state = graph.state();
     assert_eq!((state.last_done_seq, state.fault), (0, 0));
     assert!(!state.is_gripper_closed() && !state.is_moving());
@@ -99,6 +100,28 @@ fn frames_and_states_enter_the_graph_and_a_move_goes_out_as_a_hand_goal() {
     assert_eq!(header.frame_id, 1);
     assert_pose(&header.world_from_camera, &(at_target * iso(MOUNT)));
 
+    // RViz: the camera pose of both views, in order, each the one of its frame (TF at the
+    // image stamp).
+    let views = [iso(START) * iso(MOUNT), at_target * iso(MOUNT)];
+    let poses = loop {
+        let poses = master.echo_json("/dlograsp/view_poses", "geometry_msgs/PoseArray");
+        if poses["poses"].as_array().map_or(0, Vec::len) >= 2 {
+            break poses;
+        }
+    };
+    assert_eq!(poses["header"]["frame_id"], "map");
+    let poses = poses["poses"].as_array().unwrap();
+    assert_eq!(poses.len(), 2, "{poses:?}");
+    for (pose, want) in poses.iter().zip(&views) {
+        let (p, q) = (&pose["position"], &pose["orientation"]);
+        let f = |v: &Value, k: &str| v[k].as_f64().unwrap();
+        let got = shm_schema::Pose7 {
+            translation: [f(p, "x"), f(p, "y"), f(p, "z")],
+            rotation_xyzw: [f(q, "x"), f(q, "y"), f(q, "z"), f(q, "w")],
+        };
+        assert_pose(&got, want);
+    }
+
     // A grasp: the goal, then the gripper closes; the state says so and no view follows.
     let seq = graph.command(MotionKind::Grasp, [0.5, 0.05, 0.7]);
     hsr.line(|l| l.contains("\"goal\""));
@@ -116,7 +139,30 @@ fn frames_and_states_enter_the_graph_and_a_move_goes_out_as_a_hand_goal() {
         "{status}"
     );
     assert!(status.contains("level: 0"), "{status}");
-    assert_eq!(adapter.stop(), Some(0), "{}", master.log("ros-adapter"));
+    // The joint states' gripper opening, closed on the cable.
+    let opening = status
+        .lines()
+        .skip_while(|l| !l.contains("\"gripper_opening_rad\""))
+        .nth(1);
+    assert_eq!(
+        opening.map(str::trim),
+        Some("value: \"-0.0500\""),
+        "{status}"
+    );
+    // The exit line: a latency recorded for each frame and each goal.
+    let (code, lines) = adapter.stop_with_lines();
+    assert_eq!(code, Some(0), "{}", master.log("ros-adapter"));
+    let exit = lines
+        .iter()
+        .find(|l| l.starts_with("ros-adapter: exit: "))
+        .unwrap();
+    // Measured, not asserted.
+    eprintln!("{exit}");
+    assert!(
+        exit.starts_with("ros-adapter: exit: 2 frames, 2 goals; image to frame: 2 cycles, p50 "),
+        "{exit}"
+    );
+    assert!(exit.contains("; command to goal: 2 cycles, p50 "), "{exit}");
 }
 
 #[test]
@@ -318,4 +364,56 @@ fn a_lost_master_ends_in_the_safe_state() {
     assert!(master
         .log("ros-adapter")
         .contains("safe state (ROS master lost): ROS master lost"));
+}
+
+#[test]
+fn a_contact_force_during_a_goal_ends_in_the_safe_state() {
+    let master = Master::start();
+    let mut hsr = master.fake_hsr();
+    let mut graph = Graph::new("contact");
+    let _adapter = master.adapter(&master.graph_file(&graph.prefix, ""));
+    graph.state();
+    graph.frame();
+    hsr.say("contact_on_goal 30");
+    hsr.line(|l| l.contains("contact_on_goal"));
+    graph.command(MotionKind::Move, [0.45, 0.0, 0.8]);
+    hsr.line(|l| l.contains("\"goal\""));
+    let (fault, status) = fault_and_status(&graph, &master);
+    assert_eq!(fault, RobotFault::ContactForce.as_u32());
+    assert!(status.contains("level: 2"), "{status}");
+    // (rostopic wraps the long message.)
+    assert!(
+        status.contains(
+            "safe state: contact force 30.0 N on /hsrb/wrist_wrench/raw during the hand goal of"
+        ),
+        "{status}"
+    );
+    assert!(
+        status.contains("command 1 exceeds the limit of 20.0 N"),
+        "{status}"
+    );
+    // Latched: the next command is answered with the fault and no goal reaches ROS.
+    graph.command(MotionKind::Move, [0.4, 0.0, 0.85]);
+    assert_eq!(graph.state().fault, RobotFault::ContactForce.as_u32());
+    assert_eq!(goals(&hsr, Duration::from_secs(1)), Vec::<Value>::new());
+}
+
+#[test]
+fn silent_joint_states_end_in_the_safe_state() {
+    let master = Master::start();
+    let mut hsr = master.fake_hsr();
+    let mut graph = Graph::new("joints");
+    let _adapter = master.adapter(&master.graph_file(&graph.prefix, ""));
+    graph.state();
+    graph.frame();
+    hsr.say("stop_joints");
+    let (fault, status) = fault_and_status(&graph, &master);
+    assert_eq!(fault, RobotFault::RobotSilent.as_u32());
+    assert!(
+        status.contains("safe state: joint states silent: no usable message on /hsrb/joint_states"),
+        "{status}"
+    );
+    graph.command(MotionKind::Move, [0.45, 0.0, 0.85]);
+    assert_eq!(graph.state().fault, RobotFault::RobotSilent.as_u32());
+    assert_eq!(goals(&hsr, Duration::from_secs(1)), Vec::<Value>::new());
 }

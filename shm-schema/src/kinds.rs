@@ -217,6 +217,14 @@ wire_enum! {
         GoalFailed = 8,
         /// The ROS master stopped answering: the ros-adapter is in the safe state.
         MasterLost = 9,
+        /// The wrist force sensor measured a contact force beyond `[ros] max_contact_force_n`
+        /// (relative to its reading before the command) while a hand goal or gripper command
+        /// was out: the ros-adapter is in the safe state.
+        ContactForce = 10,
+        /// The robot's driver fell silent: no joint states within `[ros]
+        /// joint_states_timeout_ms`, or no wrist wrench within `wrench_timeout_ms`. The
+        /// ros-adapter is in the safe state.
+        RobotSilent = 11,
     }
 }
 
@@ -233,6 +241,8 @@ impl RobotFault {
             RobotFault::StaleTf => "stale TF",
             RobotFault::GoalFailed => "goal failed",
             RobotFault::MasterLost => "ROS master lost",
+            RobotFault::ContactForce => "contact force",
+            RobotFault::RobotSilent => "robot silent",
         }
     }
 }
@@ -293,6 +303,8 @@ mod tests {
         assert_eq!(RobotFault::StaleTf.as_u32(), 7);
         assert_eq!(RobotFault::GoalFailed.as_u32(), 8);
         assert_eq!(RobotFault::MasterLost.as_u32(), 9);
+        assert_eq!(RobotFault::ContactForce.as_u32(), 10);
+        assert_eq!(RobotFault::RobotSilent.as_u32(), 11);
     }
 
     #[test]
@@ -304,7 +316,7 @@ mod tests {
         round_trip(MotionKind::ALL, "MotionKind", &[0, 4, 255]);
         round_trip(CyclePhase::ALL, "CyclePhase", &[0, 14]);
         round_trip(CycleOutcome::ALL, "CycleOutcome", &[0, 11]);
-        round_trip(RobotFault::ALL, "RobotFault", &[0, 10]);
+        round_trip(RobotFault::ALL, "RobotFault", &[0, 12]);
         assert_eq!(CyclePhase::ALL.len(), 13);
         assert_eq!(CycleOutcome::ALL.len(), 10);
     }

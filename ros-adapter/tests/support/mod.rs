@@ -109,6 +109,16 @@ impl Proc {
         self.terminate()
     }
 
+    /// SIGTERM to the group; the exit status and every stdout line not read before.
+    pub fn stop_with_lines(mut self) -> (Option<i32>, Vec<String>) {
+        let status = self.terminate();
+        let mut lines = Vec::new();
+        while let Ok(line) = self.lines.recv_timeout(PATIENCE) {
+            lines.push(line);
+        }
+        (status, lines)
+    }
+
     fn terminate(&mut self) -> Option<i32> {
         let pgid = self.child.id() as i32;
         // SAFETY: a plain kill(2) on a process group this test started.
