@@ -25,7 +25,8 @@
 //! byte, never the whole frame.
 //!
 //! * `iceoryx2` — two processes over `ipc::Service` (this benchmark starts itself again with
-//!   `--consumer` as the consumer). From the stamp taken right before `send()` (after the loan is
+//!   `--consumer` as the consumer; the producer and consumer are [`dlo_ipc::handoff`]'s, which
+//!   the ros-adapter's `transport` benchmark uses too). From the stamp taken right before `send()` (after the loan is
 //!   filled and its header written) to the stamp taken right after `receive()` returned the
 //!   sample in the consumer process: the send (publishing the sample's offset), the consumer's
 //!   polling (one `receive()` per spin) and the receive. Not the write, not the consumer's checks;
@@ -78,94 +79,15 @@
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::time::Duration;
+use std::process::Command;
 
 use anyhow::{anyhow, bail, ensure, Context as _};
-use dlo_ipc::{graph, monotonic_ns, stop, Deadline, GraphNode, Notify, WakeOn};
-use hdrhistogram::Histogram;
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::prelude::*;
-use shm_schema::services::{self, ServiceSpec, CAMERA_FRAMES};
-use shm_schema::{CameraIntrinsics, FrameHeader, ImageEncoding, Pose7, SCHEMA_VERSION};
-
-/// One frame size and the iceoryx2 service its frames travel on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-struct FrameSize {
-    width: u32,
-    height: u32,
-    service: &'static str,
-}
-
-impl FrameSize {
-    /// RGB8 bytes of one frame.
-    fn bytes(&self) -> usize {
-        self.width as usize * self.height as usize * ImageEncoding::Rgb8.bytes_per_pixel()
-    }
-
-    /// The frame service: the camera's QoS, sized for this frame.
-    fn spec(&self) -> ServiceSpec {
-        ServiceSpec {
-            name: self.service,
-            max_slice_len: self.bytes(),
-            ..CAMERA_FRAMES
-        }
-    }
-
-    fn label(&self) -> String {
-        format!("{}x{}", self.width, self.height)
-    }
-}
-
-/// The sizes measured; 640×480 is the HSR hand camera.
-const SIZES: [FrameSize; 6] = [
-    FrameSize {
-        width: 64,
-        height: 48,
-        service: "dlograsp-bench/frames/64x48",
-    },
-    FrameSize {
-        width: 160,
-        height: 120,
-        service: "dlograsp-bench/frames/160x120",
-    },
-    FrameSize {
-        width: 320,
-        height: 240,
-        service: "dlograsp-bench/frames/320x240",
-    },
-    FrameSize {
-        width: 640,
-        height: 480,
-        service: "dlograsp-bench/frames/640x480",
-    },
-    FrameSize {
-        width: 1280,
-        height: 960,
-        service: "dlograsp-bench/frames/1280x960",
-    },
-    FrameSize {
-        width: 1920,
-        height: 1080,
-        service: "dlograsp-bench/frames/1920x1080",
-    },
-];
-
-/// The consumer's acknowledgements (one per frame, carrying the latency it measured).
-const ACKS: ServiceSpec = ServiceSpec {
-    name: "dlograsp-bench/frames/ack",
-    max_publishers: 1,
-    max_subscribers: 1,
-    history_size: 0,
-    subscriber_max_buffer_size: 2,
-    max_slice_len: 0,
+use dlo_ipc::handoff::{
+    self, check_frame, fill, frame_header, pattern, ConsumerPlan, FrameSize, SIZES,
 };
-
-/// How long either side waits for the other before it gives up (start-up included).
-const PEER_TIMEOUT: Duration = Duration::from_secs(30);
-/// Empty polls between two looks at the peer process and the deadline.
-const POLLS_PER_CHECK: u32 = 4096;
+use dlo_ipc::{graph, monotonic_ns, stop};
+use hdrhistogram::Histogram;
+use shm_schema::FrameHeader;
 
 /// What one run measures.
 #[derive(Debug, Clone)]
@@ -255,333 +177,16 @@ impl Measurement {
     }
 }
 
-/// The pattern every transport writes: cheap, and different for every frame.
-#[inline(always)]
-fn pattern(frame_id: u64, index: usize) -> u8 {
-    (index as u8).wrapping_add(frame_id as u8)
-}
-
-fn fill(pixels: &mut [u8], frame_id: u64) {
-    for (i, byte) in pixels.iter_mut().enumerate() {
-        *byte = pattern(frame_id, i);
-    }
-}
-
-/// Checks what a consumer may check without reading the frame: the header, the length, the
-/// first and the last byte.
-fn check_frame(header: &FrameHeader, pixels: &[u8], size: &FrameSize, frame_id: u64) -> bool {
-    let last = pixels.len().wrapping_sub(1);
-    header.frame_id == frame_id
-        && header.width == size.width
-        && header.height == size.height
-        && header.payload_len() == Ok(pixels.len())
-        && pixels.len() == size.bytes()
-        && pixels.first() == Some(&pattern(frame_id, 0))
-        && pixels.last() == Some(&pattern(frame_id, last))
-}
-
-/// The header the camera would send (the HSR hand camera's intrinsics, scaled to the size).
-fn frame_header(size: &FrameSize, frame_id: u64) -> FrameHeader {
-    let scale = f64::from(size.width) / 640.0;
-    let camera = CameraIntrinsics {
-        width: size.width,
-        height: size.height,
-        fx: 537.4 * scale,
-        fy: 537.4 * scale,
-        cx: (f64::from(size.width) - 1.0) / 2.0,
-        cy: (f64::from(size.height) - 1.0) / 2.0,
-        distortion: [0.0; 5],
-    };
-    let world_from_camera = Pose7 {
-        translation: [0.5, 0.0, 0.9],
-        rotation_xyzw: [1.0, 0.0, 0.0, 0.0],
-    };
-    FrameHeader::new(
-        frame_id,
-        0,
-        size.width,
-        size.height,
-        ImageEncoding::Rgb8,
-        world_from_camera,
-        camera,
-    )
-}
-
 // ---------------------------------------------------------------------------------------------
 // iceoryx2, two processes
 // ---------------------------------------------------------------------------------------------
 
-/// The consumer's acknowledgement of one frame.
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[repr(C)]
-#[type_name("dlograsp-bench/HandoffAck/v1")]
-struct Ack {
-    /// The frame acknowledged (unused in a [`AckStatus::Ready`] ack).
-    frame_id: u64,
-    /// `monotonic_ns()` at `receive()` minus the frame's `stamp_ns`.
-    latency_ns: u64,
-    /// An [`AckStatus`] value.
-    status: u32,
-    reserved: u32,
-}
-
-/// What an [`Ack`] says.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u32)]
-enum AckStatus {
-    /// The consumer's ports exist; frames may come.
-    Ready = 1,
-    /// The frame arrived intact.
-    Received = 2,
-    /// The frame's header, length, first or last byte was not what was sent.
-    Corrupt = 3,
-    /// The frame was stamped after the consumer received it (clocks disagree).
-    StampInFuture = 4,
-}
-
-impl Ack {
-    fn new(status: AckStatus, frame_id: u64, latency_ns: u64) -> Self {
-        Ack {
-            frame_id,
-            latency_ns,
-            status: status as u32,
-            reserved: 0,
-        }
-    }
-}
-
-type FramePublisher = Publisher<ipc::Service, [u8], FrameHeader>;
-type FrameSubscriber = Subscriber<ipc::Service, [u8], FrameHeader>;
-type AckPublisher = Publisher<ipc::Service, Ack, ()>;
-type AckSubscriber = Subscriber<ipc::Service, Ack, ()>;
-
-/// What the consumer process is told on its command line.
-#[derive(Debug, Clone, PartialEq, Eq)]
-struct ConsumerPlan {
-    prefix: String,
-    /// Sizes in the order the producer sends them, with the number of frames of each.
-    frames: Vec<(FrameSize, usize)>,
-}
-
-impl ConsumerPlan {
-    /// The arguments after `--consumer`.
-    fn to_args(&self) -> Vec<String> {
-        let frames: Vec<String> = self
-            .frames
-            .iter()
-            .map(|(size, count)| format!("{}:{count}", size.label()))
-            .collect();
-        vec![
-            "--prefix".to_string(),
-            self.prefix.clone(),
-            "--frames".to_string(),
-            frames.join(","),
-        ]
-    }
-
-    fn parse(args: &[String]) -> anyhow::Result<Self> {
-        let mut prefix = None;
-        let mut frames = Vec::new();
-        let mut it = args.iter();
-        while let Some(arg) = it.next() {
-            let mut value = || {
-                it.next()
-                    .ok_or_else(|| anyhow!("consumer: `{arg}` needs a value"))
-            };
-            match arg.as_str() {
-                "--prefix" => prefix = Some(value()?.clone()),
-                "--frames" => {
-                    for item in value()?.split(',') {
-                        let (label, count) = item
-                            .split_once(':')
-                            .ok_or_else(|| anyhow!("consumer: `{item}` is not WxH:COUNT"))?;
-                        let size = SIZES
-                            .iter()
-                            .find(|s| s.label() == label)
-                            .ok_or_else(|| anyhow!("consumer: unknown frame size `{label}`"))?;
-                        let count = count
-                            .parse()
-                            .with_context(|| format!("consumer: bad count in `{item}`"))?;
-                        frames.push((*size, count));
-                    }
-                }
-                other => bail!("consumer: unknown argument `{other}`"),
-            }
-        }
-        Ok(ConsumerPlan {
-            prefix: prefix.ok_or_else(|| anyhow!("consumer: --prefix is missing"))?,
-            frames,
-        })
-    }
-}
-
-/// The consumer process: opens every frame service, acknowledges readiness, then receives and
-/// acknowledges every planned frame. Leaves early, with an error, when the producer process is
-/// gone or nothing arrives for [`PEER_TIMEOUT`].
-fn run_consumer(plan: &ConsumerPlan) -> anyhow::Result<()> {
-    let parent = std::os::unix::process::parent_id();
-    let node = GraphNode::new(&plan.prefix, "handoff-consumer")?;
-    let acks = services::open_fixed::<Ack, _>(&node.node, &ACKS, SCHEMA_VERSION)?;
-    let ack_publisher: AckPublisher = acks
-        .publisher_builder()
-        .create()
-        .map_err(|e| anyhow!("consumer: cannot create the ack publisher: {e:?}"))?;
-    let mut subscribers = Vec::with_capacity(plan.frames.len());
-    for (size, _) in &plan.frames {
-        let service =
-            services::open_slice::<u8, FrameHeader, _>(&node.node, &size.spec(), SCHEMA_VERSION)?;
-        let subscriber: FrameSubscriber = service
-            .subscriber_builder()
-            .create()
-            .map_err(|e| anyhow!("consumer: cannot subscribe to {}: {e:?}", size.service))?;
-        let wake = WakeOn::new(&node, &size.spec()).map_err(|e| anyhow!("consumer: {e}"))?;
-        subscribers.push((service, subscriber, wake));
-    }
-    send_ack(&ack_publisher, Ack::new(AckStatus::Ready, 0, 0))?;
-
-    for ((size, count), (_, subscriber, wake)) in plan.frames.iter().zip(&subscribers) {
-        for frame_id in 0..*count as u64 {
-            // The second half of each size's frames is waited for on the wake-up event.
-            let woken = frame_id >= *count as u64 / 2;
-            let deadline = Deadline::after(PEER_TIMEOUT);
-            let mut polls = 0u32;
-            let sample = loop {
-                if let Some(sample) = subscriber
-                    .receive()
-                    .map_err(|e| anyhow!("consumer: receive on {}: {e:?}", size.service))?
-                {
-                    break sample;
-                }
-                if woken {
-                    wake.wait(PEER_TIMEOUT)
-                        .map_err(|e| anyhow!("consumer: {e}"))?;
-                    polls = POLLS_PER_CHECK - 1;
-                }
-                polls += 1;
-                if polls == POLLS_PER_CHECK {
-                    polls = 0;
-                    ensure!(
-                        std::os::unix::process::parent_id() == parent,
-                        "consumer: the producer process is gone"
-                    );
-                    ensure!(!stop::requested(), "consumer: stopped by a signal");
-                    ensure!(
-                        !deadline.passed(),
-                        "consumer: no frame {frame_id} of {} within {PEER_TIMEOUT:?}",
-                        size.label()
-                    );
-                }
-                std::hint::spin_loop();
-            };
-            let received_ns = monotonic_ns();
-            let header = *sample.user_header();
-            let ack = match received_ns.checked_sub(header.stamp_ns) {
-                None => Ack::new(AckStatus::StampInFuture, frame_id, 0),
-                Some(_) if !check_frame(&header, sample.payload(), size, frame_id) => {
-                    Ack::new(AckStatus::Corrupt, frame_id, 0)
-                }
-                Some(latency_ns) => Ack::new(AckStatus::Received, frame_id, latency_ns),
-            };
-            // Give the chunk back before the producer loans the next one.
-            drop(sample);
-            send_ack(&ack_publisher, ack)?;
-        }
-    }
-    Ok(())
-}
-
-fn send_ack(publisher: &AckPublisher, ack: Ack) -> anyhow::Result<()> {
-    publisher
-        .loan_uninit()
-        .map_err(|e| anyhow!("consumer: cannot loan an ack: {e:?}"))?
-        .write_payload(ack)
-        .send()
-        .map_err(|e| anyhow!("consumer: cannot send an ack: {e:?}"))?;
-    Ok(())
-}
-
-/// The consumer process while it runs; killed (and reaped) if dropped before it exited.
-struct ConsumerProcess {
-    child: Option<Child>,
-}
-
-impl ConsumerProcess {
-    /// Returns an error when the consumer has already exited (successfully or not).
-    fn check_alive(&mut self) -> anyhow::Result<()> {
-        if let Some(child) = self.child.as_mut() {
-            if let Some(status) = child.try_wait().context("cannot poll the consumer")? {
-                self.child = None;
-                bail!("the consumer process exited early ({status})");
-            }
-        }
-        Ok(())
-    }
-
-    /// Waits for the consumer to exit by itself and returns an error unless it succeeded.
-    fn finish(mut self) -> anyhow::Result<()> {
-        let Some(mut child) = self.child.take() else {
-            return Ok(());
-        };
-        let deadline = Deadline::after(PEER_TIMEOUT);
-        loop {
-            if let Some(status) = child.try_wait().context("cannot poll the consumer")? {
-                ensure!(status.success(), "the consumer process failed ({status})");
-                return Ok(());
-            }
-            if deadline.passed() {
-                let _ = child.kill();
-                let _ = child.wait();
-                bail!("the consumer process did not exit within {PEER_TIMEOUT:?}");
-            }
-            std::thread::sleep(Duration::from_millis(2));
-        }
-    }
-}
-
-impl Drop for ConsumerProcess {
-    fn drop(&mut self) {
-        if let Some(mut child) = self.child.take() {
-            let _ = child.kill();
-            let _ = child.wait();
-        }
-    }
-}
-
-/// Waits for the next ack, checking the consumer process and the deadline now and then.
-fn wait_ack(
-    subscriber: &AckSubscriber,
-    consumer: &mut ConsumerProcess,
-    what: &dyn Fn() -> String,
-) -> anyhow::Result<Ack> {
-    let deadline = Deadline::after(PEER_TIMEOUT);
-    let mut polls = 0u32;
-    loop {
-        if let Some(sample) = subscriber
-            .receive()
-            .map_err(|e| anyhow!("receive of an ack: {e:?}"))?
-        {
-            return Ok(*sample.payload());
-        }
-        polls += 1;
-        if polls == POLLS_PER_CHECK {
-            polls = 0;
-            consumer.check_alive()?;
-            ensure!(!stop::requested(), "stopped by a signal");
-            ensure!(
-                !deadline.passed(),
-                "no ack for {} within {PEER_TIMEOUT:?}",
-                what()
-            );
-        }
-        std::hint::spin_loop();
-    }
-}
-
 /// Builds the command that starts the consumer process with the given `--consumer` arguments.
 type ConsumerCommand<'a> = &'a dyn Fn(&[String]) -> Command;
 
-/// Measures the iceoryx2 hand-off for every size of `plan`, with the consumer process started
-/// by `command`: four measurements per size (`iceoryx2`, `iceoryx2_producer`,
+/// Measures the iceoryx2 hand-off for every size of `plan` ([`handoff::measure_iceoryx2`],
+/// shared with the ros-adapter's transport benchmark), with the consumer process started by
+/// `command`: four measurements per size (`iceoryx2`, `iceoryx2_producer`,
 /// `iceoryx2_loan_send` from the first `plan.frames()` frames, the consumer spinning;
 /// `iceoryx2_woken` from as many more, the consumer blocked on the wake-up event).
 fn measure_iceoryx2(
@@ -589,108 +194,22 @@ fn measure_iceoryx2(
     prefix: &str,
     command: ConsumerCommand<'_>,
 ) -> anyhow::Result<Vec<Measurement>> {
-    let node = GraphNode::new(prefix, "handoff-producer")?;
-    let acks = services::create_fixed::<Ack, _>(&node.node, &ACKS, SCHEMA_VERSION)?;
-    let ack_subscriber: AckSubscriber = acks
-        .subscriber_builder()
-        .create()
-        .map_err(|e| anyhow!("cannot subscribe to the acks: {e:?}"))?;
-    // Every port exists before the consumer starts: it opens them all and then says ready.
-    let mut frames = Vec::with_capacity(plan.sizes.len());
-    for size in &plan.sizes {
-        let spec = size.spec();
-        let service =
-            services::create_slice::<u8, FrameHeader, _>(&node.node, &spec, SCHEMA_VERSION)?;
-        let publisher: FramePublisher = service
-            .publisher_builder()
-            .initial_max_slice_len(spec.max_slice_len)
-            .create()
-            .map_err(|e| anyhow!("cannot create the publisher of {}: {e:?}", size.service))?;
-        let notify = Notify::new(&node, &spec).map_err(|e| anyhow!(e))?;
-        frames.push((*size, service, publisher, notify));
-    }
-
-    let consumer_plan = ConsumerPlan {
-        prefix: prefix.to_string(),
-        frames: plan.sizes.iter().map(|s| (*s, 2 * plan.frames())).collect(),
-    };
-    let child = command(&consumer_plan.to_args())
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .context("cannot start the consumer process")?;
-    let mut consumer = ConsumerProcess { child: Some(child) };
-    let ready = wait_ack(&ack_subscriber, &mut consumer, &|| {
-        "the consumer's start".to_string()
-    })?;
-    ensure!(
-        ready.status == AckStatus::Ready as u32,
-        "the consumer's first ack is not `ready` but status {}",
-        ready.status
-    );
-
-    let mut results = Vec::with_capacity(4 * plan.sizes.len());
-    for (size, _service, publisher, notify) in &frames {
-        let mut handoff = Measurement::new(Transport::Iceoryx2, *size)?;
-        let mut producer = Measurement::new(Transport::Iceoryx2Producer, *size)?;
-        let mut loan_send = Measurement::new(Transport::Iceoryx2LoanSend, *size)?;
-        let mut woken = Measurement::new(Transport::Iceoryx2Woken, *size)?;
-        let bytes = size.bytes();
-        for frame in 0..2 * plan.frames() {
-            let frame_id = frame as u64;
-            let (woken_half, index) = (frame >= plan.frames(), frame % plan.frames());
-            let loan_ns = monotonic_ns();
-            let mut sample = publisher
-                .loan_slice_uninit(bytes)
-                .map_err(|e| anyhow!("loan of {} bytes: {e:?}", bytes))?;
-            let loaned_ns = monotonic_ns();
-            *sample.user_header_mut() = frame_header(size, frame_id);
-            let mut sample = sample.write_from_fn(|i| pattern(frame_id, i));
-            let stamp_ns = monotonic_ns();
-            sample.user_header_mut().stamp_ns = stamp_ns;
-            sample.send().map_err(|e| anyhow!("send: {e:?}"))?;
-            if woken_half {
-                notify.notify();
+    let samples = handoff::measure_iceoryx2(&plan.sizes, plan.frames(), prefix, command)?;
+    let mut results = Vec::with_capacity(4 * samples.len());
+    for s in samples {
+        for (transport, ns) in [
+            (Transport::Iceoryx2, &s.handoff_ns),
+            (Transport::Iceoryx2Producer, &s.producer_ns),
+            (Transport::Iceoryx2LoanSend, &s.loan_send_ns),
+            (Transport::Iceoryx2Woken, &s.woken_ns),
+        ] {
+            let mut m = Measurement::new(transport, s.size)?;
+            for (index, ns) in ns.iter().enumerate() {
+                m.record(index, plan.warmup, *ns);
             }
-            let sent_ns = monotonic_ns();
-
-            let ack = wait_ack(&ack_subscriber, &mut consumer, &|| {
-                format!("frame {frame_id} of {}", size.label())
-            })?;
-            ensure!(
-                ack.frame_id == frame_id,
-                "ack for frame {} of {} while waiting for frame {frame_id}",
-                ack.frame_id,
-                size.label()
-            );
-            match ack.status {
-                s if s == AckStatus::Received as u32 => {}
-                s if s == AckStatus::Corrupt as u32 => bail!(
-                    "frame {frame_id} of {} arrived with another header, length or bytes",
-                    size.label()
-                ),
-                s if s == AckStatus::StampInFuture as u32 => bail!(
-                    "frame {frame_id} of {} was received before it was stamped",
-                    size.label()
-                ),
-                s => bail!("unexpected ack status {s}"),
-            }
-            if woken_half {
-                woken.record(index, plan.warmup, ack.latency_ns);
-                continue;
-            }
-            handoff.record(index, plan.warmup, ack.latency_ns);
-            producer.record(index, plan.warmup, sent_ns - loan_ns);
-            loan_send.record(
-                index,
-                plan.warmup,
-                (loaned_ns - loan_ns) + (sent_ns - stamp_ns),
-            );
+            results.push(m);
         }
-        results.extend([handoff, producer, loan_send, woken]);
     }
-    consumer.finish()?;
     Ok(results)
 }
 
@@ -1020,7 +539,7 @@ fn main() -> anyhow::Result<()> {
     stop::install().map_err(|e| anyhow!(e))?;
     let args: Vec<String> = std::env::args().skip(1).collect();
     if args.first().map(String::as_str) == Some("--consumer") {
-        return run_consumer(&ConsumerPlan::parse(&args[1..])?);
+        return Ok(handoff::run_consumer(&ConsumerPlan::parse(&args[1..])?)?);
     }
     if args.iter().any(|a| a == "--bench") {
         let options: Vec<String> = args.into_iter().filter(|a| a != "--bench").collect();

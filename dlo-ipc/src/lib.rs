@@ -10,6 +10,8 @@
 //!   reader waits on it between polls instead of sleeping.
 //! * [`PortError`]: a port that could not be created or used, naming the service, with
 //!   iceoryx2's error as its source.
+//! * [`handoff`]: the two-process iceoryx2 frame hand-off that the benchmarks measure (dlo-ipc's
+//!   `handoff`, the ros-adapter's `transport`), in one place so that both measure the same.
 //! * [`convert`]: exact conversions between `dlo-core` types and the `shm-schema` payloads — a
 //!   pose or spline that travels through shared memory comes out bit for bit as it went in.
 #![warn(missing_docs)]
@@ -18,6 +20,7 @@ pub mod clock;
 pub mod convert;
 mod error;
 pub mod graph;
+pub mod handoff;
 pub mod stop;
 pub mod wake;
 
