@@ -1037,7 +1037,12 @@ fn a_short_soak_leaves_nothing_behind_and_repeats_itself() {
     assert_eq!(summary.with_leftovers(), 0, "{}", summary.line());
     // Episode 3 runs episode 1's scene again: the same states and commands, stamps aside.
     assert_eq!(summary.repeats(), 1);
-    assert_eq!(summary.episodes[3].repeat, Some((1, true)), "{}", summary.line());
+    assert_eq!(
+        summary.episodes[3].repeat,
+        Some((1, true)),
+        "{}",
+        summary.line()
+    );
     assert_eq!(summary.episodes[3].scene, summary.episodes[1].scene);
     assert_ne!(summary.episodes[0].scene, summary.episodes[1].scene);
     let csv = std::fs::read_to_string(dir.path().join("soak.csv")).unwrap();

@@ -116,7 +116,8 @@ fn an_episode_through_ros_moves_and_grasps_as_the_one_in_shared_memory() {
     );
     std::thread::sleep(Duration::from_millis(500));
     let seen: Vec<Value> = observer
-        .stop_and_lines()
+        .stop_with_lines()
+        .1
         .iter()
         .filter_map(|l| serde_json::from_str(l).ok())
         .collect();
@@ -254,7 +255,7 @@ fn the_run_stop_pressed_mid_episode_ends_it_in_the_safe_state_without_another_go
         "{outcome}"
     );
     std::thread::sleep(Duration::from_millis(500));
-    let lines = observer.stop_and_lines();
+    let lines = observer.stop_with_lines().1;
     let seen: Vec<Value> = lines
         .iter()
         .filter_map(|l| serde_json::from_str(l).ok())

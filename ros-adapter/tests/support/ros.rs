@@ -115,14 +115,14 @@ impl Proc {
         self.lines.try_iter().collect()
     }
 
-    /// SIGTERM to the group, then every stdout line it had not handed out.
-    pub fn stop_and_lines(mut self) -> Vec<String> {
-        self.terminate();
+    /// SIGTERM to the group; the exit status and every stdout line not read before.
+    pub fn stop_with_lines(mut self) -> (Option<i32>, Vec<String>) {
+        let status = self.terminate();
         let mut lines = Vec::new();
-        while let Ok(line) = self.lines.recv_timeout(Duration::from_secs(5)) {
+        while let Ok(line) = self.lines.recv_timeout(PATIENCE) {
             lines.push(line);
         }
-        lines
+        (status, lines)
     }
 
     /// SIGTERM to the group, and the exit status.
