@@ -26,7 +26,8 @@ const SCENE: &str = "cable-black-s-curve-s1";
 const PRESS_TOPIC: &str = "/hsr_ros_sim/press_runstop";
 
 /// What the rospy observer watches.
-const WATCHED: [(&str, &str); 5] = [
+const WATCHED: [(&str, &str); 6] = [
+    ("/dlograsp/view_poses", "geometry_msgs/PoseArray"),
     ("/dlograsp/hand_goal", "geometry_msgs/PoseStamped"),
     ("/dlograsp/gripper", "std_msgs/Bool"),
     ("/dlograsp/markers", "visualization_msgs/MarkerArray"),
@@ -230,6 +231,18 @@ fn an_episode_through_ros_moves_and_grasps_as_the_one_in_shared_memory() {
     assert_eq!(strip["header"]["frame_id"], "map");
     assert_eq!(strip["points"].as_array().unwrap().len(), 100);
     assert!(messages(&seen, "/dlograsp/grasp_pose").next().is_some());
+    // The views' camera poses, as the frames carried them.
+    let views = messages(&seen, "/dlograsp/view_poses")
+        .last()
+        .expect("view poses");
+    let views = views["poses"].as_array().unwrap();
+    assert_eq!(views.len(), ros_poses.len());
+    for (view, frame) in views.iter().zip(&ros_poses) {
+        let p = &view["position"];
+        for (axis, want) in ["x", "y", "z"].iter().zip(frame.translation) {
+            assert!((p[axis].as_f64().unwrap() - want).abs() < 1e-9, "{view}");
+        }
+    }
     assert!(messages(&seen, "/dlograsp/status").next().is_some());
 }
 

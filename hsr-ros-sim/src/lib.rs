@@ -11,8 +11,8 @@
 //! |---|---|
 //! | `[ros] image_topic`, `camera_info_topic` | the hand camera, rendered at the *true* camera pose of the instant, `rgb8`, at `camera_hz` (or as fast as it renders) |
 //! | `/tf`, `/tf_static` | `map → odom → base_footprint → hand_palm_link` at `tf_hz`: the pose the robot *believes* (drift and arm error); `hand_palm_link → hand_camera_frame` static |
-//! | [`JOINT_STATES_TOPIC`] | the hand joint, opening and closing with the gripper |
-//! | [`WRENCH_TOPIC`] | the wrist force: the hand's weight, the table's push on the fingertips, sensor noise |
+//! | `[ros] joint_states_topic` | the hand joint (`[ros] gripper_joint`), opening and closing with the gripper |
+//! | `[ros] wrench_topic` | the wrist force: the hand's weight, the table's push on the fingertips, sensor noise |
 //! | `[ros] runstop_topic` | the run-stop, 10 Hz; pressed (latched) by a `true` on [`RUNSTOP_PRESS_TOPIC`] |
 //! | `[ros] hand_goal_result_topic`, `gripper_result_topic` | `true` when a goal is reached / the gripper has moved, `false` when refused (out of reach, run-stop) or abandoned |
 //!
@@ -63,10 +63,6 @@ use crate::motion::{Kinematics, Palms};
 pub const NAME: &str = "hsr-ros-sim";
 /// Its ROS node name.
 pub const ROS_NODE: &str = "hsr_ros_sim";
-/// The HSR's joint states.
-pub const JOINT_STATES_TOPIC: &str = "/hsrb/joint_states";
-/// The HSR's wrist force/torque sensor, raw.
-pub const WRENCH_TOPIC: &str = "/hsrb/wrist_wrench/raw";
 /// The wrist sensor's frame.
 pub const WRENCH_FRAME: &str = "wrist_ft_sensor_frame";
 /// Where a test or a user presses the simulated run-stop (`std_msgs/Bool`, `true`).
@@ -289,8 +285,8 @@ impl Ros {
             info: advertise(&ros.camera_info_topic, false)?,
             tf: advertise("/tf", false)?,
             tf_static: advertise("/tf_static", true)?,
-            joints: advertise(JOINT_STATES_TOPIC, false)?,
-            wrench: advertise(WRENCH_TOPIC, false)?,
+            joints: advertise(&ros.joint_states_topic, false)?,
+            wrench: advertise(&ros.wrench_topic, false)?,
             runstop: advertise(&ros.runstop_topic, false)?,
             goal_result: advertise(&ros.hand_goal_result_topic, false)?,
             gripper_result: advertise(&ros.gripper_result_topic, false)?,
@@ -558,13 +554,13 @@ pub fn run(config: &GraphConfig) -> Result<SimSummary, SimError> {
             let force = messages::wrist_force(&palms.truth, depth, n);
             send(
                 &ros.wrench,
-                WRENCH_TOPIC,
+                &topics.wrench_topic,
                 messages::wrench(WRENCH_FRAME, rosrust::now(), force),
             );
             send(
                 &ros.joints,
-                JOINT_STATES_TOPIC,
-                messages::joint_state(rosrust::now(), hand_rad),
+                &topics.joint_states_topic,
+                messages::joint_state(rosrust::now(), &topics.gripper_joint, hand_rad),
             );
             next_tf = now + tf_period_ns;
         }

@@ -85,12 +85,12 @@ pub fn transform<A: Frame, B: Frame>(
     }
 }
 
-/// The hand's joint state: `hand_motor_joint` at `position` (rad). The simulator has no arm
-/// kinematics, so the arm's joints are not published.
-pub fn joint_state(stamp: rosrust::Time, position: f64) -> sensor_msgs::JointState {
+/// The hand's joint state: `joint` (the HSR's `hand_motor_joint`) at `position` (rad). The
+/// simulator has no arm kinematics, so the arm's joints are not published.
+pub fn joint_state(stamp: rosrust::Time, joint: &str, position: f64) -> sensor_msgs::JointState {
     sensor_msgs::JointState {
         header: header("", stamp),
-        name: vec!["hand_motor_joint".into()],
+        name: vec![joint.to_string()],
         position: vec![position],
         velocity: vec![0.0],
         effort: vec![0.0],
