@@ -291,6 +291,15 @@ pub struct FrameRecord<'a> {
     pub world_from_camera: Pose<World, CameraOptical>,
 }
 
+/// One view of a capture of RGB images and poses only (no mask yet: `perceive` segments it).
+#[derive(Debug, Clone, Copy)]
+pub struct ImageRecord<'a> {
+    /// Interleaved 8-bit RGB of the raw image, row-major, the camera's size.
+    pub rgb: &'a [u8],
+    /// The camera pose.
+    pub world_from_camera: Pose<World, CameraOptical>,
+}
+
 /// Writes capture folders (docs/formats.md, version 1).
 #[derive(Debug, Clone)]
 pub struct CaptureWriter {
@@ -323,6 +332,64 @@ impl CaptureWriter {
         }
     }
 
+    /// `camera.json`.
+    fn write_camera(&self, camera: &Camera) -> Result<(), CaptureError> {
+        let d = camera.distortion();
+        let cam = CameraJson {
+            width: camera.width(),
+            height: camera.height(),
+            fx: camera.fx(),
+            fy: camera.fy(),
+            cx: camera.cx(),
+            cy: camera.cy(),
+            distortion: [d.k1, d.k2, d.p1, d.p2, d.k3],
+        };
+        write_atomic(&self.dir.join("camera.json"), &json_bytes(&cam))
+    }
+
+    /// Writes a folder of RGB images and poses only: `camera.json`, `rgb/NNN.png` and
+    /// `frames.json` (last) with an `image` and no `mask` per frame, as a camera recording gives
+    /// it; `dlograsp perceive` adds the masks and depth. Every image must have the camera's size.
+    pub fn write_images(
+        &self,
+        camera: &Camera,
+        frames: &[ImageRecord<'_>],
+        prompt: Option<&str>,
+    ) -> Result<(), CaptureError> {
+        let rgb_dir = self.dir.join("rgb");
+        std::fs::create_dir_all(&rgb_dir).map_err(|e| CaptureError::io(&rgb_dir, e))?;
+        self.write_camera(camera)?;
+        let (w, h) = (camera.width(), camera.height());
+        let mut entries = Vec::with_capacity(frames.len());
+        for (i, f) in frames.iter().enumerate() {
+            let rel = format!("rgb/{i:03}.png");
+            let path = self.dir.join(&rel);
+            if f.rgb.len() != w * h * 3 {
+                return Err(CaptureError::Image {
+                    path,
+                    reason: format!(
+                        "{} bytes of RGB for a {w}x{h} camera (needs {})",
+                        f.rgb.len(),
+                        w * h * 3
+                    ),
+                });
+            }
+            encode_png(w, h, image::ExtendedColorType::Rgb8, f.rgb, &path)?;
+            entries.push(FrameJson {
+                image: Some(rel),
+                mask: None,
+                world_from_camera: pose_to_json(&f.world_from_camera),
+            });
+        }
+        let frames_json = FramesJson {
+            version: FRAMES_VERSION,
+            frames: entries,
+            depth: None,
+            prompt: prompt.map(str::to_owned),
+        };
+        write_atomic(&self.dir.join("frames.json"), &json_bytes(&frames_json))
+    }
+
     /// Writes the whole folder: `camera.json`, `frames.json`, masks, images and the depth.
     /// `frames.json` is written last, so a folder without it is recognisably incomplete.
     pub fn write(
@@ -340,18 +407,7 @@ impl CaptureWriter {
                 std::fs::create_dir_all(&p).map_err(|e| CaptureError::io(&p, e))?;
             }
         }
-        let d = camera.distortion();
-        let cam = CameraJson {
-            width: camera.width(),
-            height: camera.height(),
-            fx: camera.fx(),
-            fy: camera.fy(),
-            cx: camera.cx(),
-            cy: camera.cy(),
-            distortion: [d.k1, d.k2, d.p1, d.p2, d.k3],
-        };
-        let cam_path = self.dir.join("camera.json");
-        write_atomic(&cam_path, &json_bytes(&cam))?;
+        self.write_camera(camera)?;
         let mut entries = Vec::with_capacity(frames.len());
         for (i, f) in frames.iter().enumerate() {
             let mask_rel = format!("mask/{i:03}.png");
@@ -521,4 +577,61 @@ pub fn write_perception(
         }
     }
     write_atomic(&frames_path, &json_bytes(&root))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn camera() -> Camera {
+        Camera::new(4, 3, 5.0, 5.0, 1.5, 1.0, Distortion::from_array([0.0; 5])).unwrap()
+    }
+
+    #[test]
+    fn an_images_only_folder_reads_back_with_its_images_and_poses() {
+        let dir = tempfile::tempdir().unwrap();
+        let rgb: Vec<Vec<u8>> = (0..2u8)
+            .map(|k| (0..36u8).map(|i| i.wrapping_mul(7) ^ k).collect())
+            .collect();
+        let pose = |x: f64| {
+            Pose::<World, CameraOptical>::from_translation_xyzw([x, 0.5, 1.0], [1.0, 0.0, 0.0, 0.0])
+                .unwrap()
+        };
+        let frames: Vec<ImageRecord<'_>> = rgb
+            .iter()
+            .enumerate()
+            .map(|(i, px)| ImageRecord {
+                rgb: px,
+                world_from_camera: pose(i as f64 * 0.1),
+            })
+            .collect();
+        CaptureWriter::new(dir.path())
+            .write_images(&camera(), &frames, None)
+            .unwrap();
+        let cap = load_capture(dir.path()).unwrap();
+        assert_eq!(cap.frames.len(), 2);
+        assert!(cap.prompt.is_none() && cap.depth.is_none());
+        for (i, f) in cap.frames.iter().enumerate() {
+            assert!(f.mask.is_none());
+            assert_eq!(f.world_from_camera, pose(i as f64 * 0.1));
+            assert_eq!(cap.load_rgb(i).unwrap(), rgb[i]);
+        }
+        assert!(!dir.path().join("mask").exists());
+    }
+
+    #[test]
+    fn an_image_of_the_wrong_size_names_its_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let short = [0u8; 35];
+        let frames = [ImageRecord {
+            rgb: &short,
+            world_from_camera: Pose::identity(),
+        }];
+        let e = CaptureWriter::new(dir.path())
+            .write_images(&camera(), &frames, None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("rgb/000.png") && e.contains("35 bytes"), "{e}");
+        assert!(!dir.path().join("frames.json").exists());
+    }
 }

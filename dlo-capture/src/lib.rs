@@ -18,7 +18,7 @@ pub use atomic::write_atomic;
 pub use error::CaptureError;
 pub use folder::{
     load_capture, write_perception, Capture, CaptureFrame, CaptureWriter, DepthSpec, FrameRecord,
-    FRAMES_VERSION,
+    ImageRecord, FRAMES_VERSION,
 };
 pub use npy::{read_npy_f32, write_npy_f32};
 pub use spline_file::{GraspRecord, SplineFile, SPLINE_VERSION};

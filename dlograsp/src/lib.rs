@@ -14,6 +14,7 @@ pub mod demo;
 pub mod evaluate;
 pub mod graph_report;
 pub mod graph_run;
+pub mod import_bag;
 pub mod perceive;
 pub mod plots;
 pub mod profile;
@@ -83,6 +84,43 @@ pub enum Command {
         #[arg(long)]
         dlo: Option<String>,
         /// Replace masks and depth the capture already has.
+        #[arg(long)]
+        overwrite: bool,
+    },
+    /// Make a capture folder from a ROS 1 bag of the hand camera and TF: one image per
+    /// look-and-move stop (the first once the camera settled), its pose from TF at the image's
+    /// stamp, `camera.json` from `camera_info` (docs/formats.md, "Importing a ROS bag").
+    ImportBag {
+        /// The bag (ROS 1, format 2.0; uncompressed, bz2 or lz4 chunks).
+        bag: PathBuf,
+        /// The capture folder to write (images and poses; `perceive` adds masks and depth).
+        #[arg(long)]
+        out: PathBuf,
+        /// The camera's `sensor_msgs/Image` topic (rgb8 or bgr8).
+        #[arg(long, default_value_t = dlo_graph::ros::RosSection::default().image_topic)]
+        image_topic: String,
+        /// Its `sensor_msgs/CameraInfo` topic (plumb_bob).
+        #[arg(long, default_value_t = dlo_graph::ros::RosSection::default().camera_info_topic)]
+        camera_info_topic: String,
+        /// The camera's optical frame in TF.
+        #[arg(long, default_value_t = dlo_graph::ros::RosSection::default().camera_frame)]
+        camera_frame: String,
+        /// The world frame of the poses.
+        #[arg(long, default_value_t = dlo_graph::ros::RosSection::default().map_frame)]
+        map_frame: String,
+        /// At rest: the camera's mean translation speed over the window stays below this (mm/s).
+        #[arg(long, default_value_t = import_bag::rest::RestThresholds::default().max_speed_m_s * 1e3)]
+        max_speed_mm_s: f64,
+        /// At rest: its mean rotation rate over the window stays below this (degrees/s).
+        #[arg(long, default_value_t = (import_bag::rest::RestThresholds::default().max_rate_rad_s.to_degrees() * 1e9).round() / 1e9)]
+        max_rate_deg_s: f64,
+        /// How long before an image the camera must have been at rest (s).
+        #[arg(long, default_value_t = import_bag::rest::RestThresholds::default().window_ns as f64 * 1e-9)]
+        rest_window_s: f64,
+        /// The farthest a TF sample used may be from the stamp (ms).
+        #[arg(long, default_value_t = dlo_graph::ros::RosSection::default().max_tf_age_ms)]
+        max_tf_age_ms: u64,
+        /// Replace a non-empty OUT.
         #[arg(long)]
         overwrite: bool,
     },
@@ -266,6 +304,40 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             for line in summary.lines() {
                 println!("{line}");
             }
+            Ok(())
+        }
+        Command::ImportBag {
+            bag,
+            out,
+            image_topic,
+            camera_info_topic,
+            camera_frame,
+            map_frame,
+            max_speed_mm_s,
+            max_rate_deg_s,
+            rest_window_s,
+            max_tf_age_ms,
+            overwrite,
+        } => {
+            let options = import_bag::ImportOptions {
+                image_topic,
+                camera_info_topic,
+                map_frame,
+                camera_frame,
+                rest: import_bag::rest::RestThresholds {
+                    max_speed_m_s: max_speed_mm_s * 1e-3,
+                    max_rate_rad_s: max_rate_deg_s.to_radians(),
+                    window_ns: (rest_window_s * 1e9).round() as i64,
+                },
+                max_tf_age_ns: i64::try_from(max_tf_age_ms.saturating_mul(1_000_000))
+                    .unwrap_or(i64::MAX),
+                overwrite,
+            };
+            let summary = import_bag::run(&bag, &out, &options)?;
+            for w in &summary.warnings {
+                eprintln!("warning: {w}");
+            }
+            println!("{}", summary.one_line());
             Ok(())
         }
         Command::Evaluate {
