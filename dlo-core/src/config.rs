@@ -47,6 +47,9 @@ pub struct Config {
     pub grasp: GraspConfig,
     /// Look-and-move control law.
     pub control: ControlConfig,
+    /// The quality gate ([`crate::quality`]); absent: on, with its defaults.
+    #[serde(default)]
+    pub quality: crate::quality::QualityConfig,
 }
 
 /// Smoothing least-squares fit of the initial spline (thesis 3.5, 5.3).
@@ -329,6 +332,41 @@ impl Config {
             "in (0, 1]",
         )?;
         check(c.cycles >= 1, "control.cycles", "at least 1")?;
+        let q = &self.quality;
+        let positive = |x: f64| x.is_finite() && x > 0.0;
+        check(
+            non_negative(q.min_parallax_deg) && q.min_parallax_deg < 90.0,
+            "quality.min_parallax_deg",
+            "in [0, 90) (degrees)",
+        )?;
+        check(
+            positive(q.max_diameter_m),
+            "quality.max_diameter_m",
+            "> 0 (m)",
+        )?;
+        check(positive(q.min_depth_m), "quality.min_depth_m", "> 0 (m)")?;
+        check(
+            positive(q.max_view_residual_px),
+            "quality.max_view_residual_px",
+            "> 0 (px)",
+        )?;
+        check(
+            non_negative(q.length_m[0])
+                && q.length_m[1].is_finite()
+                && q.length_m[0] < q.length_m[1],
+            "quality.length_m",
+            "[min, max] with 0 <= min < max (m)",
+        )?;
+        check(
+            (0.0..=1.0).contains(&q.min_depth_coverage),
+            "quality.min_depth_coverage",
+            "in [0, 1]",
+        )?;
+        check(
+            non_negative(q.min_bend_radius_m),
+            "quality.min_bend_radius_m",
+            "a finite value >= 0 (m)",
+        )?;
         Ok(())
     }
 }

@@ -93,6 +93,8 @@ pub struct Estimator {
     views: Vec<PreparedView>,
     /// The anchor's depth, until the initialisation.
     anchor_depth: Option<RelativeDepth>,
+    /// The anchor's skeleton pixels with a finite depth, and all of them (for the gate).
+    anchor_depth_finite: Option<(usize, usize)>,
     init: Option<Initialisation>,
     spline: Option<BSpline>,
     cycles: Vec<Cycle>,
@@ -108,6 +110,7 @@ impl Estimator {
             method,
             views: Vec::new(),
             anchor_depth: None,
+            anchor_depth_finite: None,
             init: None,
             spline: None,
             cycles: Vec::new(),
@@ -166,6 +169,16 @@ impl Estimator {
         let used = match (&self.spline, self.views.is_empty()) {
             (None, true) => match depth {
                 Some(d) => {
+                    let on_dlo = view
+                        .skeleton
+                        .data()
+                        .iter()
+                        .zip(d.values.data())
+                        .filter(|(on, _)| **on);
+                    let (finite, total) = on_dlo.fold((0, 0), |(f, t), (_, v)| {
+                        (f + usize::from(v.is_finite()), t + 1)
+                    });
+                    self.anchor_depth_finite = Some((finite, total));
                     self.views.push(view);
                     self.anchor_depth = Some(d.clone());
                     ViewUse::Anchor
@@ -325,6 +338,22 @@ impl Estimator {
         }
     }
 
+    /// The quality gate's verdict on the current estimate ([`crate::quality`]); `None` before
+    /// there is one. The estimate is final (its views' residuals are judged too) once the
+    /// episode's views are in: the two of the initialisation and one per `control.cycles`.
+    pub fn quality(&self) -> Option<crate::quality::Quality> {
+        let spline = self.spline.as_ref()?;
+        let config = self.method.config();
+        Some(crate::quality::assess(
+            &config.quality,
+            spline,
+            &self.views,
+            self.method.rectified_camera(),
+            self.anchor_depth_finite,
+            self.records.len() >= 2 + config.control.cycles,
+        ))
+    }
+
     /// The whole result, with the grasp of the final estimate (timed as `grasp`).
     ///
     /// # Errors
@@ -337,8 +366,17 @@ impl Estimator {
         else {
             return Err(self.why_no_spline());
         };
+        let quality = crate::quality::assess(
+            &self.method.config().quality,
+            &spline,
+            &self.views,
+            self.method.rectified_camera(),
+            self.anchor_depth_finite,
+            true,
+        );
         Ok(Reconstruction {
             camera: self.method.rectified_camera().clone(),
+            quality,
             spline,
             grasp,
             init,

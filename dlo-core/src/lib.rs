@@ -42,6 +42,7 @@ pub mod init;
 pub mod metrics;
 pub mod pipeline;
 pub mod pose;
+pub mod quality;
 pub mod refine;
 pub mod sampling;
 pub mod skeleton;

@@ -198,6 +198,8 @@ pub struct Reconstruction {
     pub records: Vec<ViewRecord>,
     /// Per-stage timings.
     pub timings: Vec<StageTiming>,
+    /// The quality gate's verdict on the final spline.
+    pub quality: crate::quality::Quality,
 }
 
 /// Largest change of direction (rad) across a joined gap.

@@ -24,6 +24,15 @@ pub mod report;
 pub mod roscore;
 pub mod simulate;
 pub mod soak;
+
+/// The quality gate refused the estimate (`dlograsp reconstruct` exits 3): the spline file was
+/// written with its `quality` section, but the estimate must not be acted on.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct Rejected(pub String);
+
+/// The exit code of a refused estimate.
+pub const EXIT_REJECTED: u8 = 3;
 pub mod synth;
 
 /// Command line.
@@ -56,7 +65,8 @@ pub struct EpisodeOptions {
 /// The commands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
-    /// Reconstruct the DLO of a capture folder into a spline JSON.
+    /// Reconstruct the DLO of a capture folder into a spline JSON (exit 3: the quality gate
+    /// refused the estimate; the file is written with the reasons).
     Reconstruct {
         /// Capture folder (docs/formats.md).
         capture: PathBuf,
@@ -311,6 +321,10 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             let config = config_arg::resolve(&config)?;
             let summary = reconstruct::run(&capture, &out, config, report.as_deref())?;
             println!("{}", summary.one_line());
+            let quality = &summary.reconstruction.quality;
+            if !quality.accepted {
+                return Err(Rejected(format!("{}: {}", capture.display(), quality.line())).into());
+            }
             Ok(())
         }
         Command::Perceive {

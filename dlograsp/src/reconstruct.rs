@@ -1,4 +1,5 @@
-//! `dlograsp reconstruct CAPTURE --out spline.json [--config ..] [--report DIR]`.
+//! `dlograsp reconstruct CAPTURE --out spline.json [--config ..] [--report DIR]`; the spline
+//! file carries the quality gate's verdict, and a refused estimate exits 3 ([`crate::Rejected`]).
 
 use std::path::Path;
 
@@ -78,6 +79,20 @@ pub fn diagnostics(r: &Reconstruction, config: &Config) -> serde_json::Value {
                 "evaluations": s.evaluations, "cost_start": s.cost_start, "cost_end": s.cost_end,
             })).collect::<Vec<_>>(),
         })).collect::<Vec<_>>(),
+        "quality": {
+            "accepted": r.quality.accepted,
+            "reasons": r.quality.reasons,
+            "parallax_deg": r.quality.parallax_deg,
+            "length_m": r.quality.length_m,
+            "min_bend_radius_m": r.quality.min_bend_radius_m,
+            "depth_finite_on_dlo_px": r.quality.depth_on_dlo.map(|d| d.0),
+            "dlo_px_of_depth_view": r.quality.depth_on_dlo.map(|d| d.1),
+            "views": r.quality.views.iter().map(|v| json!({
+                "frame": v.frame,
+                "residual_px": v.residual_px,
+                "width_px": v.width_px,
+            })).collect::<Vec<_>>(),
+        },
         "timings_ms": r.timings.iter().map(|t| json!({"stage": t.stage, "ms": t.ns as f64 / 1e6})).collect::<Vec<_>>(),
     })
 }

@@ -389,6 +389,18 @@ impl<'a> Run<'a> {
         }
     }
 
+    /// The quality gate on the current estimate after view `i`: a refused estimate ends the
+    /// episode in the safe state, as the spline-optimiser's `Invalid` state ends the graph's.
+    fn gate(&self, i: usize) -> Result<(), EpisodeEnd> {
+        match self.estimator.quality() {
+            Some(q) if !q.accepted => Err(EpisodeEnd::Stopped {
+                stage: format!("quality[{i}]"),
+                reason: q.line(),
+            }),
+            _ => Ok(()),
+        }
+    }
+
     fn go(mut self) -> Episode {
         let mut splines = Vec::new();
         let references = references(self.scene);
@@ -457,6 +469,7 @@ impl<'a> Run<'a> {
             ));
         };
         splines.push(spline.clone());
+        self.gate(1)?;
         let config = self.estimator.method().config().clone();
         for _ in 0..config.control.cycles {
             let i = self.views.len();
@@ -474,6 +487,7 @@ impl<'a> Run<'a> {
             if let Some(spline) = self.estimator.spline() {
                 splines.push(spline.clone());
             }
+            self.gate(i)?;
         }
         let t = self.clock.now_ns();
         let grasp = self.estimator.grasp();

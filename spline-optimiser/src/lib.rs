@@ -15,8 +15,9 @@
 //! Each state carries the spline (in `map`), the frames it stems from, the final grasp of the
 //! current estimate and the control law's hover target (both in the robot's current belief,
 //! i.e. after the view alignment of `default`). When there is no usable spline after the first
-//! two views (no DLO in frame 0 or 1, an initialisation that cannot be made) the state is
-//! `Invalid`: the rt-loop then stops safely.
+//! two views (no DLO in frame 0 or 1, an initialisation that cannot be made), and when the
+//! quality gate ([`dlo_core::quality`]) refuses the estimate (the reason on stderr), the state
+//! is `Invalid`: the rt-loop then stops safely.
 
 use std::collections::VecDeque;
 
@@ -217,6 +218,13 @@ impl Optimiser {
             }
             ViewUse::Skipped { .. } => (SplineStatus::Refined, 0, f64::NAN),
         };
+        // The quality gate: a refused estimate is never handed on to be grasped.
+        if let Some(quality) = estimator.quality() {
+            if !quality.accepted {
+                eprintln!("spline-optimiser: frame {frame}: {}", quality.line());
+                return Ok(Step::State(Box::new(self.invalid())));
+            }
+        }
         let state = self
             .state(status, iterations, cost)?
             .unwrap_or_else(|| self.invalid());

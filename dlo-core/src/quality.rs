@@ -1,0 +1,379 @@
+//! The quality gate: whether an estimate may be acted on, with reasons a person can act on.
+//!
+//! A wrong estimate that looks confident is the worst outcome on the robot, so the gate looks
+//! at what makes an estimate *unobservable* or *implausible*, not at how low its cost is:
+//!
+//! * **observability** — the views must see the DLO from different directions: the largest
+//!   angle between two views' camera centres, seen from the estimate's centroid (the
+//!   triangulation angle), is at least `min_parallax_deg`. With no baseline the depth scale of
+//!   the initialisation is a guess.
+//! * **informative depth** — the anchor view's relative depth must be finite on the DLO: at
+//!   least `min_depth_coverage` of its skeleton pixels (non-finite pixels are left out of the
+//!   depth fit and counted); the initialisation back-projects only where it is, so a hole would
+//!   leave part of the DLO out of the estimate.
+//! * **thin masks** — a DLO's image is thin: a view's mask area over its skeleton length (its
+//!   mean width, px) cannot exceed the widest DLO (`max_diameter_m`) at the nearest distance the
+//!   hand camera can have to it (`min_depth_m`), `fx · D / z`. A mask of the table or of the
+//!   whole image fails this.
+//! * **plausibility** — the length within `length_m`, the tightest bend no tighter than
+//!   `min_bend_radius_m` (a fold: tighter than any DLO's own radius), every control point finite.
+//! * **per-view consistency**, of the *final* estimate only (the one a grasp is made from;
+//!   earlier ones are still to be refined) — each view's residual: the mean distance (px) from
+//!   the estimate's projection to the view's skeleton, over the samples in its image. A view
+//!   whose mask does not show this DLO where its pose says (a swapped mask, a wrong pose) stays
+//!   far from it; beyond `max_view_residual_px` it is named.
+//!
+//! The gate never changes an estimate; it says whether to use it ([`Quality::accepted`]) and
+//! why not ([`Quality::reasons`]). The `thesis` configuration has none (`enabled = false`).
+//!
+//! Measured on the bench (seed 1, `default`): a 3 mm bend limit refused 5 estimates whose
+//! grasps succeed (initial splines wiggle before refinement smooths them), and the residual
+//! check on initial estimates one more; hence the fold limit and the final-only residual.
+
+use nalgebra::Point3;
+use serde::Deserialize;
+
+use crate::bspline::BSpline;
+use crate::camera::Camera;
+use crate::pipeline::PreparedView;
+
+/// `[quality]`: the gate's limits.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct QualityConfig {
+    /// Whether the gate judges at all (the thesis had none).
+    pub enabled: bool,
+    /// The smallest triangulation angle between two views, at the estimate (degrees).
+    pub min_parallax_deg: f64,
+    /// The widest DLO (m), for the thin-mask check.
+    pub max_diameter_m: f64,
+    /// The nearest the hand camera comes to the DLO (m), for the thin-mask check.
+    pub min_depth_m: f64,
+    /// The largest mean distance of the projection to a view's skeleton (px, at the capture's
+    /// resolution).
+    pub max_view_residual_px: f64,
+    /// The DLO's length range (m).
+    pub length_m: [f64; 2],
+    /// The tightest bend (m).
+    pub min_bend_radius_m: f64,
+    /// The least fraction of the anchor's skeleton pixels with a finite depth.
+    pub min_depth_coverage: f64,
+}
+
+impl Default for QualityConfig {
+    fn default() -> Self {
+        QualityConfig {
+            enabled: true,
+            min_parallax_deg: 2.0,
+            max_diameter_m: 0.03,
+            min_depth_m: 0.15,
+            max_view_residual_px: 6.0,
+            length_m: [0.05, 3.0],
+            min_bend_radius_m: 0.0005,
+            min_depth_coverage: 0.9,
+        }
+    }
+}
+
+/// One view as the gate saw it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ViewQuality {
+    /// The frame.
+    pub frame: usize,
+    /// Mean distance of the estimate's projection to the view's skeleton (px); NaN when no
+    /// sample falls in the image.
+    pub residual_px: f64,
+    /// The mask's mean width (px): area over skeleton length.
+    pub width_px: f64,
+}
+
+/// The gate's verdict on an estimate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Quality {
+    /// Whether the estimate may be used.
+    pub accepted: bool,
+    /// Why not, one sentence each (empty when accepted).
+    pub reasons: Vec<String>,
+    /// Every view used.
+    pub views: Vec<ViewQuality>,
+    /// The largest triangulation angle between two views (degrees).
+    pub parallax_deg: f64,
+    /// The estimate's length (m).
+    pub length_m: f64,
+    /// Its tightest bend (m).
+    pub min_bend_radius_m: f64,
+    /// The anchor's skeleton pixels with a finite depth, and all of them.
+    pub depth_on_dlo: Option<(usize, usize)>,
+}
+
+/// Samples along the spline for the residuals and the bend.
+const SAMPLES: usize = 200;
+
+/// The arc-length step of the bend measure (m): a fold (the curve turning back) reads
+/// `BEND_STEP_M / 2`, a bend of radius `r ≫ BEND_STEP_M` reads `r`.
+pub const BEND_STEP_M: f64 = 0.0005;
+
+/// The tightest bend radius of `spline` (m), of its shape and not of its parametrisation: at
+/// points [`BEND_STEP_M`] apart along the curve, the circle through three neighbours, `s / (2
+/// sin(θ/2))` for the turn `θ` between the two steps.
+pub fn min_bend_radius(spline: &BSpline) -> f64 {
+    let points: Vec<Point3<f64>> = spline
+        .resample_by_arc_length(BEND_STEP_M)
+        .into_iter()
+        .map(|u| spline.point(u))
+        .collect();
+    points
+        .windows(3)
+        .filter_map(|w| {
+            let (a, b) = (w[1] - w[0], w[2] - w[1]);
+            let (na, nb) = (a.norm(), b.norm());
+            if na < BEND_STEP_M / 4.0 || nb < BEND_STEP_M / 4.0 {
+                return None;
+            }
+            let turn = (a.dot(&b) / (na * nb)).clamp(-1.0, 1.0).acos();
+            let half = (turn / 2.0).sin();
+            Some(if half <= 1e-12 {
+                f64::INFINITY
+            } else {
+                0.5 * (na + nb) / (2.0 * half)
+            })
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// The largest angle (degrees) between two views' camera centres seen from `at`.
+pub fn parallax_deg(views: &[PreparedView], at: &Point3<f64>) -> f64 {
+    let dirs: Vec<_> = views
+        .iter()
+        .filter_map(|v| (Point3::from(v.world_from_camera.translation()) - at).try_normalize(1e-12))
+        .collect();
+    let mut best: f64 = 0.0;
+    for (i, a) in dirs.iter().enumerate() {
+        for b in &dirs[i + 1..] {
+            best = best.max(a.dot(b).clamp(-1.0, 1.0).acos());
+        }
+    }
+    best.to_degrees()
+}
+
+/// The mean distance (px) of `spline`'s projection into `view` to its skeleton, NaN when no
+/// sample projects into the image.
+pub fn view_residual_px(spline: &BSpline, view: &PreparedView, camera: &Camera) -> f64 {
+    let camera_from_world = view.correction.apply(&view.world_from_camera.inverse());
+    let (u0, u1) = spline.domain();
+    let d = &view.skeleton_distance;
+    let (mut sum, mut n) = (0.0, 0usize);
+    for i in 0..SAMPLES {
+        let u = u0 + (u1 - u0) * i as f64 / (SAMPLES - 1) as f64;
+        let p = camera_from_world.transform_point(&spline.point(u));
+        let Some(px) = camera.project_pinhole(&p) else {
+            continue;
+        };
+        let (x, y) = (px.x.round(), px.y.round());
+        if x < 0.0 || y < 0.0 {
+            continue;
+        }
+        if let Some(v) = d.get(x as usize, y as usize) {
+            if v.is_finite() {
+                sum += f64::from(*v);
+                n += 1;
+            }
+        }
+    }
+    if n == 0 {
+        f64::NAN
+    } else {
+        sum / n as f64
+    }
+}
+
+/// Judges `spline` against the `views` it was estimated from, in the rectified `camera`, with
+/// the anchor's skeleton pixels of finite depth and all of them (`depth_on_dlo`); the per-view
+/// residuals are checked when it is the `final_estimate`.
+pub fn assess(
+    config: &QualityConfig,
+    spline: &BSpline,
+    views: &[PreparedView],
+    camera: &Camera,
+    depth_on_dlo: Option<(usize, usize)>,
+    final_estimate: bool,
+) -> Quality {
+    let length_m = spline.arc_length();
+    let points: Vec<Point3<f64>> = (0..SAMPLES)
+        .map(|i| {
+            let (u0, u1) = spline.domain();
+            spline.point(u0 + (u1 - u0) * i as f64 / (SAMPLES - 1) as f64)
+        })
+        .collect();
+    let centroid = Point3::from(
+        points
+            .iter()
+            .map(|p| p.coords)
+            .sum::<nalgebra::Vector3<f64>>()
+            / points.len() as f64,
+    );
+    let parallax = parallax_deg(views, &centroid);
+    let bend = min_bend_radius(spline);
+    let per_view: Vec<ViewQuality> = views
+        .iter()
+        .map(|v| ViewQuality {
+            frame: v.frame,
+            residual_px: view_residual_px(spline, v, camera),
+            width_px: v.mask.count() as f64 / v.skeleton.count().max(1) as f64,
+        })
+        .collect();
+    let mut reasons = Vec::new();
+    if config.enabled {
+        let finite = spline
+            .control_points()
+            .iter()
+            .all(|p| p.coords.iter().all(|c| c.is_finite()));
+        if !finite {
+            reasons.push("the estimate has a non-finite control point".to_string());
+        }
+        if parallax < config.min_parallax_deg {
+            reasons.push(format!(
+                "no parallax: the views see the DLO at most {parallax:.1}° apart (at least {:.1}° needed), so its depth is not observable",
+                config.min_parallax_deg
+            ));
+        }
+        if let Some((finite, total)) = depth_on_dlo {
+            let share = finite as f64 / total.max(1) as f64;
+            if share < config.min_depth_coverage {
+                reasons.push(format!(
+                    "the anchor view's depth is finite on only {:.0} % of the DLO ({finite} of {total} skeleton pixels, at least {:.0} % needed): the estimate would leave the rest out",
+                    share * 100.0,
+                    config.min_depth_coverage * 100.0
+                ));
+            }
+        }
+        let widest_px = camera.fx() * config.max_diameter_m / config.min_depth_m;
+        for v in &per_view {
+            if v.width_px > widest_px {
+                reasons.push(format!(
+                    "frame {}: its mask is {:.0} px wide on average, more than a {:.0} mm DLO at {:.2} m ({widest_px:.0} px): not a thin object",
+                    v.frame,
+                    v.width_px,
+                    config.max_diameter_m * 1e3,
+                    config.min_depth_m
+                ));
+            }
+        }
+        // The residual limit is given at 640 px width; a smaller capture scales it.
+        let limit_px = config.max_view_residual_px * camera.width() as f64 / 640.0;
+        for v in per_view.iter().filter(|_| final_estimate) {
+            // NaN: the estimate does not even project into a view that saw the DLO.
+            if v.residual_px.is_nan() || v.residual_px > limit_px {
+                reasons.push(format!(
+                    "frame {}: the estimate lies {:.1} px from its skeleton (at most {limit_px:.1} px): the view disagrees with the others (a wrong mask or pose)",
+                    v.frame, v.residual_px
+                ));
+            }
+        }
+        let [lo, hi] = config.length_m;
+        if !(lo..=hi).contains(&length_m) {
+            reasons.push(format!(
+                "the estimate is {length_m:.3} m long, outside the DLO's {lo:.2}–{hi:.2} m"
+            ));
+        }
+        if final_estimate && bend < config.min_bend_radius_m {
+            reasons.push(format!(
+                "the estimate bends with a {:.1} mm radius, tighter than {:.1} mm: no cable or tube kinks like that",
+                bend * 1e3,
+                config.min_bend_radius_m * 1e3
+            ));
+        }
+    }
+    Quality {
+        accepted: reasons.is_empty(),
+        reasons,
+        views: per_view,
+        parallax_deg: parallax,
+        length_m,
+        min_bend_radius_m: bend,
+        depth_on_dlo,
+    }
+}
+
+impl Quality {
+    /// `estimate rejected: …` (every reason), or `accepted`.
+    pub fn line(&self) -> String {
+        if self.accepted {
+            "accepted".into()
+        } else {
+            format!("estimate rejected: {}", self.reasons.join("; "))
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spline(points: &[[f64; 3]]) -> BSpline {
+        BSpline::clamped_uniform(
+            points
+                .iter()
+                .map(|p| Point3::new(p[0], p[1], p[2]))
+                .collect(),
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn the_bend_measure_reads_a_circles_radius_a_line_as_straight_and_a_fold_as_a_kink() {
+        // Control points on a circle of 0.1 m: the spline inside it bends with about that radius.
+        let circle: Vec<[f64; 3]> = (0..24)
+            .map(|i| {
+                let a = i as f64 / 23.0 * std::f64::consts::PI;
+                [0.1 * a.cos(), 0.1 * a.sin(), 0.0]
+            })
+            .collect();
+        let r = min_bend_radius(&spline(&circle));
+        assert!((0.08..0.12).contains(&r), "{r}");
+        let line = spline(&[
+            [0.0, 0.0, 0.0],
+            [0.1, 0.0, 0.0],
+            [0.2, 0.0, 0.0],
+            [0.3, 0.0, 0.0],
+        ]);
+        assert!(min_bend_radius(&line) > 1e3);
+        // Out and straight back: a fold, far tighter than any DLO bends.
+        let fold = spline(&[
+            [0.0, 0.0, 0.0],
+            [0.1, 0.0, 0.0],
+            [0.2, 0.0, 0.0],
+            [0.1, 0.0, 0.0],
+            [0.0, 0.0, 0.0],
+        ]);
+        assert!(
+            min_bend_radius(&fold) < 0.0005,
+            "{}",
+            min_bend_radius(&fold)
+        );
+    }
+
+    #[test]
+    fn the_thesis_has_no_gate_and_ours_refuses_an_implausible_length() {
+        let thesis = crate::config::Config::thesis().quality;
+        assert!(!thesis.enabled);
+        let ours = crate::config::Config::default_config().quality;
+        assert!(ours.enabled);
+        let camera = Camera::new(64, 48, 50.0, 50.0, 32.0, 24.0, Default::default()).unwrap();
+        let long = spline(&[
+            [0.0, 0.0, 0.0],
+            [10.0, 0.0, 0.0],
+            [20.0, 0.0, 0.0],
+            [29.0, 0.0, 0.0],
+        ]);
+        let q = assess(&ours, &long, &[], &camera, None, true);
+        assert!(!q.accepted);
+        assert!(
+            q.reasons.iter().any(|r| r.contains("29.000 m long")),
+            "{:?}",
+            q.reasons
+        );
+        let q = assess(&thesis, &long, &[], &camera, None, true);
+        assert!(q.accepted && q.reasons.is_empty());
+    }
+}
