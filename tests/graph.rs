@@ -687,9 +687,10 @@ fn a_recorded_run_replays_byte_identically() {
 
 #[test]
 fn the_golden_recording_replays_byte_identically() {
-    // tests/golden/run: `dlograsp run --image-divisor 4 --out tests/golden/run` (160 × 120 views
-    // keep it small). A change of the method changes it: regenerate it with that command and
-    // say why in the commit.
+    // tests/golden/run: `dlograsp run --scene cable-black-wave-s1 --image-divisor 4 --out
+    // tests/golden/run` (160 × 120 views keep it small; a scene that ends in a successful grasp),
+    // graph.toml and recording.mcap of it. A change of the method changes it: regenerate it with
+    // that command and say why in the commit.
     let _one = ONE_GRAPH_AT_A_TIME
         .lock()
         .unwrap_or_else(|e| e.into_inner());

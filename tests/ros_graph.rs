@@ -20,7 +20,8 @@ use shm_schema::{FrameHeader, MotionCommand, MotionKind, Pose7, SimTruth, TruthK
 /// One graph at a time: the runs share the machine's two cores.
 static ONE_RUN_AT_A_TIME: Mutex<()> = Mutex::new(());
 
-const SCENE: &str = "cable-black-s-curve-s1";
+/// A scene whose grasp succeeds at 160 × 120 (the gate refuses the s-curve's final estimate there).
+const SCENE: &str = "cable-black-wave-s1";
 
 /// hsr-ros-sim's run-stop button.
 const PRESS_TOPIC: &str = "/hsr_ros_sim/press_runstop";

@@ -117,16 +117,27 @@ fn tablecloth_tubes_replay_exactly(config: &str, seeds: &[u64]) -> usize {
                 continue; // stopped before the initialisation: nothing to replay
             }
             let offline = dir.path().join(format!("{layout}-s{seed}.json"));
-            ok(&dlograsp(&[
+            let run = dlograsp(&[
                 "reconstruct",
                 s(&capture),
                 "--out",
                 s(&offline),
                 "--config",
                 config,
-            ]));
-            let (live, again) = (json(&live), json(&offline));
+            ]);
             let id = format!("{config} {layout} seed {seed}");
+            // The quality gate refuses offline (exit 3) exactly the estimates it refused live.
+            let refused_live = json(&capture.join("episode.json"))["stopped"]["stage"]
+                .as_str()
+                .is_some_and(|stage| stage.starts_with("quality"));
+            let expected = if refused_live { 3 } else { 0 };
+            assert_eq!(
+                run.status.code(),
+                Some(expected),
+                "{id}: {}",
+                String::from_utf8_lossy(&run.stderr)
+            );
+            let (live, again) = (json(&live), json(&offline));
             assert_eq!(live["control_points"], again["control_points"], "{id}");
             assert_eq!(live["knots"], again["knots"], "{id}");
             assert_eq!(live["grasp"], again["grasp"], "{id}");

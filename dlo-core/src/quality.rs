@@ -49,8 +49,8 @@ pub struct QualityConfig {
     pub max_diameter_m: f64,
     /// The nearest the hand camera comes to the DLO (m), for the thin-mask check.
     pub min_depth_m: f64,
-    /// The largest mean distance of the projection to a view's skeleton (px, at the capture's
-    /// resolution).
+    /// The largest mean distance of the projection to a view's skeleton (px at 640 px width;
+    /// scaled with the capture's width, never below [`MIN_RESIDUAL_LIMIT_PX`]).
     pub max_view_residual_px: f64,
     /// The DLO's length range (m).
     pub length_m: [f64; 2],
@@ -105,6 +105,10 @@ pub struct Quality {
     /// The anchor's skeleton pixels with a finite depth, and all of them.
     pub depth_on_dlo: Option<(usize, usize)>,
 }
+
+/// The smallest per-view residual limit (px), whatever the resolution: three times the pixel
+/// grid's own error. Measured: good estimates of 160 × 120 captures read 1.8–2.2 px.
+pub const MIN_RESIDUAL_LIMIT_PX: f64 = 3.0;
 
 /// Samples along the spline for the residuals and the bend.
 const SAMPLES: usize = 200;
@@ -259,8 +263,11 @@ pub fn assess(
                 ));
             }
         }
-        // The residual limit is given at 640 px width; a smaller capture scales it.
-        let limit_px = config.max_view_residual_px * camera.width() as f64 / 640.0;
+        // The limit is given at 640 px width and scales with the capture, down to the pixel
+        // grid's own error (a skeleton up to a pixel off the centreline, a projection rounded
+        // to a pixel: a perfect estimate reads about 1 px), three times over.
+        let limit_px = (config.max_view_residual_px * camera.width() as f64 / 640.0)
+            .max(MIN_RESIDUAL_LIMIT_PX);
         for v in per_view.iter().filter(|_| final_estimate) {
             // NaN: the estimate does not even project into a view that saw the DLO.
             if v.residual_px.is_nan() || v.residual_px > limit_px {

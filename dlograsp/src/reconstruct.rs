@@ -118,9 +118,13 @@ pub fn run(
     )
     .with_context(|| format!("{}", capture_dir.display()))?;
     let compute_ms = clock.now_ns().saturating_sub(start) as f64 / 1e6;
+    // A refused estimate carries no grasp: nothing may be grasped from it.
     let file = SplineFile::new(
         &reconstruction.spline,
-        Some(&reconstruction.grasp),
+        reconstruction
+            .quality
+            .accepted
+            .then_some(&reconstruction.grasp),
         diagnostics(&reconstruction, &config),
     );
     file.write(out)?;
