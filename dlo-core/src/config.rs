@@ -363,6 +363,11 @@ impl Config {
             "in [0, 1]",
         )?;
         check(
+            positive(q.grasp_window_m),
+            "quality.grasp_window_m",
+            "> 0 (m)",
+        )?;
+        check(
             non_negative(q.min_bend_radius_m),
             "quality.min_bend_radius_m",
             "a finite value >= 0 (m)",

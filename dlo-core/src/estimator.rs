@@ -350,6 +350,7 @@ impl Estimator {
             &self.views,
             self.method.rectified_camera(),
             self.anchor_depth_finite,
+            crate::grasp::grasp_parameter(spline, config.grasp.point),
             self.records.len() >= 2 + config.control.cycles,
         ))
     }
@@ -372,6 +373,7 @@ impl Estimator {
             &self.views,
             self.method.rectified_camera(),
             self.anchor_depth_finite,
+            crate::grasp::grasp_parameter(&spline, self.method.config().grasp.point),
             true,
         );
         Ok(Reconstruction {

@@ -15,20 +15,27 @@
 //!   mean width, px) cannot exceed the widest DLO (`max_diameter_m`) at the nearest distance the
 //!   hand camera can have to it (`min_depth_m`), `fx · D / z`. A mask of the table or of the
 //!   whole image fails this.
-//! * **plausibility** — the length within `length_m`, the tightest bend no tighter than
-//!   `min_bend_radius_m` (a fold: tighter than any DLO's own radius), every control point finite.
-//! * **per-view consistency**, of the *final* estimate only (the one a grasp is made from;
-//!   earlier ones are still to be refined) — each view's residual: the mean distance (px) from
-//!   the estimate's projection to the view's skeleton, over the samples in its image. A view
-//!   whose mask does not show this DLO where its pose says (a swapped mask, a wrong pose) stays
-//!   far from it; beyond `max_view_residual_px` it is named.
+//! * **plausibility** — the length within `length_m`, every control point finite.
+//! * **the grasp's part**, of the *final* estimate only (the one a grasp is made from; earlier
+//!   ones are still to be refined), within `grasp_window_m` of the grasp point along the DLO —
+//!   where the fingers close and the approach aims: no bend tighter than `min_bend_radius_m`
+//!   (a fold: tighter than any DLO's own radius), and each view's residual there, the median
+//!   distance (px) from its projection to the view's skeleton, at most `max_view_residual_px`.
+//!   A view whose mask does not show this DLO where its pose says (a swapped mask, a wrong pose)
+//!   stays far from it and is named.
 //!
 //! The gate never changes an estimate; it says whether to use it ([`Quality::accepted`]) and
 //! why not ([`Quality::reasons`]). The `thesis` configuration has none (`enabled = false`).
 //!
-//! Measured on the bench (seed 1, `default`): a 3 mm bend limit refused 5 estimates whose
-//! grasps succeed (initial splines wiggle before refinement smooths them), and the residual
-//! check on initial estimates one more; hence the fold limit and the final-only residual.
+//! What the limits of `default` rest on, measured on the bench (`default` against the same
+//! configuration ungated, seeds 1–3): the gross checks (parallax, depth, thin masks, length)
+//! refused no episode there; they are for inputs that are broken. The view residual is a gross
+//! disagreement at 40 px: 6 px over the whole estimate refused 8 grasps that succeed on seed 2
+//! (modelled masks with gaps and false branches), and 6 px near the grasp point (mean or median)
+//! still 1–2 per seed, with residuals up to 23 px in views whose grasps succeed; a swapped mask
+//! reads 178 px. A bend limit (3 mm, or a 0.5 mm fold on an arc-length measure, whole or near the
+//! grasp) refused successful grasps too, so `default` has it off (`min_bend_radius_m = 0`); the
+//! measure stays in the verdict (`min_bend_radius_m`, `grasp_bend_radius_m`).
 
 use nalgebra::Point3;
 use serde::Deserialize;
@@ -49,7 +56,7 @@ pub struct QualityConfig {
     pub max_diameter_m: f64,
     /// The nearest the hand camera comes to the DLO (m), for the thin-mask check.
     pub min_depth_m: f64,
-    /// The largest mean distance of the projection to a view's skeleton (px at 640 px width;
+    /// The largest median distance of the projection to a view's skeleton (px at 640 px width;
     /// scaled with the capture's width, never below [`MIN_RESIDUAL_LIMIT_PX`]).
     pub max_view_residual_px: f64,
     /// The DLO's length range (m).
@@ -58,6 +65,10 @@ pub struct QualityConfig {
     pub min_bend_radius_m: f64,
     /// The least fraction of the anchor's skeleton pixels with a finite depth.
     pub min_depth_coverage: f64,
+    /// The part of the estimate the residuals and the bend of the final estimate are judged
+    /// on: within this length of the grasp point (m), where the fingers close and the approach
+    /// aims.
+    pub grasp_window_m: f64,
 }
 
 impl Default for QualityConfig {
@@ -67,10 +78,11 @@ impl Default for QualityConfig {
             min_parallax_deg: 2.0,
             max_diameter_m: 0.03,
             min_depth_m: 0.15,
-            max_view_residual_px: 6.0,
+            max_view_residual_px: 40.0,
             length_m: [0.05, 3.0],
-            min_bend_radius_m: 0.0005,
+            min_bend_radius_m: 0.0,
             min_depth_coverage: 0.9,
+            grasp_window_m: 0.05,
         }
     }
 }
@@ -80,9 +92,11 @@ impl Default for QualityConfig {
 pub struct ViewQuality {
     /// The frame.
     pub frame: usize,
-    /// Mean distance of the estimate's projection to the view's skeleton (px); NaN when no
-    /// sample falls in the image.
+    /// Median distance of the projection of the estimate's part near the grasp point to the
+    /// view's skeleton (px); NaN when that part is not in the image.
     pub residual_px: f64,
+    /// The same over the whole estimate (px).
+    pub residual_all_px: f64,
     /// The mask's mean width (px): area over skeleton length.
     pub width_px: f64,
 }
@@ -102,6 +116,8 @@ pub struct Quality {
     pub length_m: f64,
     /// Its tightest bend (m).
     pub min_bend_radius_m: f64,
+    /// Its tightest bend near the grasp point (m).
+    pub grasp_bend_radius_m: f64,
     /// The anchor's skeleton pixels with a finite depth, and all of them.
     pub depth_on_dlo: Option<(usize, usize)>,
 }
@@ -121,11 +137,12 @@ pub const BEND_STEP_M: f64 = 0.0005;
 /// points [`BEND_STEP_M`] apart along the curve, the circle through three neighbours, `s / (2
 /// sin(θ/2))` for the turn `θ` between the two steps.
 pub fn min_bend_radius(spline: &BSpline) -> f64 {
-    let points: Vec<Point3<f64>> = spline
-        .resample_by_arc_length(BEND_STEP_M)
-        .into_iter()
-        .map(|u| spline.point(u))
-        .collect();
+    bend_radius_over(spline, &spline.resample_by_arc_length(BEND_STEP_M))
+}
+
+/// [`min_bend_radius`] over the parameters `params` (consecutive ones [`BEND_STEP_M`] apart).
+fn bend_radius_over(spline: &BSpline, params: &[f64]) -> f64 {
+    let points: Vec<Point3<f64>> = params.iter().map(|&u| spline.point(u)).collect();
     points
         .windows(3)
         .filter_map(|w| {
@@ -145,6 +162,19 @@ pub fn min_bend_radius(spline: &BSpline) -> f64 {
         .fold(f64::INFINITY, f64::min)
 }
 
+/// The parameters of the part of `spline` within `half_m` of the parameter `u` along its
+/// length, [`BEND_STEP_M`] apart.
+pub fn window(spline: &BSpline, u: f64, half_m: f64) -> Vec<f64> {
+    let (u0, _) = spline.domain();
+    let total = spline.arc_length();
+    let at = spline.arc_length_between(u0, u);
+    let (from, to) = ((at - half_m).max(0.0), (at + half_m).min(total));
+    let n = (((to - from) / BEND_STEP_M).ceil() as usize).max(1);
+    (0..=n)
+        .map(|i| spline.param_at_arc_length(from + (to - from) * i as f64 / n as f64))
+        .collect()
+}
+
 /// The largest angle (degrees) between two views' camera centres seen from `at`.
 pub fn parallax_deg(views: &[PreparedView], at: &Point3<f64>) -> f64 {
     let dirs: Vec<_> = views
@@ -160,35 +190,36 @@ pub fn parallax_deg(views: &[PreparedView], at: &Point3<f64>) -> f64 {
     best.to_degrees()
 }
 
-/// The mean distance (px) of `spline`'s projection into `view` to its skeleton, NaN when no
-/// sample projects into the image.
-pub fn view_residual_px(spline: &BSpline, view: &PreparedView, camera: &Camera) -> f64 {
+/// The median distance (px) of the points of `spline` at `params`, projected into `view`, to
+/// its skeleton; NaN when none projects into the image. The median, not the mean: a gap in the
+/// view's mask (a skeleton missing under part of the estimate) reads far without the estimate
+/// being wrong, and a gap shorter than half the part does not move the median.
+pub fn view_residual_px(
+    spline: &BSpline,
+    params: &[f64],
+    view: &PreparedView,
+    camera: &Camera,
+) -> f64 {
     let camera_from_world = view.correction.apply(&view.world_from_camera.inverse());
-    let (u0, u1) = spline.domain();
     let d = &view.skeleton_distance;
-    let (mut sum, mut n) = (0.0, 0usize);
-    for i in 0..SAMPLES {
-        let u = u0 + (u1 - u0) * i as f64 / (SAMPLES - 1) as f64;
-        let p = camera_from_world.transform_point(&spline.point(u));
-        let Some(px) = camera.project_pinhole(&p) else {
-            continue;
-        };
-        let (x, y) = (px.x.round(), px.y.round());
-        if x < 0.0 || y < 0.0 {
-            continue;
-        }
-        if let Some(v) = d.get(x as usize, y as usize) {
-            if v.is_finite() {
-                sum += f64::from(*v);
-                n += 1;
+    let mut distances: Vec<f64> = params
+        .iter()
+        .filter_map(|&u| {
+            let p = camera_from_world.transform_point(&spline.point(u));
+            let px = camera.project_pinhole(&p)?;
+            let (x, y) = (px.x.round(), px.y.round());
+            if x < 0.0 || y < 0.0 {
+                return None;
             }
-        }
+            let v = d.get(x as usize, y as usize)?;
+            v.is_finite().then_some(f64::from(*v))
+        })
+        .collect();
+    if distances.is_empty() {
+        return f64::NAN;
     }
-    if n == 0 {
-        f64::NAN
-    } else {
-        sum / n as f64
-    }
+    distances.sort_by(f64::total_cmp);
+    distances[distances.len() / 2]
 }
 
 /// Judges `spline` against the `views` it was estimated from, in the rectified `camera`, with
@@ -200,9 +231,11 @@ pub fn assess(
     views: &[PreparedView],
     camera: &Camera,
     depth_on_dlo: Option<(usize, usize)>,
+    grasp_u: f64,
     final_estimate: bool,
 ) -> Quality {
     let length_m = spline.arc_length();
+    let near_grasp = window(spline, grasp_u, config.grasp_window_m);
     let points: Vec<Point3<f64>> = (0..SAMPLES)
         .map(|i| {
             let (u0, u1) = spline.domain();
@@ -218,11 +251,19 @@ pub fn assess(
     );
     let parallax = parallax_deg(views, &centroid);
     let bend = min_bend_radius(spline);
+    let grasp_bend = bend_radius_over(spline, &near_grasp);
+    let everywhere: Vec<f64> = (0..SAMPLES)
+        .map(|i| {
+            let (u0, u1) = spline.domain();
+            u0 + (u1 - u0) * i as f64 / (SAMPLES - 1) as f64
+        })
+        .collect();
     let per_view: Vec<ViewQuality> = views
         .iter()
         .map(|v| ViewQuality {
             frame: v.frame,
-            residual_px: view_residual_px(spline, v, camera),
+            residual_px: view_residual_px(spline, &near_grasp, v, camera),
+            residual_all_px: view_residual_px(spline, &everywhere, v, camera),
             width_px: v.mask.count() as f64 / v.skeleton.count().max(1) as f64,
         })
         .collect();
@@ -268,11 +309,11 @@ pub fn assess(
         // to a pixel: a perfect estimate reads about 1 px), three times over.
         let limit_px = (config.max_view_residual_px * camera.width() as f64 / 640.0)
             .max(MIN_RESIDUAL_LIMIT_PX);
+        // NaN: the view does not see the grasp's part of the DLO; it says nothing about it.
         for v in per_view.iter().filter(|_| final_estimate) {
-            // NaN: the estimate does not even project into a view that saw the DLO.
-            if v.residual_px.is_nan() || v.residual_px > limit_px {
+            if v.residual_px > limit_px {
                 reasons.push(format!(
-                    "frame {}: the estimate lies {:.1} px from its skeleton (at most {limit_px:.1} px): the view disagrees with the others (a wrong mask or pose)",
+                    "frame {}: the estimate lies {:.1} px from its skeleton near the grasp point (at most {limit_px:.1} px): the view disagrees with the others (a wrong mask or pose)",
                     v.frame, v.residual_px
                 ));
             }
@@ -283,10 +324,10 @@ pub fn assess(
                 "the estimate is {length_m:.3} m long, outside the DLO's {lo:.2}–{hi:.2} m"
             ));
         }
-        if final_estimate && bend < config.min_bend_radius_m {
+        if final_estimate && grasp_bend < config.min_bend_radius_m {
             reasons.push(format!(
-                "the estimate bends with a {:.1} mm radius, tighter than {:.1} mm: no cable or tube kinks like that",
-                bend * 1e3,
+                "the estimate bends with a {:.1} mm radius near the grasp point, tighter than {:.1} mm: no cable or tube kinks like that",
+                grasp_bend * 1e3,
                 config.min_bend_radius_m * 1e3
             ));
         }
@@ -298,6 +339,7 @@ pub fn assess(
         parallax_deg: parallax,
         length_m,
         min_bend_radius_m: bend,
+        grasp_bend_radius_m: grasp_bend,
         depth_on_dlo,
     }
 }
@@ -373,14 +415,14 @@ mod tests {
             [20.0, 0.0, 0.0],
             [29.0, 0.0, 0.0],
         ]);
-        let q = assess(&ours, &long, &[], &camera, None, true);
+        let q = assess(&ours, &long, &[], &camera, None, 0.5, true);
         assert!(!q.accepted);
         assert!(
             q.reasons.iter().any(|r| r.contains("29.000 m long")),
             "{:?}",
             q.reasons
         );
-        let q = assess(&thesis, &long, &[], &camera, None, true);
+        let q = assess(&thesis, &long, &[], &camera, None, 0.5, true);
         assert!(q.accepted && q.reasons.is_empty());
     }
 }

@@ -85,11 +85,13 @@ pub fn diagnostics(r: &Reconstruction, config: &Config) -> serde_json::Value {
             "parallax_deg": r.quality.parallax_deg,
             "length_m": r.quality.length_m,
             "min_bend_radius_m": r.quality.min_bend_radius_m,
+            "grasp_bend_radius_m": r.quality.grasp_bend_radius_m,
             "depth_finite_on_dlo_px": r.quality.depth_on_dlo.map(|d| d.0),
             "dlo_px_of_depth_view": r.quality.depth_on_dlo.map(|d| d.1),
             "views": r.quality.views.iter().map(|v| json!({
                 "frame": v.frame,
                 "residual_px": v.residual_px,
+                "residual_all_px": v.residual_all_px,
                 "width_px": v.width_px,
             })).collect::<Vec<_>>(),
         },

@@ -34,7 +34,7 @@ pub mod motion;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use crossbeam_channel::{Receiver, Sender, TrySendError};
+use crossbeam_channel::{Receiver, Sender};
 use dlo_core::grid::Grid;
 use dlo_core::pose::{CameraOptical, Palm, Pose, World};
 use dlo_graph::config::{RobotSection, RosSimSection};
@@ -43,16 +43,17 @@ use dlo_ipc::convert::{camera_to_wire, pose_to_wire};
 use dlo_ipc::{monotonic_ns, GraphError, GraphNode, Notify, PortError, WakeError};
 use hsr_sim::episode::{stream_seed, ROBOT_STREAM, WRENCH_STREAM};
 use hsr_sim::gripper::Gripper;
-use hsr_sim::layout::{Scene, SceneSpec};
+use hsr_sim::layout::Scene;
 use hsr_sim::render::Renderer;
 use hsr_sim::rig::{hand_camera_scaled, Rig};
 use hsr_sim::robot::{RobotSpec, SimRobot};
 use iceoryx2::port::publisher::Publisher as ShmPublisher;
 use iceoryx2::service::ipc;
-use nalgebra::{Point3, Quaternion, UnitQuaternion, Vector3};
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use ros_adapter::msg::{geometry_msgs, sensor_msgs, std_msgs, tf2_msgs};
+use ros_adapter::ros_node::{self, RosError};
 use shm_schema::services::{self, SIM_CAMERA_TRUTH, SIM_ROBOT_TRUTH};
 use shm_schema::{SchemaError, SimTruth, TruthKind};
 
@@ -85,40 +86,12 @@ pub enum SimError {
     /// The simulation needs `[sim]`.
     #[error(transparent)]
     MissingSim(#[from] MissingSim),
-    /// `[sim] scene` is not a scene.
-    #[error("sim.scene `{scene}`: {reason}")]
-    Scene {
-        /// The value.
-        scene: String,
-        /// Why.
-        reason: String,
-    },
-    /// `[sim] robot` is not a robot model.
-    #[error("sim.robot `{robot}`: {reason}")]
-    Robot {
-        /// The value.
-        robot: String,
-        /// Why.
-        reason: String,
-    },
-    /// The ROS master cannot be reached.
-    #[error("cannot join the ROS master at {uri}: {detail}")]
-    Master {
-        /// `ROS_MASTER_URI`.
-        uri: String,
-        /// rosrust's reason.
-        detail: String,
-    },
-    /// A topic could not be advertised or subscribed.
-    #[error("{topic}: cannot {action}: {detail}")]
-    Topic {
-        /// The topic.
-        topic: String,
-        /// `advertise` or `subscribe`.
-        action: &'static str,
-        /// rosrust's reason.
-        detail: String,
-    },
+    /// The scene or the robot model of `[sim]` is not one.
+    #[error(transparent)]
+    Setup(sim_robot::SimRobotError),
+    /// Joining the master, advertising or subscribing failed.
+    #[error(transparent)]
+    Ros(#[from] RosError),
     /// The camera thread could not start.
     #[error("cannot start the camera thread")]
     Thread(#[source] std::io::Error),
@@ -180,60 +153,14 @@ fn setup(config: &GraphConfig) -> Result<Setup, SimError> {
     let Some(RobotSection::RosSim(ros_sim)) = &config.robot else {
         return Err(SimError::NotRosSim);
     };
-    let sim = config.sim(NAME)?;
-    let spec = SceneSpec::parse_id(&sim.scene).map_err(|reason| SimError::Scene {
-        scene: sim.scene.clone(),
-        reason,
-    })?;
-    let robot = RobotSpec::parse(&sim.robot).map_err(|reason| SimError::Robot {
-        robot: sim.robot.clone(),
-        reason,
-    })?;
-    let scene = Scene::generate(spec);
-    let centre = Point3::new(
-        scene.table.centre.x,
-        scene.table.centre.y,
-        scene.table.height_m,
-    );
-    let start = Rig::default().initial_palm(centre);
+    // The same scene, robot model and start as sim-robot's.
+    let (scene, spec, start) = sim_robot::setup(config).map_err(SimError::Setup)?;
     Ok(Setup {
         scene,
-        spec: robot,
+        spec,
         start,
         ros_sim: ros_sim.clone(),
-        image_divisor: sim.image_divisor,
-    })
-}
-
-fn advertise<T: rosrust::Message>(
-    topic: &str,
-    latched: bool,
-) -> Result<rosrust::Publisher<T>, SimError> {
-    let mut p = rosrust::publish(topic, 4).map_err(|e| SimError::Topic {
-        topic: topic.into(),
-        action: "advertise",
-        detail: e.to_string(),
-    })?;
-    p.set_latching(latched);
-    Ok(p)
-}
-
-fn subscribe<T: rosrust::Message>(
-    topic: &str,
-    tx: &Sender<Inbox>,
-    wrap: impl Fn(T) -> Inbox + Send + 'static,
-) -> Result<rosrust::Subscriber, SimError> {
-    let tx = tx.clone();
-    let name = topic.to_string();
-    rosrust::subscribe(topic, 8, move |m: T| {
-        if let Err(TrySendError::Full(_)) = tx.try_send(wrap(m)) {
-            eprintln!("{NAME}: {name}: message dropped (the main loop is behind)");
-        }
-    })
-    .map_err(|e| SimError::Topic {
-        topic: topic.into(),
-        action: "subscribe",
-        detail: e.to_string(),
+        image_divisor: config.sim(NAME)?.image_divisor,
     })
 }
 
@@ -263,33 +190,29 @@ struct Ros {
 impl Ros {
     fn open(config: &GraphConfig) -> Result<Self, SimError> {
         let ros = &config.ros;
-        rosrust::try_init_with_options(ROS_NODE, false).map_err(|e| SimError::Master {
-            uri: std::env::var("ROS_MASTER_URI")
-                .unwrap_or_else(|_| "(ROS_MASTER_URI unset)".into()),
-            detail: e.to_string(),
-        })?;
+        ros_node::join(ROS_NODE)?;
         let (tx, inbox) = crossbeam_channel::bounded(64);
         let subscribers = vec![
-            subscribe(&ros.hand_goal_topic, &tx, Inbox::Goal)?,
-            subscribe(&ros.gripper_topic, &tx, |m: std_msgs::Bool| {
+            ros_node::subscribe(NAME, &ros.hand_goal_topic, 8, &tx, Inbox::Goal)?,
+            ros_node::subscribe(NAME, &ros.gripper_topic, 8, &tx, |m: std_msgs::Bool| {
                 Inbox::Gripper(m.data)
             })?,
-            subscribe(RUNSTOP_PRESS_TOPIC, &tx, |m: std_msgs::Bool| {
+            ros_node::subscribe(NAME, RUNSTOP_PRESS_TOPIC, 8, &tx, |m: std_msgs::Bool| {
                 Inbox::PressRunStop(m.data)
             })?,
         ];
         Ok(Ros {
             _subscribers: subscribers,
             inbox,
-            image: advertise(&ros.image_topic, false)?,
-            info: advertise(&ros.camera_info_topic, false)?,
-            tf: advertise("/tf", false)?,
-            tf_static: advertise("/tf_static", true)?,
-            joints: advertise(&ros.joint_states_topic, false)?,
-            wrench: advertise(&ros.wrench_topic, false)?,
-            runstop: advertise(&ros.runstop_topic, false)?,
-            goal_result: advertise(&ros.hand_goal_result_topic, false)?,
-            gripper_result: advertise(&ros.gripper_result_topic, false)?,
+            image: ros_node::advertise(&ros.image_topic, false)?,
+            info: ros_node::advertise(&ros.camera_info_topic, false)?,
+            tf: ros_node::advertise("/tf", false)?,
+            tf_static: ros_node::advertise("/tf_static", true)?,
+            joints: ros_node::advertise(&ros.joint_states_topic, false)?,
+            wrench: ros_node::advertise(&ros.wrench_topic, false)?,
+            runstop: ros_node::advertise(&ros.runstop_topic, false)?,
+            goal_result: ros_node::advertise(&ros.hand_goal_result_topic, false)?,
+            gripper_result: ros_node::advertise(&ros.gripper_result_topic, false)?,
         })
     }
 }

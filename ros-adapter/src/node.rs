@@ -16,7 +16,7 @@
 
 use std::time::Duration;
 
-use crossbeam_channel::{Receiver, Sender, TrySendError};
+use crossbeam_channel::{Receiver, Sender};
 use dlo_graph::config::{CameraSection, RobotSection};
 use dlo_graph::GraphConfig;
 use dlo_ipc::wake::TICK;
@@ -33,6 +33,7 @@ use crate::machine::{Action, Image, Machine, Settings};
 use crate::msg::{
     diagnostic_msgs, geometry_msgs, sensor_msgs, std_msgs, tf2_msgs, visualization_msgs,
 };
+use crate::ros_node::{self, RosError};
 use crate::safety::GoalLimits;
 
 /// The node's name in the graph.
@@ -54,15 +55,9 @@ pub enum AdapterError {
     /// ROS has no use for it.
     #[error("the ros-adapter serves camera and robot together: set [camera] source = \"ros\" and [robot] source = \"ros\" (or no [robot])")]
     Roles,
-    /// The ROS master cannot be reached or the node cannot register: is `roscore` running at
-    /// `ROS_MASTER_URI`?
-    #[error("cannot join the ROS master at {uri}: {detail}")]
-    Master {
-        /// `ROS_MASTER_URI`.
-        uri: String,
-        /// rosrust's reason.
-        detail: String,
-    },
+    /// Joining the master, advertising or subscribing failed.
+    #[error(transparent)]
+    Ros(#[from] RosError),
     /// A topic could not be advertised or subscribed.
     #[error("{topic}: cannot {action}: {detail}")]
     Topic {
@@ -179,34 +174,6 @@ pub fn settings(config: &GraphConfig) -> Settings {
     }
 }
 
-fn advertise<T: rosrust::Message>(topic: &str) -> Result<rosrust::Publisher<T>, AdapterError> {
-    rosrust::publish(topic, 4).map_err(|e| AdapterError::Topic {
-        topic: topic.into(),
-        action: "advertise",
-        detail: e.to_string(),
-    })
-}
-
-fn subscribe<T: rosrust::Message>(
-    topic: &str,
-    queue: usize,
-    tx: &Sender<Inbox>,
-    wrap: impl Fn(T) -> Inbox + Send + 'static,
-) -> Result<rosrust::Subscriber, AdapterError> {
-    let tx = tx.clone();
-    let name = topic.to_string();
-    rosrust::subscribe(topic, queue, move |m: T| {
-        if let Err(TrySendError::Full(_)) = tx.try_send(wrap(m)) {
-            eprintln!("{NAME}: {name}: message dropped (the main loop is behind)");
-        }
-    })
-    .map_err(|e| AdapterError::Topic {
-        topic: topic.into(),
-        action: "subscribe",
-        detail: e.to_string(),
-    })
-}
-
 /// The ROS side: subscriptions (kept alive) and publishers.
 struct Ros {
     _subscribers: Vec<rosrust::Subscriber>,
@@ -222,55 +189,55 @@ struct Ros {
 impl Ros {
     fn open(config: &GraphConfig) -> Result<Self, AdapterError> {
         let ros = &config.ros;
-        rosrust::try_init_with_options(&ros.node_name, false).map_err(|e| {
-            AdapterError::Master {
-                uri: std::env::var("ROS_MASTER_URI")
-                    .unwrap_or_else(|_| "(ROS_MASTER_URI unset)".into()),
-                detail: e.to_string(),
-            }
-        })?;
+        ros_node::join(&ros.node_name)?;
         let (tx, inbox) = crossbeam_channel::bounded(INBOX);
         let subscribers = vec![
-            subscribe(&ros.image_topic, 2, &tx, |msg: sensor_msgs::Image| {
+            ros_node::subscribe(NAME, &ros.image_topic, 2, &tx, |msg: sensor_msgs::Image| {
                 Inbox::Image(Box::new(Image {
                     msg,
                     received_mono_ns: monotonic_ns(),
                     received_ros_ns: stamp_ns(&rosrust::now()),
                 }))
             })?,
-            subscribe(&ros.camera_info_topic, 2, &tx, |m| Inbox::Info(Box::new(m)))?,
-            subscribe("/tf", 100, &tx, |m| Inbox::Tf(m, false))?,
-            subscribe("/tf_static", 100, &tx, |m| Inbox::Tf(m, true))?,
-            subscribe(&ros.joint_states_topic, 10, &tx, |m| {
+            ros_node::subscribe(NAME, &ros.camera_info_topic, 2, &tx, |m| {
+                Inbox::Info(Box::new(m))
+            })?,
+            ros_node::subscribe(NAME, "/tf", 100, &tx, |m| Inbox::Tf(m, false))?,
+            ros_node::subscribe(NAME, "/tf_static", 100, &tx, |m| Inbox::Tf(m, true))?,
+            ros_node::subscribe(NAME, &ros.joint_states_topic, 10, &tx, |m| {
                 Inbox::Joints(Box::new(m), monotonic_ns())
             })?,
-            subscribe(&ros.wrench_topic, 10, &tx, |m| {
+            ros_node::subscribe(NAME, &ros.wrench_topic, 10, &tx, |m| {
                 Inbox::Wrench(Box::new(m), monotonic_ns())
             })?,
-            subscribe(&ros.runstop_topic, 4, &tx, |m: std_msgs::Bool| {
+            ros_node::subscribe(NAME, &ros.runstop_topic, 4, &tx, |m: std_msgs::Bool| {
                 Inbox::RunStop(m.data)
             })?,
-            subscribe(&ros.hand_goal_result_topic, 4, &tx, |m: std_msgs::Bool| {
-                Inbox::GoalResult(m.data)
-            })?,
-            subscribe(&ros.gripper_result_topic, 4, &tx, |m: std_msgs::Bool| {
-                Inbox::GripperResult(m.data)
-            })?,
+            ros_node::subscribe(
+                NAME,
+                &ros.hand_goal_result_topic,
+                4,
+                &tx,
+                |m: std_msgs::Bool| Inbox::GoalResult(m.data),
+            )?,
+            ros_node::subscribe(
+                NAME,
+                &ros.gripper_result_topic,
+                4,
+                &tx,
+                |m: std_msgs::Bool| Inbox::GripperResult(m.data),
+            )?,
         ];
         watch_master(tx.clone())?;
-        let mut markers = advertise(&ros.markers_topic)?;
-        markers.set_latching(true);
-        let mut grasp = advertise(&ros.grasp_pose_topic)?;
-        grasp.set_latching(true);
-        let mut view_poses = advertise(&ros.view_poses_topic)?;
-        view_poses.set_latching(true);
-        let mut status = advertise(&ros.status_topic)?;
-        status.set_latching(true);
+        let markers = ros_node::advertise(&ros.markers_topic, true)?;
+        let grasp = ros_node::advertise(&ros.grasp_pose_topic, true)?;
+        let view_poses = ros_node::advertise(&ros.view_poses_topic, true)?;
+        let status = ros_node::advertise(&ros.status_topic, true)?;
         Ok(Ros {
             _subscribers: subscribers,
             inbox,
-            goals: advertise(&ros.hand_goal_topic)?,
-            gripper: advertise(&ros.gripper_topic)?,
+            goals: ros_node::advertise(&ros.hand_goal_topic, false)?,
+            gripper: ros_node::advertise(&ros.gripper_topic, false)?,
             markers,
             grasp,
             view_poses,
