@@ -64,7 +64,7 @@ pub use kinds::{
 };
 pub use motion::{MotionCommand, RobotState};
 pub use services::{ServiceSpec, SCHEMA_VERSION_KEY};
-pub use sim::SimTruth;
+pub use sim::{SimTruth, IMAGE_TRUTH_TOLERANCE_NS};
 pub use spline::{
     GraspState, SplineState, MAX_CONTROL_POINTS, MAX_FRAMES, MAX_KNOTS, SPLINE_DEGREE,
 };
