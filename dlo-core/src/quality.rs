@@ -137,12 +137,16 @@ pub const BEND_STEP_M: f64 = 0.0005;
 /// points [`BEND_STEP_M`] apart along the curve, the circle through three neighbours, `s / (2
 /// sin(θ/2))` for the turn `θ` between the two steps.
 pub fn min_bend_radius(spline: &BSpline) -> f64 {
-    bend_radius_over(spline, &spline.resample_by_arc_length(BEND_STEP_M))
+    let points: Vec<Point3<f64>> = spline
+        .resample_by_arc_length(BEND_STEP_M)
+        .into_iter()
+        .map(|u| spline.point(u))
+        .collect();
+    bend_radius_over(&points)
 }
 
-/// [`min_bend_radius`] over the parameters `params` (consecutive ones [`BEND_STEP_M`] apart).
-fn bend_radius_over(spline: &BSpline, params: &[f64]) -> f64 {
-    let points: Vec<Point3<f64>> = params.iter().map(|&u| spline.point(u)).collect();
+/// [`min_bend_radius`] over `points` along a curve, [`BEND_STEP_M`] apart.
+fn bend_radius_over(points: &[Point3<f64>]) -> f64 {
     points
         .windows(3)
         .filter_map(|w| {
@@ -190,23 +194,17 @@ pub fn parallax_deg(views: &[PreparedView], at: &Point3<f64>) -> f64 {
     best.to_degrees()
 }
 
-/// The median distance (px) of the points of `spline` at `params`, projected into `view`, to
-/// its skeleton; NaN when none projects into the image. The median, not the mean: a gap in the
-/// view's mask (a skeleton missing under part of the estimate) reads far without the estimate
-/// being wrong, and a gap shorter than half the part does not move the median.
-pub fn view_residual_px(
-    spline: &BSpline,
-    params: &[f64],
-    view: &PreparedView,
-    camera: &Camera,
-) -> f64 {
+/// The median distance (px) of `points` (on the estimate, in the world), projected into
+/// `view`, to its skeleton; NaN when none projects into the image. The median, not the mean: a
+/// gap in the view's mask (a skeleton missing under part of the estimate) reads far without the
+/// estimate being wrong, and a gap shorter than half the part does not move the median.
+pub fn view_residual_px(points: &[Point3<f64>], view: &PreparedView, camera: &Camera) -> f64 {
     let camera_from_world = view.correction.apply(&view.world_from_camera.inverse());
     let d = &view.skeleton_distance;
-    let mut distances: Vec<f64> = params
+    let mut distances: Vec<f64> = points
         .iter()
-        .filter_map(|&u| {
-            let p = camera_from_world.transform_point(&spline.point(u));
-            let px = camera.project_pinhole(&p)?;
+        .filter_map(|p| {
+            let px = camera.project_pinhole(&camera_from_world.transform_point(p))?;
             let (x, y) = (px.x.round(), px.y.round());
             if x < 0.0 || y < 0.0 {
                 return None;
@@ -236,11 +234,10 @@ pub fn assess(
 ) -> Quality {
     let length_m = spline.arc_length();
     let near_grasp = window(spline, grasp_u, config.grasp_window_m);
+    let grasp_points: Vec<Point3<f64>> = near_grasp.iter().map(|&u| spline.point(u)).collect();
+    let (u0, u1) = spline.domain();
     let points: Vec<Point3<f64>> = (0..SAMPLES)
-        .map(|i| {
-            let (u0, u1) = spline.domain();
-            spline.point(u0 + (u1 - u0) * i as f64 / (SAMPLES - 1) as f64)
-        })
+        .map(|i| spline.point(u0 + (u1 - u0) * i as f64 / (SAMPLES - 1) as f64))
         .collect();
     let centroid = Point3::from(
         points
@@ -251,19 +248,13 @@ pub fn assess(
     );
     let parallax = parallax_deg(views, &centroid);
     let bend = min_bend_radius(spline);
-    let grasp_bend = bend_radius_over(spline, &near_grasp);
-    let everywhere: Vec<f64> = (0..SAMPLES)
-        .map(|i| {
-            let (u0, u1) = spline.domain();
-            u0 + (u1 - u0) * i as f64 / (SAMPLES - 1) as f64
-        })
-        .collect();
+    let grasp_bend = bend_radius_over(&grasp_points);
     let per_view: Vec<ViewQuality> = views
         .iter()
         .map(|v| ViewQuality {
             frame: v.frame,
-            residual_px: view_residual_px(spline, &near_grasp, v, camera),
-            residual_all_px: view_residual_px(spline, &everywhere, v, camera),
+            residual_px: view_residual_px(&grasp_points, v, camera),
+            residual_all_px: view_residual_px(&points, v, camera),
             width_px: v.mask.count() as f64 / v.skeleton.count().max(1) as f64,
         })
         .collect();

@@ -21,7 +21,8 @@ pub mod profile;
 pub mod reconstruct;
 pub mod replay;
 pub mod report;
-pub mod roscore;
+/// The ROS master of a run through ROS (the ros-adapter's [`ros_adapter::roscore`]).
+pub use ros_adapter::roscore;
 pub mod simulate;
 pub mod soak;
 

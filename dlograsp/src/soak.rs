@@ -182,8 +182,7 @@ pub fn run(args: &SoakArgs, mut progress: impl FnMut(&SoakEpisode)) -> anyhow::R
     anyhow::ensure!(args.repeat_every > 0, "--repeat-every must be at least 1");
     std::fs::create_dir_all(&args.out).with_context(|| format!("{}", args.out.display()))?;
     let mut episodes: Vec<SoakEpisode> = Vec::with_capacity(args.episodes);
-    // The recording of each episode that a later one repeats, until it is compared.
-    let mut kept: Vec<Option<PathBuf>> = Vec::new();
+    let episode_dir = |i: usize| args.out.join(format!("episode-{i:04}"));
     let mut scene_index = 0usize;
     for index in 0..args.episodes {
         let repeats = (index % args.repeat_every == args.repeat_every - 1
@@ -197,7 +196,7 @@ pub fn run(args: &SoakArgs, mut progress: impl FnMut(&SoakEpisode)) -> anyhow::R
                 s
             }
         };
-        let dir = args.out.join(format!("episode-{index:04}"));
+        let dir = episode_dir(index);
         let run_args = RunArgs {
             scene: scene.clone(),
             config: args.config.clone(),
@@ -217,12 +216,11 @@ pub fn run(args: &SoakArgs, mut progress: impl FnMut(&SoakEpisode)) -> anyhow::R
             .with_context(|| format!("episode {index} ({scene})"))?;
         let repeat = match repeats {
             Some(original) => {
-                let before = kept[original]
-                    .take()
-                    .context("the repeated episode's recording is gone")?;
-                let earlier = Recording::open(&before)?;
+                let before = episode_dir(original);
+                let earlier = Recording::open(&before.join("recording.mcap"))
+                    .with_context(|| format!("the recording of episode {original}, repeated"))?;
                 let same = crate::replay::compare(&earlier, &recording)?.identical();
-                let _ = std::fs::remove_dir_all(before.parent().unwrap_or(&before));
+                let _ = std::fs::remove_dir_all(&before);
                 Some((original, same))
             }
             None => None,
@@ -240,10 +238,9 @@ pub fn run(args: &SoakArgs, mut progress: impl FnMut(&SoakEpisode)) -> anyhow::R
         };
         drop(recording);
         // Keep a recording a later episode repeats, and the last one; delete the rest.
-        let wanted = index % args.repeat_every == args.repeat_every - 1
+        let repeated_later = index % args.repeat_every == args.repeat_every - 1
             && index + args.repeat_every < args.episodes;
-        kept.push(wanted.then(|| recording_path.clone()));
-        if !wanted && index + 1 < args.episodes {
+        if !repeated_later && index + 1 < args.episodes {
             let _ = std::fs::remove_dir_all(&dir);
         }
         progress(&episode);

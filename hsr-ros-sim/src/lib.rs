@@ -428,12 +428,18 @@ pub fn run(config: &GraphConfig) -> Result<SimSummary, SimError> {
         let now = monotonic_ns();
         let lock = || kinematics.lock().map_err(|_| SimError::CameraStopped);
         // A move that ended: TF shows the target first, then the truth, then the result.
-        if lock()?.end_ns().is_some_and(|end| now >= end) {
-            lock()?.arrive();
+        let arrived = {
+            let mut k = lock()?;
+            let ended = k.end_ns().is_some_and(|end| now >= end);
+            if ended {
+                k.arrive();
+            }
+            ended.then(|| k.at(now))
+        };
+        if let Some(palms) = arrived {
             if let Some(g) = goal.take() {
-                let truth = lock()?.at(now).truth;
-                truths.palm(TruthKind::Palm, g.seq, &truth, 0)?;
-                publish_tf(&ros, &topics, &lock()?.at(now), &identity);
+                publish_tf(&ros, &topics, &palms, &identity);
+                truths.palm(TruthKind::Palm, g.seq, &palms.truth, 0)?;
                 reply(&ros.goal_result, &topics.hand_goal_result_topic, true);
             }
         }

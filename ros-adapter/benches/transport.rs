@@ -178,8 +178,9 @@ impl Drop for Group {
 struct RosEnv {
     uri: String,
     home: PathBuf,
+    // Stopped before its folder (the log) is removed: fields drop in order.
+    _master: ros_adapter::roscore::Master,
     _dir: tempfile::TempDir,
-    _core: Option<Group>,
 }
 
 impl RosEnv {
@@ -187,48 +188,22 @@ impl RosEnv {
     fn start(uri: Option<String>) -> anyhow::Result<Self> {
         let dir = tempfile::tempdir().context("cannot create a temporary ROS home")?;
         let home = dir.path().join("ros_home");
-        if let Some(uri) = uri {
-            return Ok(RosEnv {
-                uri,
-                home,
-                _dir: dir,
-                _core: None,
-            });
-        }
-        let port = std::net::TcpListener::bind("127.0.0.1:0")?
-            .local_addr()?
-            .port();
-        let mut env = RosEnv {
-            uri: format!("http://127.0.0.1:{port}"),
-            home,
-            _dir: dir,
-            _core: None,
-        };
-        let mut roscore = env.command("roscore");
-        roscore
-            .args(["-p", &port.to_string()])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null());
-        env._core = Some(Group::spawn("roscore", roscore)?);
-        let end = Instant::now() + PATIENCE;
-        loop {
-            let up = env
-                .command("rostopic")
-                .arg("list")
-                .stdout(Stdio::null())
-                .stderr(Stdio::null())
-                .status()
-                .is_ok_and(|s| s.success());
-            if up {
-                return Ok(env);
+        let uri = match uri {
+            Some(uri) => uri,
+            None => {
+                let port = std::net::TcpListener::bind("127.0.0.1:0")?
+                    .local_addr()?
+                    .port();
+                format!("http://127.0.0.1:{port}")
             }
-            ensure!(
-                Instant::now() < end,
-                "roscore did not come up on {}",
-                env.uri
-            );
-            std::thread::sleep(Duration::from_millis(200));
-        }
+        };
+        let master = ros_adapter::roscore::Master::ensure(&uri, &dir.path().join("roscore.log"))?;
+        Ok(RosEnv {
+            uri,
+            home,
+            _master: master,
+            _dir: dir,
+        })
     }
 
     fn command(&self, program: impl AsRef<std::ffi::OsStr>) -> Command {

@@ -26,6 +26,7 @@
 //! | [`machine`] | the protocol as a state machine without I/O |
 //! | [`latency`] | the latency the adapter adds per cycle |
 //! | [`node`] | the process: the machine wired to rosrust and iceoryx2 |
+//! | [`roscore`] | the master of a run: the one that answers, or a `roscore` started and stopped with it |
 //! | [`ros_node`] | joining the master, advertising, subscribing into a channel (shared with `hsr-ros-sim`) |
 #![warn(missing_docs)]
 
@@ -35,6 +36,7 @@ pub mod machine;
 pub mod msg;
 pub mod node;
 pub mod ros_node;
+pub mod roscore;
 pub mod safety;
 pub mod tf;
 

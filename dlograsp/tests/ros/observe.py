@@ -10,25 +10,18 @@ while that goal is under way. It prints `ready` once subscribed and runs until t
 
 import importlib
 import json
+import os
 import sys
 import threading
 
 import rospy
+
+# Every field by its ROS name, as the ros-adapter's tests print one message.
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "../../../ros-adapter/tests/ros"))
+from echo_json import plain  # noqa: E402
 from std_msgs.msg import Bool
 
 GOAL_TOPIC = "/dlograsp/hand_goal"
-
-
-def plain(value):
-    if hasattr(value, "__slots__"):
-        if hasattr(value, "to_nsec"):
-            return value.to_nsec()
-        return {slot: plain(getattr(value, slot)) for slot in value.__slots__}
-    if isinstance(value, (list, tuple)):
-        return [plain(v) for v in value]
-    if isinstance(value, bytes):
-        return len(value)
-    return value
 
 
 def main():

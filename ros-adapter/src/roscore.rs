@@ -1,4 +1,4 @@
-//! The ROS master of a run through ROS (`dlograsp run --ros`): the one at `ROS_MASTER_URI` if
+//! The ROS master of a run (`dlograsp run --ros`, the transport benchmark): the one at a URI if
 //! it answers, else a `roscore` started for the run (and stopped with it) when the URI names
 //! this machine.
 
