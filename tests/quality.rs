@@ -37,8 +37,21 @@ struct Outcome {
 }
 
 fn reconstruct(capture: &Path, truth: &Path) -> Outcome {
+    reconstruct_with(capture, truth, Path::new("default"))
+}
+
+/// [`reconstruct`] with the method `config` (a name or a file).
+fn reconstruct_with(capture: &Path, truth: &Path, config: &Path) -> Outcome {
     let out = capture.with_extension("json");
-    let run = dlograsp(&["reconstruct", s(capture), "--out", s(&out)]);
+    let _ = std::fs::remove_file(&out);
+    let run = dlograsp(&[
+        "reconstruct",
+        s(capture),
+        "--out",
+        s(&out),
+        "--config",
+        s(config),
+    ]);
     let stderr = String::from_utf8_lossy(&run.stderr).to_string();
     let (mut median_mm, mut length_ratio, mut quality) = (None, None, None);
     if out.is_file() {
@@ -188,4 +201,170 @@ fn a_block_of_nan_in_the_depth_is_refused_or_harmless() {
     write_npy_f32(&path, &depth).unwrap();
     let o = reconstruct(&c, &c.join("reference.json"));
     refused_or_accurate("a 200 × 300 block of NaN in frame 0's depth", &o, "depth");
+}
+
+/// `capture`'s mask of `frame` moved `shift` of the image's width to the right: the segmenter
+/// found another object there.
+fn shift_mask(capture: &Path, frame: usize, shift: f64) {
+    let path = capture.join(format!("mask/{frame:03}.png"));
+    let mask = image::open(&path).unwrap().to_luma8();
+    let (w, h) = mask.dimensions();
+    let dx = (f64::from(w) * shift) as u32;
+    let moved = image::GrayImage::from_fn(w, h, |x, y| {
+        if x >= dx {
+            *mask.get_pixel(x - dx, y)
+        } else {
+            image::Luma([0])
+        }
+    });
+    moved.save(&path).unwrap();
+}
+
+#[test]
+fn a_later_view_showing_something_else_is_dropped_and_the_estimate_stays_accurate() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = capture(dir.path(), "wrong-mask", &SynthOptions::default());
+    shift_mask(&c, 4, 0.3);
+    let o = reconstruct(&c, &c.join("reference.json"));
+    refused_or_accurate("frame 4's mask elsewhere", &o, "disagrees");
+    assert_eq!(o.code, Some(0), "{}", o.stderr);
+    let q = o.quality.unwrap();
+    let views = q["views"].as_array().unwrap();
+    let dropped: Vec<u64> = views
+        .iter()
+        .filter(|v| v["used"] == false)
+        .map(|v| v["frame"].as_u64().unwrap())
+        .collect();
+    assert_eq!(dropped, [4], "{q}");
+    assert_eq!(views[4]["dropped_at_frame"], 4, "{q}");
+    // Without the dropping, the view is averaged in: refused, or worse than with it.
+    let config = dir.path().join("keep.toml");
+    std::fs::write(
+        &config,
+        std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/default.toml"),
+        )
+        .unwrap()
+        .replace("name = \"default\"", "name = \"keep-all\"")
+        .replace("drop_disagreeing = true", "drop_disagreeing = false"),
+    )
+    .unwrap();
+    let kept = reconstruct_with(&c, &c.join("reference.json"), &config);
+    eprintln!(
+        "averaged in: exit {:?}, median {:?} mm; {}",
+        kept.code,
+        kept.median_mm,
+        kept.stderr.trim()
+    );
+    assert!(
+        kept.code == Some(3) || kept.median_mm.unwrap() > o.median_mm.unwrap(),
+        "{}",
+        kept.stderr
+    );
+}
+
+#[test]
+fn the_grasp_points_uncertainty_is_small_with_parallax_and_unbounded_without() {
+    let dir = tempfile::tempdir().unwrap();
+    let sigma = |q: &Value, axis: &str| q["grasp_sigma_m"][axis].as_f64().unwrap_or(f64::INFINITY);
+    let good = capture(dir.path(), "good", &SynthOptions::default());
+    let same = capture(dir.path(), "same-pose", &SynthOptions::default());
+    edit_frames(&same, |frames| {
+        let first = frames[0]["world_from_camera"].clone();
+        for f in frames.iter_mut() {
+            f["world_from_camera"] = first.clone();
+        }
+    });
+    // `thesis` has no view corrections, so views that share a pose share a line of sight.
+    for config in ["default", "thesis"] {
+        let q = reconstruct_with(&good, &good.join("reference.json"), Path::new(config))
+            .quality
+            .unwrap();
+        let (lateral, vertical) = (sigma(&q, "lateral"), sigma(&q, "vertical"));
+        eprintln!("{config}, six views: σ lateral {lateral:.2e} m, vertical {vertical:.2e} m");
+        // About a pixel at the views' distance, over the square root of the views.
+        assert!(lateral > 1e-5 && lateral < 0.002, "{config}: {q}");
+        assert!(vertical > 1e-5 && vertical < 0.003, "{config}: {q}");
+    }
+    let q = reconstruct_with(&same, &same.join("reference.json"), Path::new("thesis"))
+        .quality
+        .unwrap();
+    eprintln!("thesis, one pose: σ {}", q["grasp_sigma_m"]);
+    assert!(sigma(&q, "lateral").max(sigma(&q, "vertical")) > 1.0, "{q}");
+}
+
+#[test]
+fn a_loop_whose_masks_have_holes_at_the_crossing_is_refused_or_accurate() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = dir.path().join("loop");
+    let run = dlograsp(&[
+        "simulate",
+        s(&c),
+        "--layout",
+        "crossing",
+        "--perception",
+        "exact",
+        "--robot",
+        "exact",
+    ]);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let capture = dlo_capture::load_capture(&c).unwrap();
+    let truth = dlo_capture::SplineFile::read(&c.join("reference.json"))
+        .unwrap()
+        .spline()
+        .unwrap();
+    let (u0, u1) = truth.domain();
+    const N: usize = 400;
+    let samples: Vec<_> = (0..N)
+        .map(|i| truth.point(u0 + (u1 - u0) * i as f64 / (N - 1) as f64))
+        .collect();
+    // In each view, the crossing is where two parts of the DLO far apart along it project
+    // nearest; a disc around it is cut out of the mask (the segmenter lost the crossing).
+    let radius = capture.camera.width() as f64 / 40.0;
+    let mut holes = 0;
+    for frame in &capture.frames {
+        let camera_from_world = frame.world_from_camera.inverse();
+        let px: Vec<_> = samples
+            .iter()
+            .map(|p| {
+                capture
+                    .camera
+                    .project(&camera_from_world.transform_point(p))
+            })
+            .collect();
+        let mut best = (f64::INFINITY, None);
+        for (i, a) in px.iter().enumerate() {
+            for (j, b) in px.iter().enumerate().skip(i + N / 5) {
+                if let (Some(a), Some(b)) = (a, b) {
+                    let d = (a - b).norm();
+                    if d < best.0 {
+                        best = (d, Some((i, j)));
+                    }
+                }
+            }
+        }
+        let (distance, Some((i, j))) = best else {
+            continue;
+        };
+        if distance > radius / 2.0 {
+            continue;
+        }
+        let centre = (px[i].unwrap().coords + px[j].unwrap().coords) / 2.0;
+        let path = capture.dir.join(frame.mask.as_ref().unwrap());
+        let mut mask = image::open(&path).unwrap().to_luma8();
+        for (x, y, p) in mask.enumerate_pixels_mut() {
+            if (f64::from(x) - centre.x).hypot(f64::from(y) - centre.y) < radius {
+                *p = image::Luma([0]);
+            }
+        }
+        mask.save(&path).unwrap();
+        holes += 1;
+    }
+    assert!(holes >= 4, "the crossing was cut out of {holes} masks only");
+    let o = reconstruct(&c, &c.join("reference.json"));
+    refused_or_accurate("a loop with holes at the crossing", &o, "");
 }

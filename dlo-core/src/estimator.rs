@@ -45,6 +45,11 @@ use crate::pipeline::{
     Cycle, Frame, Initialisation, PreparedView, ReconstructError, Reconstruction, Reconstructor,
     RelativeDepth, StageTiming,
 };
+use crate::quality::{view_residual_px, MIN_RESIDUAL_LIMIT_PX};
+use crate::refine::RefineReport;
+
+/// Samples along the whole estimate for the consensus of the views.
+const CONSENSUS_SAMPLES: usize = 200;
 
 /// What became of one pushed view.
 #[derive(Debug, Clone, PartialEq)]
@@ -55,6 +60,15 @@ pub enum ViewUse {
     Initialised,
     /// It refined the spline (one look-and-move cycle).
     Refined,
+    /// Used, then dropped: its residual near the grasp point disagreed with the consensus of
+    /// the others when frame `at_frame` came, and the spline was refitted without it
+    /// ([`crate::quality::QualityConfig::drop_disagreeing`]).
+    Dropped {
+        /// Its residual then (px).
+        residual_px: f64,
+        /// The frame whose refinement dropped it.
+        at_frame: usize,
+    },
     /// Not used; the estimate stands as it was.
     Skipped {
         /// Where it failed: `input` (the caller could not decode it), `prepare`, `initialise`.
@@ -71,8 +85,14 @@ impl ViewUse {
             ViewUse::Anchor => "anchor",
             ViewUse::Initialised => "initialised",
             ViewUse::Refined => "refined",
+            ViewUse::Dropped { .. } => "dropped",
             ViewUse::Skipped { .. } => "skipped",
         }
+    }
+
+    /// Whether the view is in the estimate now (not skipped, not dropped).
+    pub fn is_used(&self) -> bool {
+        !matches!(self, ViewUse::Skipped { .. } | ViewUse::Dropped { .. })
     }
 }
 
@@ -91,6 +111,8 @@ pub struct Estimator {
     method: Reconstructor,
     /// The usable views, in push order (the anchor first).
     views: Vec<PreparedView>,
+    /// The views dropped for disagreeing, as the gate saw them then.
+    dropped: Vec<crate::quality::ViewQuality>,
     /// The anchor's depth, until the initialisation.
     anchor_depth: Option<RelativeDepth>,
     /// The anchor's skeleton pixels with a finite depth, and all of them (for the gate).
@@ -109,6 +131,7 @@ impl Estimator {
         Estimator {
             method,
             views: Vec::new(),
+            dropped: Vec::new(),
             anchor_depth: None,
             anchor_depth_finite: None,
             init: None,
@@ -212,20 +235,125 @@ impl Estimator {
                 }
             }
             (Some(spline), _) => {
+                let before = spline.clone();
                 self.views.push(view);
                 let t = clock.now_ns();
-                let (refined, report) = self.method.refine(spline, &mut self.views);
+                let (mut refined, mut report) = self.method.refine(&before, &mut self.views);
                 self.timed(format!("refine[{index}]"), t, clock);
+                let t = clock.now_ns();
+                let mut dropped_any = false;
+                while let Some((worst, residual_px)) = self.disagreeing_view(&refined) {
+                    let gone = self.views.remove(worst);
+                    dropped_any = true;
+                    let mut seen = crate::quality::view_quality(
+                        &gone,
+                        &self.grasp_points(&refined),
+                        &[],
+                        self.method.rectified_camera(),
+                    );
+                    seen.dropped_at = Some(index);
+                    self.dropped.push(seen);
+                    let dropped = ViewUse::Dropped {
+                        residual_px,
+                        at_frame: index,
+                    };
+                    if gone.frame == index {
+                        // The newest view itself: the spline of the views before it stands.
+                        self.records.push(ViewRecord {
+                            frame: index,
+                            used: dropped,
+                        });
+                        (refined, report) = (before.clone(), RefineReport::default());
+                    } else {
+                        self.records[gone.frame].used = dropped;
+                        (refined, report) = self.method.refit(&before, &self.views);
+                    }
+                }
+                if dropped_any {
+                    self.timed(format!("refit[{index}]"), t, clock);
+                }
                 self.cycles.push(Cycle {
                     frame: index,
                     refine: report,
                     spline: refined.clone(),
                 });
                 self.spline = Some(refined);
+                if self.records.len() > index {
+                    // The newest view was dropped: its record is written.
+                    return Ok(&self.records[index]);
+                }
                 ViewUse::Refined
             }
         };
         Ok(self.record(index, used))
+    }
+
+    /// The points of `spline` near its grasp point, where the gate judges the views.
+    fn grasp_points(&self, spline: &BSpline) -> Vec<nalgebra::Point3<f64>> {
+        let config = self.method.config();
+        let u = crate::grasp::grasp_parameter(spline, config.grasp.point);
+        crate::quality::window(spline, u, config.quality.grasp_window_m)
+            .into_iter()
+            .map(|u| spline.point(u))
+            .collect()
+    }
+
+    /// The view (index into the views, residual px) that disagrees with the consensus of the
+    /// others on `spline`: the one farthest from it near the grasp point, over the gate's limit,
+    /// while every other view agrees closely — within a quarter of the limit (at least
+    /// [`MIN_RESIDUAL_LIMIT_PX`]) near the grasp point and over the whole estimate.
+    ///
+    /// `None` when the gate or its dropping is off, when `quality.max_dropped_views` are dropped
+    /// already, when fewer than four views are in (three must stay: two could not out-vote one
+    /// another), or when the farthest is one of the two views of the initialisation: the
+    /// estimate rests on them, so it is refused then, not made to agree with them by dropping
+    /// the others. The close agreement asked of the others is what keeps a wrong estimate from
+    /// being confirmed: with a wrong mask in the anchor view (masks of frames 0 and 5 swapped),
+    /// views 1–4, close to one another, agree with the wrong estimate, frame 5 disagrees by
+    /// 178 px, and only the anchor's own 22 px over the whole estimate says that it, not frame 5,
+    /// is the odd one.
+    fn disagreeing_view(&self, spline: &BSpline) -> Option<(usize, f64)> {
+        let quality = &self.method.config().quality;
+        if !(quality.enabled && quality.drop_disagreeing)
+            || self.dropped.len() >= quality.max_dropped_views
+            || self.views.len() <= 3
+        {
+            return None;
+        }
+        let camera = self.method.rectified_camera();
+        let limit = quality.residual_limit_px(camera);
+        let close = (limit / 4.0).max(MIN_RESIDUAL_LIMIT_PX);
+        let near = self.grasp_points(spline);
+        let (u0, u1) = spline.domain();
+        let whole: Vec<_> = (0..CONSENSUS_SAMPLES)
+            .map(|i| spline.point(u0 + (u1 - u0) * i as f64 / (CONSENSUS_SAMPLES - 1) as f64))
+            .collect();
+        let residuals: Vec<f64> = self
+            .views
+            .iter()
+            .map(|v| view_residual_px(&near, v, camera))
+            .collect();
+        let (worst, residual) = residuals
+            .iter()
+            .copied()
+            .enumerate()
+            .filter(|(_, r)| r.is_finite())
+            .max_by(|a, b| a.1.total_cmp(&b.1))?;
+        if worst < 2 || residual <= limit {
+            return None;
+        }
+        // NaN: the view does not see that part (or none of the estimate); it says nothing.
+        let agree = |i: usize| {
+            let (n, w) = (
+                residuals[i],
+                view_residual_px(&whole, &self.views[i], camera),
+            );
+            !(n > close || w > close)
+        };
+        (0..self.views.len())
+            .filter(|&i| i != worst)
+            .all(agree)
+            .then_some((worst, residual))
     }
 
     /// Counts the next view as unusable without looking at it — the caller could not decode it
@@ -352,6 +480,7 @@ impl Estimator {
             self.anchor_depth_finite,
             crate::grasp::grasp_parameter(spline, config.grasp.point),
             self.records.len() >= 2 + config.control.cycles,
+            &self.dropped,
         ))
     }
 
@@ -375,6 +504,7 @@ impl Estimator {
             self.anchor_depth_finite,
             crate::grasp::grasp_parameter(&spline, self.method.config().grasp.point),
             true,
+            &self.dropped,
         );
         Ok(Reconstruction {
             camera: self.method.rectified_camera().clone(),

@@ -423,6 +423,13 @@ impl Reconstructor {
             );
             views[n - 1].correction = correction;
         }
+        self.refit(spline, views)
+    }
+
+    /// One refinement against all `views` as they are (their corrections kept): the refit of an
+    /// estimate after a view was dropped ([`crate::estimator`]).
+    pub fn refit(&self, spline: &BSpline, views: &[PreparedView]) -> (BSpline, RefineReport) {
+        let cfg = &self.config.refine;
         let refine_views: Vec<RefineView<'_>> = views
             .iter()
             .map(|v| RefineView {

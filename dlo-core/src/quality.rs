@@ -27,6 +27,18 @@
 //! The gate never changes an estimate; it says whether to use it ([`Quality::accepted`]) and
 //! why not ([`Quality::reasons`]). The `thesis` configuration has none (`enabled = false`).
 //!
+//! Two things come with the verdict:
+//!
+//! * **the consensus of the views** — the estimator ([`crate::estimator`]) drops a view that
+//!   disagrees with all the others after a refinement (over the residual limit near the grasp
+//!   point while every other view agrees within a quarter of it) and refits without it, at
+//!   most `max_dropped_views` per episode and never one of the initialisation's two views (the
+//!   estimate rests on them). A dropped view is named in [`Quality::views`]
+//!   ([`ViewQuality::dropped_at`]).
+//! * **the grasp point's uncertainty** ([`Quality::grasp_sigma_m`], [`grasp_sigma_m`]) across
+//!   the DLO, laterally and vertically, from the curvature of the views' distances to it: small
+//!   with parallax, unbounded where the views share a line of sight. It is reported, not judged.
+//!
 //! What the limits of `default` rest on, measured on the bench (`default` against the same
 //! configuration ungated, seeds 1–3): the gross checks (parallax, depth, thin masks, length)
 //! refused no episode there; they are for inputs that are broken. The view residual is a gross
@@ -69,6 +81,13 @@ pub struct QualityConfig {
     /// on: within this length of the grasp point (m), where the fingers close and the approach
     /// aims.
     pub grasp_window_m: f64,
+    /// Whether a view that disagrees with the consensus of the others (its residual near the
+    /// grasp point over the limit while most views are within it) is dropped and the spline
+    /// refitted without it, instead of being averaged in ([`crate::estimator`]).
+    pub drop_disagreeing: bool,
+    /// The most views dropped so in one episode: more disagreement than that means the
+    /// estimate, not a view, is wrong.
+    pub max_dropped_views: usize,
 }
 
 impl Default for QualityConfig {
@@ -83,7 +102,19 @@ impl Default for QualityConfig {
             min_bend_radius_m: 0.0,
             min_depth_coverage: 0.9,
             grasp_window_m: 0.05,
+            drop_disagreeing: true,
+            max_dropped_views: 1,
         }
+    }
+}
+
+impl QualityConfig {
+    /// The per-view residual limit (px) in the rectified `camera`: `max_view_residual_px` is
+    /// given at 640 px width and scales with the capture, down to the pixel grid's own error (a
+    /// skeleton up to a pixel off the centreline, a projection rounded to a pixel: a perfect
+    /// estimate reads about 1 px), three times over.
+    pub fn residual_limit_px(&self, camera: &Camera) -> f64 {
+        (self.max_view_residual_px * camera.width() as f64 / 640.0).max(MIN_RESIDUAL_LIMIT_PX)
     }
 }
 
@@ -99,6 +130,10 @@ pub struct ViewQuality {
     pub residual_all_px: f64,
     /// The mask's mean width (px): area over skeleton length.
     pub width_px: f64,
+    /// `None`: the view is in the estimate; `Some(i)`: it disagreed with the others when frame
+    /// `i` came, and was dropped (`residual_px` is the one it had then; `residual_all_px` is not
+    /// kept, NaN).
+    pub dropped_at: Option<usize>,
 }
 
 /// The gate's verdict on an estimate.
@@ -120,6 +155,11 @@ pub struct Quality {
     pub grasp_bend_radius_m: f64,
     /// The anchor's skeleton pixels with a finite depth, and all of them.
     pub depth_on_dlo: Option<(usize, usize)>,
+    /// One standard deviation of the grasp point across the DLO (m): `[lateral, vertical]`, in
+    /// the plane normal to its tangent (horizontal, then the direction up out of it), from the
+    /// curvature of the views' squared distances to the grasp point
+    /// ([`grasp_sigma_m`]); infinite where the views leave a direction unobservable.
+    pub grasp_sigma_m: [f64; 2],
 }
 
 /// The smallest per-view residual limit (px), whatever the resolution: three times the pixel
@@ -199,9 +239,20 @@ pub fn parallax_deg(views: &[PreparedView], at: &Point3<f64>) -> f64 {
 /// gap in the view's mask (a skeleton missing under part of the estimate) reads far without the
 /// estimate being wrong, and a gap shorter than half the part does not move the median.
 pub fn view_residual_px(points: &[Point3<f64>], view: &PreparedView, camera: &Camera) -> f64 {
+    let mut distances = view_distances(points, view, camera);
+    if distances.is_empty() {
+        return f64::NAN;
+    }
+    distances.sort_by(f64::total_cmp);
+    distances[distances.len() / 2]
+}
+
+/// The distances (px) of `points` projected into `view` to its skeleton, of those that project
+/// into the image.
+fn view_distances(points: &[Point3<f64>], view: &PreparedView, camera: &Camera) -> Vec<f64> {
     let camera_from_world = view.correction.apply(&view.world_from_camera.inverse());
     let d = &view.skeleton_distance;
-    let mut distances: Vec<f64> = points
+    points
         .iter()
         .filter_map(|p| {
             let px = camera.project_pinhole(&camera_from_world.transform_point(p))?;
@@ -212,17 +263,17 @@ pub fn view_residual_px(points: &[Point3<f64>], view: &PreparedView, camera: &Ca
             let v = d.get(x as usize, y as usize)?;
             v.is_finite().then_some(f64::from(*v))
         })
-        .collect();
-    if distances.is_empty() {
-        return f64::NAN;
-    }
-    distances.sort_by(f64::total_cmp);
-    distances[distances.len() / 2]
+        .collect()
 }
 
 /// Judges `spline` against the `views` it was estimated from, in the rectified `camera`, with
 /// the anchor's skeleton pixels of finite depth and all of them (`depth_on_dlo`); the per-view
-/// residuals are checked when it is the `final_estimate`.
+/// residuals are checked when it is the `final_estimate`. The views the estimator `dropped` are
+/// listed in the verdict (they no longer count).
+#[allow(
+    clippy::too_many_arguments,
+    reason = "the estimator's state, one argument per part the gate looks at"
+)]
 pub fn assess(
     config: &QualityConfig,
     spline: &BSpline,
@@ -231,6 +282,7 @@ pub fn assess(
     depth_on_dlo: Option<(usize, usize)>,
     grasp_u: f64,
     final_estimate: bool,
+    dropped: &[ViewQuality],
 ) -> Quality {
     let length_m = spline.arc_length();
     let near_grasp = window(spline, grasp_u, config.grasp_window_m);
@@ -251,13 +303,15 @@ pub fn assess(
     let grasp_bend = bend_radius_over(&grasp_points);
     let per_view: Vec<ViewQuality> = views
         .iter()
-        .map(|v| ViewQuality {
-            frame: v.frame,
-            residual_px: view_residual_px(&grasp_points, v, camera),
-            residual_all_px: view_residual_px(&points, v, camera),
-            width_px: v.mask.count() as f64 / v.skeleton.count().max(1) as f64,
-        })
+        .map(|v| view_quality(v, &grasp_points, &points, camera))
         .collect();
+    let grasp_sigma = grasp_sigma_m(
+        &spline.point(grasp_u),
+        &spline.derivative1(grasp_u),
+        &grasp_points,
+        views,
+        camera,
+    );
     let mut reasons = Vec::new();
     if config.enabled {
         let finite = spline
@@ -295,11 +349,7 @@ pub fn assess(
                 ));
             }
         }
-        // The limit is given at 640 px width and scales with the capture, down to the pixel
-        // grid's own error (a skeleton up to a pixel off the centreline, a projection rounded
-        // to a pixel: a perfect estimate reads about 1 px), three times over.
-        let limit_px = (config.max_view_residual_px * camera.width() as f64 / 640.0)
-            .max(MIN_RESIDUAL_LIMIT_PX);
+        let limit_px = config.residual_limit_px(camera);
         // NaN: the view does not see the grasp's part of the DLO; it says nothing about it.
         for v in per_view.iter().filter(|_| final_estimate) {
             if v.residual_px > limit_px {
@@ -323,15 +373,138 @@ pub fn assess(
             ));
         }
     }
+    let mut views_seen = per_view;
+    views_seen.extend(dropped.iter().cloned());
+    views_seen.sort_by_key(|v| v.frame);
     Quality {
         accepted: reasons.is_empty(),
         reasons,
-        views: per_view,
+        views: views_seen,
         parallax_deg: parallax,
         length_m,
         min_bend_radius_m: bend,
         grasp_bend_radius_m: grasp_bend,
         depth_on_dlo,
+        grasp_sigma_m: grasp_sigma,
+    }
+}
+
+/// The gate's view of `view` now, for the estimate's `points` near the grasp point and
+/// `all_points` over its whole length.
+pub fn view_quality(
+    view: &PreparedView,
+    grasp_points: &[Point3<f64>],
+    all_points: &[Point3<f64>],
+    camera: &Camera,
+) -> ViewQuality {
+    ViewQuality {
+        frame: view.frame,
+        residual_px: view_residual_px(grasp_points, view, camera),
+        residual_all_px: view_residual_px(all_points, view, camera),
+        width_px: view.mask.count() as f64 / view.skeleton.count().max(1) as f64,
+        dropped_at: None,
+    }
+}
+
+/// The pixel quantisation's own variance (px²): a uniform error over one pixel.
+const PIXEL_VARIANCE_PX2: f64 = 1.0 / 12.0;
+
+/// One standard deviation (m) of the grasp point across the DLO, `[lateral, vertical]`, from
+/// the curvature of the views' squared distances to it.
+///
+/// Each view measures the grasp point once: moving it by `δ` moves its projection across the
+/// view's skeleton by `nᵀ J δ` to first order (`J` the projection's Jacobian, `n` the image
+/// normal of the projected curve; the skeleton runs along the projection, so moving along it
+/// changes nothing). With the view's noise `σᵥ` from its distances near the grasp point
+/// (`points`: their median over 0.6745, robust to a gap; at least the pixel grid's `1/12` px² of
+/// variance), the curvature of `Σ (nᵀ J δ)² / σᵥ²`
+/// is `H = Σ Jᵀ n nᵀ J / σᵥ²`, and the grasp point's covariance is `H⁻¹`. One measurement per
+/// view, not one per sample: a skeleton's error is shared along the DLO (a mask too wide on one
+/// side is so for centimetres), so the samples near the grasp point are not independent; this
+/// errs on the cautious side.
+///
+/// Along the DLO there is no image evidence at all (where the grasp point lies along it is a
+/// choice of arc length), so `H` is taken in the plane normal to the `tangent`: `lateral` is
+/// the horizontal direction across the DLO, `vertical` the one out of the table. A direction
+/// no view constrains — views that all share one line of sight, as when they share one pose —
+/// reads infinite.
+pub fn grasp_sigma_m(
+    at: &Point3<f64>,
+    tangent: &nalgebra::Vector3<f64>,
+    points: &[Point3<f64>],
+    views: &[PreparedView],
+    camera: &Camera,
+) -> [f64; 2] {
+    use nalgebra::{Matrix2, Matrix3, Vector3};
+    let Some(t) = tangent.try_normalize(1e-12) else {
+        return [f64::INFINITY; 2];
+    };
+    // The normal plane: horizontal across the DLO, then the one orthogonal to both, upwards.
+    let lateral = t
+        .cross(&Vector3::z())
+        .try_normalize(1e-9)
+        .unwrap_or_else(|| t.cross(&Vector3::x()).normalize());
+    let mut vertical = t.cross(&lateral);
+    if vertical.z < 0.0 {
+        vertical = -vertical;
+    }
+    let mut h = Matrix3::zeros();
+    for view in views {
+        let camera_from_world = view.correction.apply(&view.world_from_camera.inverse());
+        let in_camera = |p: &Point3<f64>| camera_from_world.transform_point(p);
+        let Some((px, jacobian)) = camera.project_pinhole_with_jacobian(&in_camera(at)) else {
+            continue;
+        };
+        let step = t * 1e-3;
+        let (Some(a), Some(b)) = (
+            camera.project_pinhole(&in_camera(&(at - step))),
+            camera.project_pinhole(&in_camera(&(at + step))),
+        ) else {
+            continue;
+        };
+        let Some(along) = (b - a).try_normalize(1e-12) else {
+            continue;
+        };
+        if px.x < 0.0
+            || px.y < 0.0
+            || px.x >= camera.width() as f64
+            || px.y >= camera.height() as f64
+        {
+            continue;
+        }
+        // The median distance over 0.6745 is the standard deviation of a normal error whose
+        // absolute value it is, robust to a gap in the mask as the residual is.
+        let median = view_residual_px(points, view, camera);
+        if !median.is_finite() {
+            continue;
+        }
+        let variance = (median / 0.6745).powi(2).max(PIXEL_VARIANCE_PX2);
+        let normal = nalgebra::Vector2::new(-along.y, along.x);
+        let row = normal.transpose()
+            * jacobian
+            * camera_from_world.rotation().to_rotation_matrix().matrix();
+        h += row.transpose() * row / variance;
+    }
+    let basis = nalgebra::Matrix3x2::from_columns(&[lateral, vertical]);
+    let h2: Matrix2<f64> = basis.transpose() * h * basis;
+    // Normalised, so that the singularity test does not depend on the units.
+    let scale = h2.trace();
+    if !(scale > 0.0 && scale.is_finite()) {
+        return [f64::INFINITY; 2];
+    }
+    let unit = h2 / scale;
+    match unit.try_inverse() {
+        Some(inv) if unit.determinant() > 1e-9 => {
+            let covariance = inv / scale;
+            [covariance[(0, 0)], covariance[(1, 1)]].map(|v| {
+                if v > 0.0 {
+                    v.sqrt()
+                } else {
+                    f64::INFINITY
+                }
+            })
+        }
+        _ => [f64::INFINITY; 2],
     }
 }
 
@@ -406,14 +579,14 @@ mod tests {
             [20.0, 0.0, 0.0],
             [29.0, 0.0, 0.0],
         ]);
-        let q = assess(&ours, &long, &[], &camera, None, 0.5, true);
+        let q = assess(&ours, &long, &[], &camera, None, 0.5, true, &[]);
         assert!(!q.accepted);
         assert!(
             q.reasons.iter().any(|r| r.contains("29.000 m long")),
             "{:?}",
             q.reasons
         );
-        let q = assess(&thesis, &long, &[], &camera, None, 0.5, true);
+        let q = assess(&thesis, &long, &[], &camera, None, 0.5, true, &[]);
         assert!(q.accepted && q.reasons.is_empty());
     }
 }

@@ -67,6 +67,10 @@ pub fn diagnostics(r: &Reconstruction, config: &Config) -> serde_json::Value {
             ViewUse::Skipped { stage, reason } => json!({
                 "frame": v.frame, "use": v.used.name(), "stage": stage, "reason": reason.to_string(),
             }),
+            ViewUse::Dropped { residual_px, at_frame } => json!({
+                "frame": v.frame, "use": v.used.name(), "residual_px": residual_px,
+                "dropped_at_frame": at_frame,
+            }),
             used => json!({"frame": v.frame, "use": used.name()}),
         }).collect::<Vec<_>>(),
         "cycles": r.cycles.iter().map(|c| json!({
@@ -88,8 +92,15 @@ pub fn diagnostics(r: &Reconstruction, config: &Config) -> serde_json::Value {
             "grasp_bend_radius_m": r.quality.grasp_bend_radius_m,
             "depth_finite_on_dlo_px": r.quality.depth_on_dlo.map(|d| d.0),
             "dlo_px_of_depth_view": r.quality.depth_on_dlo.map(|d| d.1),
+            // Infinite (unobservable) is written as null.
+            "grasp_sigma_m": {
+                "lateral": r.quality.grasp_sigma_m[0],
+                "vertical": r.quality.grasp_sigma_m[1],
+            },
             "views": r.quality.views.iter().map(|v| json!({
                 "frame": v.frame,
+                "used": v.dropped_at.is_none(),
+                "dropped_at_frame": v.dropped_at,
                 "residual_px": v.residual_px,
                 "residual_all_px": v.residual_all_px,
                 "width_px": v.width_px,

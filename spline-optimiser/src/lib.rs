@@ -216,7 +216,10 @@ impl Optimiser {
                     .map_or(f64::NAN, |s| s.cost_end);
                 (SplineStatus::Refined, iterations, cost)
             }
-            ViewUse::Skipped { .. } => (SplineStatus::Refined, 0, f64::NAN),
+            // Dropped (it disagreed with the others): the spline of the others stands.
+            ViewUse::Skipped { .. } | ViewUse::Dropped { .. } => {
+                (SplineStatus::Refined, 0, f64::NAN)
+            }
         };
         // The quality gate: a refused estimate is never handed on to be grasped.
         if let Some(quality) = estimator.quality() {
@@ -274,7 +277,7 @@ impl Optimiser {
             .records()
             .iter()
             .zip(&self.frame_ids)
-            .filter(|(r, _)| !matches!(r.used, ViewUse::Skipped { .. }))
+            .filter(|(r, _)| r.used.is_used())
             .map(|(_, id)| *id)
             .collect()
     }
