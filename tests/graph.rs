@@ -910,6 +910,7 @@ fn usable_spline_state() -> SplineState {
     ];
     let mut state = SplineState::from_parts(&knots, &control).unwrap();
     state.set_frame_ids(&[0, 1]).unwrap();
+    state.answers_frame = 1;
     let down = |t: [f64; 3]| Pose7 {
         translation: t,
         rotation_xyzw: [1.0, 0.0, 0.0, 0.0],
@@ -997,6 +998,7 @@ fn an_invalid_spline_state_ends_in_the_safe_state() {
     let mut state = SplineState::EMPTY;
     state.status = SplineStatus::Invalid.as_u32();
     state.set_frame_ids(&[0, 1]).unwrap();
+    state.answers_frame = 1;
     a_spline_state_ends_in_the_safe_state(
         state,
         CycleOutcome::InvalidSpline,
@@ -1008,7 +1010,10 @@ fn an_invalid_spline_state_ends_in_the_safe_state() {
 fn a_non_finite_spline_state_ends_in_the_safe_state() {
     let mut state = usable_spline_state();
     // Without the NaN the rt-loop would take it: the stop is the NaN's.
-    assert_eq!(rt_loop::checks::check_spline_state(&state, 1), Ok(()));
+    assert_eq!(
+        rt_loop::checks::check_spline_state(&state, 1),
+        Ok(rt_loop::checks::Estimate::Accepted)
+    );
     state.control_points[2][2] = f64::NAN;
     a_spline_state_ends_in_the_safe_state(
         state,

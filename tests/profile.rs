@@ -33,6 +33,7 @@ fn write_recording(path: &Path) -> Vec<u64> {
 
         let mut state = SplineState::EMPTY;
         state.set_frame_ids(&(1..=f).collect::<Vec<_>>()).unwrap();
+        state.answers_frame = f;
         state.stamp_ns = mask_ns + 10 * f * MS;
         messages.push((SPLINE_STATES, state.stamp_ns, state.as_bytes().to_vec()));
 

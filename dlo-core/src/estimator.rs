@@ -425,6 +425,11 @@ impl Estimator {
         self.records.last()
     }
 
+    /// The views dropped for disagreeing with the others, as the gate saw them then.
+    pub fn dropped(&self) -> &[crate::quality::ViewQuality] {
+        &self.dropped
+    }
+
     /// The usable views (rectified masks, skeletons, corrections), in push order.
     pub fn views(&self) -> &[PreparedView] {
         &self.views

@@ -88,6 +88,10 @@ pub struct QualityConfig {
     /// The most views dropped so in one episode: more disagreement than that means the
     /// estimate, not a view, is wrong.
     pub max_dropped_views: usize,
+    /// How many more views a refused estimate is given before the episode ends in the safe
+    /// state (the next cycle's view, or one after the last): in the graph and the simulator's
+    /// runner alike. A refused estimate is never grasped from.
+    pub recovery_views: usize,
 }
 
 impl Default for QualityConfig {
@@ -104,6 +108,7 @@ impl Default for QualityConfig {
             grasp_window_m: 0.05,
             drop_disagreeing: true,
             max_dropped_views: 1,
+            recovery_views: 1,
         }
     }
 }
@@ -136,6 +141,25 @@ pub struct ViewQuality {
     pub dropped_at: Option<usize>,
 }
 
+/// One of the gate's checks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Check {
+    /// Every control point finite.
+    Finite,
+    /// Parallax between the views.
+    Parallax,
+    /// The anchor's depth on the DLO.
+    Depth,
+    /// Thin masks.
+    ThinMask,
+    /// Each view's residual near the grasp point.
+    ViewResidual,
+    /// The length.
+    Length,
+    /// The bend near the grasp point.
+    Bend,
+}
+
 /// The gate's verdict on an estimate.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Quality {
@@ -143,6 +167,8 @@ pub struct Quality {
     pub accepted: bool,
     /// Why not, one sentence each (empty when accepted).
     pub reasons: Vec<String>,
+    /// The checks that failed, one per reason.
+    pub failed: Vec<Check>,
     /// Every view used.
     pub views: Vec<ViewQuality>,
     /// The largest triangulation angle between two views (degrees).
@@ -313,16 +339,24 @@ pub fn assess(
         camera,
     );
     let mut reasons = Vec::new();
+    let mut failed = Vec::new();
+    let mut fail = |check: Check, reason: String| {
+        failed.push(check);
+        reasons.push(reason);
+    };
     if config.enabled {
         let finite = spline
             .control_points()
             .iter()
             .all(|p| p.coords.iter().all(|c| c.is_finite()));
         if !finite {
-            reasons.push("the estimate has a non-finite control point".to_string());
+            fail(
+                Check::Finite,
+                "the estimate has a non-finite control point".to_string(),
+            );
         }
         if parallax < config.min_parallax_deg {
-            reasons.push(format!(
+            fail(Check::Parallax, format!(
                 "no parallax: the views see the DLO at most {parallax:.1}° apart (at least {:.1}° needed), so its depth is not observable",
                 config.min_parallax_deg
             ));
@@ -330,7 +364,7 @@ pub fn assess(
         if let Some((finite, total)) = depth_on_dlo {
             let share = finite as f64 / total.max(1) as f64;
             if share < config.min_depth_coverage {
-                reasons.push(format!(
+                fail(Check::Depth, format!(
                     "the anchor view's depth is finite on only {:.0} % of the DLO ({finite} of {total} skeleton pixels, at least {:.0} % needed): the estimate would leave the rest out",
                     share * 100.0,
                     config.min_depth_coverage * 100.0
@@ -340,7 +374,7 @@ pub fn assess(
         let widest_px = camera.fx() * config.max_diameter_m / config.min_depth_m;
         for v in &per_view {
             if v.width_px > widest_px {
-                reasons.push(format!(
+                fail(Check::ThinMask, format!(
                     "frame {}: its mask is {:.0} px wide on average, more than a {:.0} mm DLO at {:.2} m ({widest_px:.0} px): not a thin object",
                     v.frame,
                     v.width_px,
@@ -353,7 +387,7 @@ pub fn assess(
         // NaN: the view does not see the grasp's part of the DLO; it says nothing about it.
         for v in per_view.iter().filter(|_| final_estimate) {
             if v.residual_px > limit_px {
-                reasons.push(format!(
+                fail(Check::ViewResidual, format!(
                     "frame {}: the estimate lies {:.1} px from its skeleton near the grasp point (at most {limit_px:.1} px): the view disagrees with the others (a wrong mask or pose)",
                     v.frame, v.residual_px
                 ));
@@ -361,12 +395,15 @@ pub fn assess(
         }
         let [lo, hi] = config.length_m;
         if !(lo..=hi).contains(&length_m) {
-            reasons.push(format!(
-                "the estimate is {length_m:.3} m long, outside the DLO's {lo:.2}–{hi:.2} m"
-            ));
+            fail(
+                Check::Length,
+                format!(
+                    "the estimate is {length_m:.3} m long, outside the DLO's {lo:.2}–{hi:.2} m"
+                ),
+            );
         }
         if final_estimate && grasp_bend < config.min_bend_radius_m {
-            reasons.push(format!(
+            fail(Check::Bend, format!(
                 "the estimate bends with a {:.1} mm radius near the grasp point, tighter than {:.1} mm: no cable or tube kinks like that",
                 grasp_bend * 1e3,
                 config.min_bend_radius_m * 1e3
@@ -379,6 +416,7 @@ pub fn assess(
     Quality {
         accepted: reasons.is_empty(),
         reasons,
+        failed,
         views: views_seen,
         parallax_deg: parallax,
         length_m,

@@ -149,7 +149,7 @@ impl ChannelLayout {
     }
 }
 
-/// `FrameHeader` of `dlograsp/FrameHeader/v1`.
+/// `FrameHeader` of `dlograsp/FrameHeader/v2`.
 fn short_name(type_name: &str) -> &str {
     type_name.split('/').nth(1).unwrap_or(type_name)
 }
@@ -327,20 +327,20 @@ mod tests {
         assert!(err.contains("`f32`"), "{err}");
 
         let states = layout(&SPLINE_STATES).unwrap();
-        assert_eq!(states.payload_name(), "dlograsp/SplineState/v1");
+        assert_eq!(states.payload_name(), "dlograsp/SplineState/v2");
         assert!(states.check_len(size_of::<SplineState>()).is_ok());
         let err = states.check_len(10).unwrap_err();
-        assert!(err.contains("dlograsp/SplineState/v1"), "{err}");
+        assert!(err.contains("dlograsp/SplineState/v2"), "{err}");
     }
 
     #[test]
     fn schema_texts_name_type_size_and_version() {
         let text = layout(&MASKS).unwrap().schema_description();
         assert!(
-            text.starts_with("dlograsp/MaskHeader/v1: #[repr(C)] little-endian layout of 40 bytes"),
+            text.starts_with("dlograsp/MaskHeader/v2: #[repr(C)] little-endian layout of 40 bytes"),
             "{text}"
         );
-        assert!(text.contains("schema version 1") && text.contains("shm_schema::MaskHeader"));
+        assert!(text.contains("schema version 2") && text.contains("shm_schema::MaskHeader"));
         assert!(text.contains("`u8` elements"), "{text}");
         let text = layout(&MOTION_COMMANDS).unwrap().schema_description();
         assert!(

@@ -14,7 +14,7 @@ pub struct RecordedMessage {
     /// The topic: the service name, e.g. `dlograsp/camera/frames`.
     pub topic: Arc<str>,
     /// The type of the bytes: the payload's pinned type name (fixed services) or the user
-    /// header's (slice services), e.g. `dlograsp/SplineState/v1`.
+    /// header's (slice services), e.g. `dlograsp/SplineState/v2`.
     pub type_name: Arc<str>,
     /// For slice services, the slice's element type as stored in the channel metadata
     /// (`u8`, `f32`); `None` for fixed-size payloads.
@@ -155,7 +155,7 @@ mod tests {
         let err = m.decode::<shm_schema::RobotState>().unwrap_err();
         assert_eq!(
             err.to_string(),
-            "topic `dlograsp/test`, message 7: holds `dlograsp/MotionCommand/v1`, not `dlograsp/RobotState/v1`"
+            "topic `dlograsp/test`, message 7: holds `dlograsp/MotionCommand/v2`, not `dlograsp/RobotState/v2`"
         );
         let err = m.decode_slice::<MotionCommand>().unwrap_err();
         assert!(err.to_string().contains("use decode"), "{err}");

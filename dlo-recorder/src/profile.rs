@@ -7,7 +7,7 @@
 //!   Skeletons travel on the same service; when present they get their own row,
 //!   `capture→skeleton`.
 //! * `mask→spline`: a spline state's `stamp_ns` minus the stamp of the mask (or skeleton) of the
-//!   frame it was last fitted to (its last `frame_ids()` entry). If several masks of that frame
+//!   frame it answers (`answers_frame`). If several masks of that frame
 //!   exist, the latest one stamped no later than the spline counts: the optimiser could not have
 //!   started before its last input.
 //! * `spline→command`: a motion command's `stamp_ns` minus the stamp of the spline state whose
@@ -251,10 +251,11 @@ impl Profile {
         let mut spline_stamps: HashMap<u64, Vec<u64>> = HashMap::new();
         let (mut no_frames, mut no_mask) = (0usize, Vec::new());
         for s in &splines {
-            let Some(&frame) = s.frame_ids().last() else {
+            if s.frame_ids().is_empty() {
                 no_frames += 1;
                 continue;
-            };
+            }
+            let frame = s.answers_frame;
             spline_stamps.entry(frame).or_default().push(s.stamp_ns);
             let reference = mask_stamps
                 .get(&frame)
@@ -458,6 +459,7 @@ mod tests {
     fn spline(frames: &[u64], stamp: u64) -> Vec<u8> {
         let mut s = SplineState::EMPTY;
         s.set_frame_ids(frames).unwrap();
+        s.answers_frame = frames.last().copied().unwrap_or_default();
         s.stamp_ns = stamp;
         s.as_bytes().to_vec()
     }

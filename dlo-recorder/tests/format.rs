@@ -112,7 +112,7 @@ fn every_payload_type_round_trips_byte_identical() {
     assert_eq!(header, expected_header);
     assert_eq!(pixels.len(), 640 * 480 * 3);
     assert!(pixels == expected_pixels.as_slice());
-    assert_eq!(&*frame_msg.type_name, "dlograsp/FrameHeader/v1");
+    assert_eq!(&*frame_msg.type_name, "dlograsp/FrameHeader/v2");
     assert_eq!(frame_msg.slice_element.as_deref(), Some("u8"));
 
     let depth_msg = recording.messages_on(DEPTH.name).next().unwrap();
@@ -174,10 +174,10 @@ fn the_mcap_crate_reads_the_file_with_schemas_channels_and_metadata() {
         let text = std::str::from_utf8(&schema.data).unwrap();
         assert!(text.starts_with(&schema.name), "{text}");
         assert!(
-            text.contains("schema version 1") && text.contains("shm-schema"),
+            text.contains("schema version 2") && text.contains("shm-schema"),
             "{text}"
         );
-        assert_eq!(channel.metadata["schema_version"], "1");
+        assert_eq!(channel.metadata["schema_version"], "2");
         let spec = ALL.iter().find(|s| s.name == channel.topic).unwrap();
         if spec.max_slice_len > 0 {
             assert_eq!(channel.metadata["user_header"], schema.name);
@@ -448,7 +448,7 @@ fn the_writer_refuses_what_does_not_fit_its_channels() {
         .unwrap_err();
     assert_eq!(
         err.to_string(),
-        "message for `dlograsp/rt_loop/motion_commands` has the wrong size: dlograsp/MotionCommand/v1 is 96 bytes, got 95"
+        "message for `dlograsp/rt_loop/motion_commands` has the wrong size: dlograsp/MotionCommand/v2 is 96 bytes, got 95"
     );
     let unknown = ServiceSpec {
         name: "dlograsp/elsewhere",

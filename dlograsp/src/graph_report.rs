@@ -185,7 +185,7 @@ pub fn write(run_dir: &Path) -> anyhow::Result<GraphReport> {
         // The estimate the rt-loop had after this view (the initial spline for views 0 and 1).
         let k = states
             .iter()
-            .position(|s| s.frame_ids().last().is_some_and(|&f| f >= id))
+            .position(|s| !s.frame_ids().is_empty() && s.answers_frame >= id)
             .unwrap_or(0);
         if let Some(t) = SimTruth::for_frame(&camera_truths, &header) {
             let true_camera: Pose<World, CameraOptical> =

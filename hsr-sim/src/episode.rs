@@ -389,15 +389,21 @@ impl<'a> Run<'a> {
         }
     }
 
-    /// The quality gate on the current estimate after view `i`: a refused estimate ends the
-    /// episode in the safe state, as the spline-optimiser's `Invalid` state ends the graph's.
-    fn gate(&self, i: usize) -> Result<(), EpisodeEnd> {
+    /// The quality gate on the current estimate after view `i`, as the rt-loop applies it to
+    /// the spline-optimiser's `Rejected` state: a refused estimate uses up one of the
+    /// `recoveries` (one more view: the next cycle's, or one after the last) and `Ok(true)`
+    /// says so; with none left it ends the episode in the safe state.
+    fn gate(&self, i: usize, recoveries: &mut usize) -> Result<bool, EpisodeEnd> {
         match self.estimator.quality() {
-            Some(q) if !q.accepted => Err(EpisodeEnd::Stopped {
+            Some(q) if !q.accepted && *recoveries == 0 => Err(EpisodeEnd::Stopped {
                 stage: format!("quality[{i}]"),
                 reason: q.line(),
             }),
-            _ => Ok(()),
+            Some(q) if !q.accepted => {
+                *recoveries -= 1;
+                Ok(true)
+            }
+            _ => Ok(false),
         }
     }
 
@@ -469,9 +475,13 @@ impl<'a> Run<'a> {
             ));
         };
         splines.push(spline.clone());
-        self.gate(1)?;
         let config = self.estimator.method().config().clone();
-        for _ in 0..config.control.cycles {
+        let mut recoveries = config.quality.recovery_views;
+        let mut rejected = self.gate(1, &mut recoveries)?;
+        // The cycles, and a recovery view after the last when its estimate was refused.
+        let mut cycle = 0;
+        while cycle < config.control.cycles || rejected {
+            cycle += 1;
             let i = self.views.len();
             let current = self
                 .estimator
@@ -487,7 +497,7 @@ impl<'a> Run<'a> {
             if let Some(spline) = self.estimator.spline() {
                 splines.push(spline.clone());
             }
-            self.gate(i)?;
+            rejected = self.gate(i, &mut recoveries)?;
         }
         let t = self.clock.now_ns();
         let grasp = self.estimator.grasp();

@@ -34,13 +34,29 @@ pub fn reject(outcome: CycleOutcome, reason: core::fmt::Arguments) -> Rejection 
     Rejection { outcome, reason: r }
 }
 
-/// Whether the spline state of frame `frame_id` may be used: status `Initialised` or
-/// `Refined`, this schema version, a clamped cubic's knot count, finite control points, knots
-/// and grasp poses, and a grasp.
-pub fn check_spline_state(state: &SplineState, frame_id: u64) -> Result<(), Rejection> {
+/// What a well-formed spline state says of its estimate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Estimate {
+    /// The quality gate accepted it: it may be planned from and grasped.
+    Accepted,
+    /// The quality gate refused it (`checks`: the [`shm_schema::quality`] bits): it may be
+    /// planned from for a recovery view, never grasped.
+    Rejected {
+        /// Which checks failed.
+        checks: u32,
+    },
+}
+
+/// Whether the spline state of frame `frame_id` may be used: status `Initialised`, `Refined`
+/// or `Rejected` (then only for a recovery view), this schema version, a clamped cubic's knot
+/// count, finite control points, knots and grasp poses, and a grasp.
+pub fn check_spline_state(state: &SplineState, frame_id: u64) -> Result<Estimate, Rejection> {
     let id = frame_id;
-    match state.status() {
-        Ok(SplineStatus::Initialised | SplineStatus::Refined) => {}
+    let estimate = match state.status() {
+        Ok(SplineStatus::Initialised | SplineStatus::Refined) => Estimate::Accepted,
+        Ok(SplineStatus::Rejected) => Estimate::Rejected {
+            checks: state.rejected,
+        },
         Ok(SplineStatus::Invalid) => {
             return Err(reject(
                 CycleOutcome::InvalidSpline,
@@ -53,7 +69,7 @@ pub fn check_spline_state(state: &SplineState, frame_id: u64) -> Result<(), Reje
                 format_args!("spline state of frame {id} has status {}", state.status),
             ));
         }
-    }
+    };
     let n = state.n_control as usize;
     if state.schema_version != SCHEMA_VERSION
         || n < 4
@@ -88,7 +104,31 @@ pub fn check_spline_state(state: &SplineState, frame_id: u64) -> Result<(), Reje
             format_args!("spline state of frame {id} has no grasp"),
         ));
     }
-    Ok(())
+    Ok(estimate)
+}
+
+/// The safe stop of an estimate of frame `frame_id` that the quality gate refused (`checks`)
+/// with no recovery view left.
+pub fn refused_estimate(checks: u32, frame_id: u64) -> Rejection {
+    let mut r = Reason::new();
+    let _ = write!(
+        r,
+        "the quality gate refused the estimate of frame {frame_id}, no recovery view left:"
+    );
+    let mut names = shm_schema::quality::names(checks).peekable();
+    if names.peek().is_none() {
+        let _ = write!(r, " checks {checks:#x}");
+    }
+    let mut first = true;
+    for name in names {
+        // Cut at the capacity: keep what fitted.
+        let _ = write!(r, "{}{name}", if first { " " } else { ", " });
+        first = false;
+    }
+    Rejection {
+        outcome: CycleOutcome::Rejected,
+        reason: r,
+    }
 }
 
 /// Whether a camera frame's pose may be used: finite.
@@ -232,17 +272,43 @@ mod tests {
         s
     }
 
-    fn refused(r: Result<(), Rejection>) -> (CycleOutcome, String) {
+    fn refused<T: core::fmt::Debug>(r: Result<T, Rejection>) -> (CycleOutcome, String) {
         let r = r.unwrap_err();
         (r.outcome, r.reason.as_str().to_string())
     }
 
     #[test]
     fn a_valid_spline_state_is_accepted() {
-        assert_eq!(check_spline_state(&state(), 3), Ok(()));
+        assert_eq!(check_spline_state(&state(), 3), Ok(Estimate::Accepted));
         let mut initialised = state();
         initialised.status = SplineStatus::Initialised.as_u32();
-        assert_eq!(check_spline_state(&initialised, 3), Ok(()));
+        assert_eq!(check_spline_state(&initialised, 3), Ok(Estimate::Accepted));
+    }
+
+    #[test]
+    fn a_rejected_estimate_is_well_formed_but_refused_with_its_checks_named() {
+        use shm_schema::quality;
+        let mut s = state();
+        s.status = SplineStatus::Rejected.as_u32();
+        s.rejected = quality::PARALLAX | quality::VIEW_RESIDUAL;
+        assert_eq!(
+            check_spline_state(&s, 3),
+            Ok(Estimate::Rejected {
+                checks: quality::PARALLAX | quality::VIEW_RESIDUAL
+            })
+        );
+        let stop = refused_estimate(s.rejected, 3);
+        assert_eq!(stop.outcome, CycleOutcome::Rejected);
+        assert_eq!(
+            stop.reason.as_str(),
+            "the quality gate refused the estimate of frame 3, no recovery view left: no parallax, a view disagrees"
+        );
+        // A rejected state must still be well-formed to be planned from.
+        s.grasp = GraspState::NONE;
+        assert_eq!(
+            refused(check_spline_state(&s, 3)).0,
+            CycleOutcome::InvalidSpline
+        );
     }
 
     #[test]
@@ -332,7 +398,7 @@ mod tests {
         // Beyond the used length, the arrays do not count.
         let mut s = state();
         s.control_points[10][0] = f64::NAN;
-        assert_eq!(check_spline_state(&s, 3), Ok(()));
+        assert_eq!(check_spline_state(&s, 3), Ok(Estimate::Accepted));
     }
 
     #[test]

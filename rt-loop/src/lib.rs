@@ -236,6 +236,8 @@ pub struct Settings<'a> {
     pub gamma: f64,
     /// Look-and-move cycles.
     pub cycles: u32,
+    /// How many more views a refused estimate is given (`[quality] recovery_views`).
+    pub recovery_views: u32,
     /// Episode number.
     pub episode: u64,
     /// The graph's iceoryx2 prefix (to tell a dead peer from a slow one).
@@ -256,6 +258,7 @@ impl<'a> Settings<'a> {
         Ok(Settings {
             gamma: method.control.gamma,
             cycles: method.control.cycles as u32,
+            recovery_views: method.quality.recovery_views.min(u32::MAX as usize) as u32,
             episode: config.graph.episode,
             prefix: &config.graph.prefix,
             capture_node: config.capture_role().name(),
@@ -274,6 +277,10 @@ pub struct Scheduler<'a> {
     robot: Option<RobotState>,
     frame: Option<FrameHeader>,
     spline: SplineState,
+    /// What the quality gate said of `spline`.
+    estimate: checks::Estimate,
+    /// Recovery views left.
+    recoveries: u32,
     cycle: u32,
     published: core::cell::Cell<u64>,
 }
@@ -292,6 +299,8 @@ impl<'a> Scheduler<'a> {
             robot: None,
             frame: None,
             spline: SplineState::EMPTY,
+            estimate: checks::Estimate::Accepted,
+            recoveries: settings.recovery_views,
             cycle: 0,
             published: core::cell::Cell::new(0),
         }
@@ -334,7 +343,10 @@ impl<'a> Scheduler<'a> {
         self.capture()?;
         self.perceive_or_retry()?;
         self.optimise()?;
-        for cycle in 1..=self.settings.cycles {
+        // The cycles, and a recovery view after the last when its estimate was refused.
+        let mut cycle = 0;
+        while cycle < self.settings.cycles || self.estimate != checks::Estimate::Accepted {
+            cycle += 1;
             self.cycle = cycle;
             mark(Mark::CycleStart {
                 cycle,
@@ -367,8 +379,9 @@ impl<'a> Scheduler<'a> {
             let ms = |ns: u64| ns as f64 * 1e-6;
             let _ = write!(
                 line,
-                "cycle {cycle}/{}: frame {}, move {:.1} ms, capture {:.1} ms, perceive {:.1} ms, optimise {:.1} ms ({} iterations), cycle {:.1} ms",
+                "cycle {cycle}/{}{}: frame {}, move {:.1} ms, capture {:.1} ms, perceive {:.1} ms, optimise {:.1} ms ({} iterations), cycle {:.1} ms",
                 self.settings.cycles,
+                if cycle > self.settings.cycles { " (recovery view)" } else { "" },
                 self.frame_id(),
                 ms(move_ns),
                 ms(capture_ns),
@@ -613,7 +626,9 @@ impl<'a> Scheduler<'a> {
         }
     }
 
-    /// Optimise: the spline state of the current frame, validated.
+    /// Optimise: the spline state of the current frame, validated. A state the quality gate
+    /// refused uses up a recovery view (the next cycle's, or one after the last); with none
+    /// left the episode ends in the safe state.
     fn optimise(&mut self) -> Result<(), SafeStop> {
         let id = self.frame_id();
         let (state, t0, t1) = self.wait(
@@ -629,15 +644,31 @@ impl<'a> Scheduler<'a> {
                     .map_err(|e| s.lost(phase, "spline states", e))?
                 {
                     let state = *sample.payload();
-                    if state.frame_ids().last() == Some(&id) {
+                    if state.answers_frame == id {
                         return Ok(Some(state));
                     }
                 }
                 Ok(None)
             },
         )?;
-        checks::check_spline_state(&state, id)
+        let estimate = checks::check_spline_state(&state, id)
             .map_err(|r| self.rejected(CyclePhase::Optimise, r))?;
+        if let checks::Estimate::Rejected { checks } = estimate {
+            if self.recoveries == 0 {
+                return Err(
+                    self.rejected(CyclePhase::Optimise, checks::refused_estimate(checks, id))
+                );
+            }
+            self.recoveries -= 1;
+            let mut line: heapless::String<200> = heapless::String::new();
+            let _ = write!(
+                line,
+                "optimise: the quality gate refused the estimate of frame {id}; one more view ({} left after it)",
+                self.recoveries
+            );
+            print_line(&line);
+        }
+        self.estimate = estimate;
         self.spline = state;
         self.event(CyclePhase::Optimise, t0, t1, id);
         Ok(())

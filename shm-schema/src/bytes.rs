@@ -80,32 +80,32 @@ macro_rules! payload {
     };
 }
 
-payload!(FrameHeader, "dlograsp/FrameHeader/v1", |v| {
+payload!(FrameHeader, "dlograsp/FrameHeader/v2", |v| {
     v.stamp_ns = 0;
 });
-payload!(MaskHeader, "dlograsp/MaskHeader/v1", |v| {
-    v.stamp_ns = 0;
-    v.source_stamp_ns = 0;
-});
-payload!(DepthHeader, "dlograsp/DepthHeader/v1", |v| {
+payload!(MaskHeader, "dlograsp/MaskHeader/v2", |v| {
     v.stamp_ns = 0;
     v.source_stamp_ns = 0;
 });
-payload!(SplineState, "dlograsp/SplineState/v1", |v| {
+payload!(DepthHeader, "dlograsp/DepthHeader/v2", |v| {
+    v.stamp_ns = 0;
+    v.source_stamp_ns = 0;
+});
+payload!(SplineState, "dlograsp/SplineState/v2", |v| {
     v.stamp_ns = 0;
 });
-payload!(MotionCommand, "dlograsp/MotionCommand/v1", |v| {
+payload!(MotionCommand, "dlograsp/MotionCommand/v2", |v| {
     v.stamp_ns = 0;
     v.deadline_ns = 0;
 });
-payload!(RobotState, "dlograsp/RobotState/v1", |v| {
+payload!(RobotState, "dlograsp/RobotState/v2", |v| {
     v.stamp_ns = 0;
 });
-payload!(CycleEvent, "dlograsp/CycleEvent/v1", |v| {
+payload!(CycleEvent, "dlograsp/CycleEvent/v2", |v| {
     v.start_ns = 0;
     v.end_ns = 0;
 });
-payload!(SimTruth, "dlograsp/SimTruth/v1", |v| {
+payload!(SimTruth, "dlograsp/SimTruth/v2", |v| {
     v.stamp_ns = 0;
 });
 
@@ -148,7 +148,7 @@ mod tests {
         let err = MotionCommand::from_bytes(&shifted).unwrap_err();
         assert_eq!(
             err.to_string(),
-            "dlograsp/MotionCommand/v1: expected 96 bytes, got 97"
+            "dlograsp/MotionCommand/v2: expected 96 bytes, got 97"
         );
     }
 

@@ -12,7 +12,7 @@ pub const REASON_CAPACITY: usize = 120;
 /// The timing and outcome of one phase of a cycle.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("dlograsp/CycleEvent/v1")]
+#[type_name("dlograsp/CycleEvent/v2")]
 pub struct CycleEvent {
     /// [`SCHEMA_VERSION`] of the writer.
     pub schema_version: u32,

@@ -43,7 +43,7 @@ impl Default for Pose7 {
 /// Pinhole intrinsics with plumb_bob distortion, as in ROS `camera_info`.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("dlograsp/CameraIntrinsics/v1")]
+#[type_name("dlograsp/CameraIntrinsics/v2")]
 pub struct CameraIntrinsics {
     /// Image width in pixels the intrinsics refer to.
     pub width: u32,

@@ -11,7 +11,7 @@ use crate::{SchemaError, SCHEMA_VERSION};
 /// Header of a camera frame; the payload is `[u8]` of `width * height * bytes_per_pixel`.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("dlograsp/FrameHeader/v1")]
+#[type_name("dlograsp/FrameHeader/v2")]
 pub struct FrameHeader {
     /// [`SCHEMA_VERSION`] of the writer.
     pub schema_version: u32,
@@ -86,7 +86,7 @@ impl Default for FrameHeader {
 /// Header of a mask or skeleton image; the payload is `[u8]` of `width * height`, 0 or 255.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("dlograsp/MaskHeader/v1")]
+#[type_name("dlograsp/MaskHeader/v2")]
 pub struct MaskHeader {
     /// [`SCHEMA_VERSION`] of the writer.
     pub schema_version: u32,
@@ -155,7 +155,7 @@ impl Default for MaskHeader {
 /// Header of a relative depth image; the payload is `[f32]` of `width * height`.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("dlograsp/DepthHeader/v1")]
+#[type_name("dlograsp/DepthHeader/v2")]
 pub struct DepthHeader {
     /// [`SCHEMA_VERSION`] of the writer.
     pub schema_version: u32,

@@ -117,6 +117,9 @@ wire_enum! {
         Refined = 2,
         /// The optimiser failed; the spline must not be used (rt-loop goes to a safe state).
         Invalid = 3,
+        /// The quality gate refused the estimate ([`crate::SplineState::rejected`] says why):
+        /// never grasped from; its spline and hover target stand only to plan a recovery view.
+        Rejected = 4,
     }
 }
 
@@ -189,6 +192,8 @@ wire_enum! {
         Interrupted = 9,
         /// The perception found no DLO in the view, nor in the retries from the same pose.
         NoDetection = 10,
+        /// The quality gate refused the estimate, and no recovery view was left.
+        Rejected = 11,
     }
 }
 

@@ -33,7 +33,8 @@ const _: () = assert!(
             + MAX_CONTROL_POINTS * 3 * F64
             + MAX_KNOTS * F64
             + F64
-            + 2 * U32
+            + 4 * U32
+            + U64
             + size_of::<GraspState>()
 );
 const _: () = assert!(size_of::<MotionCommand>() == 2 * U32 + 4 * U64 + POSE);
@@ -75,7 +76,7 @@ mod tests {
         );
         assert_eq!(
             (size_of::<SplineState>(), align_of::<SplineState>()),
-            (2416, 8)
+            (2432, 8)
         );
         assert_eq!(
             (size_of::<MotionCommand>(), align_of::<MotionCommand>()),
@@ -103,7 +104,9 @@ mod tests {
         assert_eq!(offset_of!(SplineState, control_points), 168);
         assert_eq!(offset_of!(SplineState, knots), 1704);
         assert_eq!(offset_of!(SplineState, cost), 2248);
-        assert_eq!(offset_of!(SplineState, grasp), 2264);
+        assert_eq!(offset_of!(SplineState, rejected), 2264);
+        assert_eq!(offset_of!(SplineState, answers_frame), 2272);
+        assert_eq!(offset_of!(SplineState, grasp), 2280);
         assert_eq!(offset_of!(GraspState, world_from_palm), 40);
         assert_eq!(offset_of!(MotionCommand, world_from_palm), 40);
         assert_eq!(offset_of!(RobotState, moving), 80);

@@ -20,12 +20,14 @@
 //!   converted with `TryFrom<u32>` into the enums of [`kinds`], whose errors name the value.
 //!   Zero is never a valid value, so zeroed memory is detected.
 //! * **Versioning.** Each type has a pinned type name that contains the schema version (for
-//!   example `dlograsp/FrameHeader/v1`); iceoryx2 refuses to connect ports whose payload type
+//!   example `dlograsp/FrameHeader/v2`); iceoryx2 refuses to connect ports whose payload type
 //!   name, size or alignment differ. In addition every service carries the attribute
 //!   `schema_version` ([`SCHEMA_VERSION_KEY`]) and every message the field `schema_version`.
 //!   Opening a service created by a process built from another schema version fails with
 //!   [`SchemaError::IncompatibleSchema`] instead of misreading bytes. Any change of a layout,
-//!   a field's meaning or an enum value bumps [`SCHEMA_VERSION`] and the `/vN` of the type names.
+//!   a field's meaning or an enum value bumps [`SCHEMA_VERSION`] and the `/vN` of the type names
+//!   (version 2: [`SplineState`] gained `rejected`, `dropped_views` and `answers_frame`;
+//!   [`kinds::SplineStatus::Rejected`] and [`kinds::CycleOutcome::Rejected`] were added).
 //!
 //! Service names and their quality of service (buffer sizes, history, port counts) are defined
 //! once, in [`services`].
@@ -66,12 +68,12 @@ pub use motion::{MotionCommand, RobotState};
 pub use services::{ServiceSpec, SCHEMA_VERSION_KEY};
 pub use sim::{SimTruth, IMAGE_TRUTH_TOLERANCE_NS};
 pub use spline::{
-    GraspState, SplineState, MAX_CONTROL_POINTS, MAX_FRAMES, MAX_KNOTS, SPLINE_DEGREE,
+    quality, GraspState, SplineState, MAX_CONTROL_POINTS, MAX_FRAMES, MAX_KNOTS, SPLINE_DEGREE,
 };
 
 /// Version of the schema in this crate: the layouts, field meanings and enum values of every
 /// payload, and the service definitions. Bumped on any change; see the crate docs.
-pub const SCHEMA_VERSION: u32 = 1;
+pub const SCHEMA_VERSION: u32 = 2;
 
 /// Converts a `bool` into the `u32` flag used in shared memory (`1` true, `0` false).
 pub(crate) const fn flag(value: bool) -> u32 {

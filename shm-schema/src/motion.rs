@@ -10,7 +10,7 @@ use crate::{flag, SchemaError, SCHEMA_VERSION};
 /// A command to the robot.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("dlograsp/MotionCommand/v1")]
+#[type_name("dlograsp/MotionCommand/v2")]
 pub struct MotionCommand {
     /// [`SCHEMA_VERSION`] of the writer.
     pub schema_version: u32,
@@ -74,7 +74,7 @@ impl Default for MotionCommand {
 /// The robot's state as reported by the ros-adapter or the simulator.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("dlograsp/RobotState/v1")]
+#[type_name("dlograsp/RobotState/v2")]
 pub struct RobotState {
     /// [`SCHEMA_VERSION`] of the writer.
     pub schema_version: u32,

@@ -13,7 +13,7 @@ use crate::{SchemaError, SCHEMA_VERSION};
 /// One piece of simulator ground truth.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("dlograsp/SimTruth/v1")]
+#[type_name("dlograsp/SimTruth/v2")]
 pub struct SimTruth {
     /// [`SCHEMA_VERSION`] of the writer.
     pub schema_version: u32,

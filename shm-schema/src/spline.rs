@@ -8,6 +8,44 @@ use crate::geometry::Pose7;
 use crate::kinds::SplineStatus;
 use crate::{flag, SchemaError, SCHEMA_VERSION};
 
+/// The bits of [`SplineState::rejected`]: which of the quality gate's checks failed
+/// (`dlo_core::quality`).
+pub mod quality {
+    /// A control point is not finite.
+    pub const NON_FINITE: u32 = 1;
+    /// The views lack parallax: the depth is not observable.
+    pub const PARALLAX: u32 = 1 << 1;
+    /// The anchor view's depth is missing on the DLO.
+    pub const DEPTH: u32 = 1 << 2;
+    /// A mask is not a thin object.
+    pub const THIN_MASK: u32 = 1 << 3;
+    /// A view disagrees with the estimate near the grasp point.
+    pub const VIEW_RESIDUAL: u32 = 1 << 4;
+    /// The length is outside the DLO's range.
+    pub const LENGTH: u32 = 1 << 5;
+    /// The estimate bends tighter than a DLO near the grasp point.
+    pub const BEND: u32 = 1 << 6;
+
+    /// Every bit with its name, in order.
+    pub const NAMES: [(u32, &str); 7] = [
+        (NON_FINITE, "non-finite"),
+        (PARALLAX, "no parallax"),
+        (DEPTH, "depth missing"),
+        (THIN_MASK, "not a thin object"),
+        (VIEW_RESIDUAL, "a view disagrees"),
+        (LENGTH, "implausible length"),
+        (BEND, "a kink"),
+    ];
+
+    /// The names of the bits set in `bits`, in order (an unknown bit is not named).
+    pub fn names(bits: u32) -> impl Iterator<Item = &'static str> {
+        NAMES
+            .into_iter()
+            .filter(move |(bit, _)| bits & bit != 0)
+            .map(|(_, name)| name)
+    }
+}
+
 /// Degree of the splines (cubic).
 pub const SPLINE_DEGREE: u32 = 3;
 /// Capacity of [`SplineState::control_points`] (the thesis uses 20).
@@ -22,7 +60,7 @@ pub const MAX_FRAMES: usize = 16;
 /// The grasp derived from a spline.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("dlograsp/GraspState/v1")]
+#[type_name("dlograsp/GraspState/v2")]
 pub struct GraspState {
     /// 1 if the grasp is valid, 0 if not (no grasp computed yet).
     pub valid: u32,
@@ -77,7 +115,7 @@ impl GraspState {
 /// A spline estimate of the DLO in the world frame, with its grasp.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("dlograsp/SplineState/v1")]
+#[type_name("dlograsp/SplineState/v2")]
 pub struct SplineState {
     /// [`SCHEMA_VERSION`] of the writer.
     pub schema_version: u32,
@@ -107,6 +145,15 @@ pub struct SplineState {
     pub iterations: u32,
     /// Spline degree, always [`SPLINE_DEGREE`].
     pub degree: u32,
+    /// Why the quality gate refused the estimate: [`quality`] bits, 0 unless the status is
+    /// [`SplineStatus::Rejected`].
+    pub rejected: u32,
+    /// How many views the estimator dropped so far for disagreeing with the others.
+    pub dropped_views: u32,
+    /// The frame whose mask this state answers (the newest the optimiser received). It is the
+    /// last of `frame_ids` unless that view was skipped or dropped: the state then repeats the
+    /// spline of the others, and the rt-loop still knows which frame it answers.
+    pub answers_frame: u64,
     /// The grasp derived from this spline.
     pub grasp: GraspState,
 }
@@ -128,6 +175,9 @@ impl SplineState {
         cost: 0.0,
         iterations: 0,
         degree: SPLINE_DEGREE,
+        rejected: 0,
+        dropped_views: 0,
+        answers_frame: 0,
         grasp: GraspState::NONE,
     };
 

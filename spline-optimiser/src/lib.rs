@@ -15,9 +15,12 @@
 //! Each state carries the spline (in `map`), the frames it stems from, the final grasp of the
 //! current estimate and the control law's hover target (both in the robot's current belief,
 //! i.e. after the view alignment of `default`). When there is no usable spline after the first
-//! two views (no DLO in frame 0 or 1, an initialisation that cannot be made), and when the
-//! quality gate ([`dlo_core::quality`]) refuses the estimate (the reason on stderr), the state
-//! is `Invalid`: the rt-loop then stops safely.
+//! two views (no DLO in frame 0 or 1, an initialisation that cannot be made), the state is
+//! `Invalid`: the rt-loop then stops safely. When the quality gate ([`dlo_core::quality`])
+//! refuses the estimate (the reasons on stderr), the state is `Rejected`, with the failed checks
+//! in `rejected`: never grasped from, its hover target stands for the rt-loop's recovery view.
+//! Every state names the frame it answers (`answers_frame`), also when that view was skipped
+//! or dropped and the spline is the others'.
 
 use std::collections::VecDeque;
 
@@ -28,6 +31,7 @@ use dlo_core::grid::Grid;
 use dlo_core::init::DepthKind as CoreDepthKind;
 use dlo_core::pipeline::{Frame, ReconstructError, Reconstructor, RelativeDepth};
 use dlo_core::pose::{CameraOptical, Pose, World};
+use dlo_core::quality::Check;
 use dlo_graph::GraphConfig;
 use dlo_ipc::convert::{
     camera_from_wire, grasp_to_wire, mask_from_bytes, pose_from_wire, spline_to_state,
@@ -144,6 +148,7 @@ impl Optimiser {
         let mut ids = self.frame_ids.clone();
         ids.truncate(MAX_FRAMES);
         let _ = state.set_frame_ids(&ids);
+        state.answers_frame = self.frame_ids.last().copied().unwrap_or_default();
         state.stamp_ns = monotonic_ns();
         state
     }
@@ -221,16 +226,18 @@ impl Optimiser {
                 (SplineStatus::Refined, 0, f64::NAN)
             }
         };
-        // The quality gate: a refused estimate is never handed on to be grasped.
+        let Some(mut state) = self.state(status, iterations, cost)? else {
+            return Ok(Step::State(Box::new(self.invalid())));
+        };
+        // The quality gate: a refused estimate is never handed on to be grasped. It stands,
+        // `Rejected` with the failed checks, for the rt-loop to plan a recovery view from.
         if let Some(quality) = estimator.quality() {
             if !quality.accepted {
                 eprintln!("spline-optimiser: frame {frame}: {}", quality.line());
-                return Ok(Step::State(Box::new(self.invalid())));
+                state.status = SplineStatus::Rejected.as_u32();
+                state.rejected = rejected_bits(&quality.failed);
             }
         }
-        let state = self
-            .state(status, iterations, cost)?
-            .unwrap_or_else(|| self.invalid());
         Ok(Step::State(Box::new(state)))
     }
 
@@ -264,6 +271,8 @@ impl Optimiser {
         state.iterations = iterations.min(u32::MAX as u64) as u32;
         state.cost = cost;
         state.grasp = grasp_to_wire(&grasp, &hover);
+        state.dropped_views = estimator.dropped().len() as u32;
+        state.answers_frame = frame;
         state.stamp_ns = monotonic_ns();
         Ok(Some(state))
     }
@@ -281,6 +290,22 @@ impl Optimiser {
             .map(|(_, id)| *id)
             .collect()
     }
+}
+
+/// The [`shm_schema::quality`] bits of the gate's failed `checks`.
+pub fn rejected_bits(checks: &[Check]) -> u32 {
+    use shm_schema::quality as bit;
+    checks.iter().fold(0, |bits, check| {
+        bits | match check {
+            Check::Finite => bit::NON_FINITE,
+            Check::Parallax => bit::PARALLAX,
+            Check::Depth => bit::DEPTH,
+            Check::ThinMask => bit::THIN_MASK,
+            Check::ViewResidual => bit::VIEW_RESIDUAL,
+            Check::Length => bit::LENGTH,
+            Check::Bend => bit::BEND,
+        }
+    })
 }
 
 // The process loop's own imports, kept with it.

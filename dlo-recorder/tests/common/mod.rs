@@ -106,6 +106,7 @@ pub fn spline(frames: &[u64], stamp_ns: u64) -> SplineState {
     state.cycle = frames.len().saturating_sub(2) as u32;
     state.stamp_ns = stamp_ns;
     state.set_frame_ids(frames).unwrap();
+    state.answers_frame = frames.last().copied().unwrap_or_default();
     state.cost = 1.25e-3;
     state.iterations = 42;
     state.grasp = GraspState::new([0.1, 0.02, 0.02], 0.7, pose(5), pose(6));
