@@ -217,7 +217,9 @@ wire_enum! {
         /// state.
         StaleTf = 7,
         /// The robot's side reported that a hand goal or gripper command failed, or did not
-        /// report by the command's deadline: the ros-adapter is in the safe state.
+        /// report by the command's deadline: the ros-adapter is in the safe state. The
+        /// simulated robot refuses with it, without motion, a command it takes up after the
+        /// command's deadline.
         GoalFailed = 8,
         /// The ROS master stopped answering: the ros-adapter is in the safe state.
         MasterLost = 9,

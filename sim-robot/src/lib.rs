@@ -111,14 +111,23 @@ enum Done {
     Closed,
 }
 
-/// Executes `command` on the robot model (no motion unless it is a valid, reachable move).
-fn execute(robot: &mut SimRobot, command: &MotionCommand, closed: bool) -> Done {
+/// Executes `command` on the robot model at `now_ns` (no motion unless it is a valid,
+/// reachable move taken up before its deadline).
+///
+/// A command past its `deadline_ns` is refused without motion (`GoalFailed`): the rt-loop
+/// gave up waiting for it at that deadline and is in the safe state, so a robot that was held
+/// up (a stalled process, a full queue) must not execute it late — its `Stop` may not even be
+/// sent yet.
+fn execute(robot: &mut SimRobot, command: &MotionCommand, closed: bool, now_ns: u64) -> Done {
     let kind = match command.kind() {
         Ok(k) if command.schema_version == SCHEMA_VERSION => k,
         _ => return Done::Refused(RobotFault::InvalidCommand),
     };
     if kind == MotionKind::Stop || closed {
         return Done::Held;
+    }
+    if command.deadline_ns != 0 && now_ns > command.deadline_ns {
+        return Done::Refused(RobotFault::GoalFailed);
     }
     let Ok(target) =
         pose_from_wire::<World, Palm>(&command.world_from_palm, "MotionCommand::world_from_palm")
@@ -205,7 +214,7 @@ pub fn run(config: &GraphConfig) -> Result<RobotSummary, SimRobotError> {
         let command = *sample.payload();
         drop(sample);
         summary.commands += 1;
-        match execute(&mut robot, &command, closed) {
+        match execute(&mut robot, &command, closed, monotonic_ns()) {
             Done::Refused(fault) => {
                 let truth = robot.true_palm();
                 publish(
@@ -289,7 +298,7 @@ mod tests {
         let mut r = robot();
         let target = [0.5, 0.1, 0.7];
         assert_eq!(
-            execute(&mut r, &command(MotionKind::Move, palm(target)), false),
+            execute(&mut r, &command(MotionKind::Move, palm(target)), false, 0),
             Done::Moved
         );
         assert_eq!(at(&r), target);
@@ -300,7 +309,7 @@ mod tests {
         let mut r = robot();
         let target = [0.6, 0.0, 0.5];
         assert_eq!(
-            execute(&mut r, &command(MotionKind::Grasp, palm(target)), false),
+            execute(&mut r, &command(MotionKind::Grasp, palm(target)), false, 0),
             Done::Closed
         );
         assert_eq!(at(&r), target);
@@ -317,7 +326,7 @@ mod tests {
             let mut r = robot();
             for kind in [MotionKind::Move, MotionKind::Grasp] {
                 assert_eq!(
-                    execute(&mut r, &command(kind, palm(target)), false),
+                    execute(&mut r, &command(kind, palm(target)), false, 0),
                     Done::Refused(RobotFault::OutOfReach),
                     "{target:?}"
                 );
@@ -337,7 +346,7 @@ mod tests {
         for pose in [nan, infinite, not_unit] {
             let mut r = robot();
             assert_eq!(
-                execute(&mut r, &command(MotionKind::Move, pose), false),
+                execute(&mut r, &command(MotionKind::Move, pose), false, 0),
                 Done::Refused(RobotFault::InvalidCommand),
                 "{pose:?}"
             );
@@ -351,13 +360,13 @@ mod tests {
         let mut unknown = command(MotionKind::Move, palm([0.5, 0.0, 0.7]));
         unknown.kind = 42;
         assert_eq!(
-            execute(&mut r, &unknown, false),
+            execute(&mut r, &unknown, false, 0),
             Done::Refused(RobotFault::InvalidCommand)
         );
         let mut other = command(MotionKind::Move, palm([0.5, 0.0, 0.7]));
         other.schema_version = SCHEMA_VERSION + 1;
         assert_eq!(
-            execute(&mut r, &other, false),
+            execute(&mut r, &other, false, 0),
             Done::Refused(RobotFault::InvalidCommand)
         );
         assert_eq!(at(&r), START);
@@ -369,15 +378,42 @@ mod tests {
         // The pose of a `Stop` is ignored, even a non-finite one.
         let mut stop = command(MotionKind::Stop, palm([0.5, 0.0, 0.7]));
         stop.world_from_palm.translation[0] = f64::NAN;
-        assert_eq!(execute(&mut r, &stop, false), Done::Held);
+        assert_eq!(execute(&mut r, &stop, false, 0), Done::Held);
         assert_eq!(
             execute(
                 &mut r,
                 &command(MotionKind::Move, palm([0.5, 0.0, 0.7])),
-                true
+                true,
+                0
             ),
             Done::Held
         );
         assert_eq!(at(&r), START);
+    }
+
+    #[test]
+    fn a_command_taken_up_after_its_deadline_is_refused_without_motion() {
+        // A robot held up past a command's deadline (the rt-loop has stopped waiting and is in
+        // the safe state) must not execute it late: found by a grasp that closed the gripper
+        // after the safe stop once a stalled sim-robot went on (tests/faults.rs).
+        for kind in [MotionKind::Move, MotionKind::Grasp] {
+            let mut r = robot();
+            let late = MotionCommand::new(1, 0, kind, palm([0.5, 0.0, 0.7]), 1_000);
+            assert_eq!(
+                execute(&mut r, &late, false, 1_001),
+                Done::Refused(RobotFault::GoalFailed),
+                "{kind:?}"
+            );
+            assert_eq!(at(&r), START, "no motion");
+            assert_eq!(
+                execute(&mut r, &late, false, 1_000),
+                if kind == MotionKind::Grasp {
+                    Done::Closed
+                } else {
+                    Done::Moved
+                },
+                "at its deadline it still may"
+            );
+        }
     }
 }
