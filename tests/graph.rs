@@ -8,201 +8,30 @@
 //! raced by parallel tests on a small machine.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+#[path = "common/graph.rs"]
+mod graph_common;
+
 use std::path::{Path, PathBuf};
 use std::sync::mpsc;
-use std::sync::Mutex;
 use std::time::Duration;
 
 use dlo_core::clock::StepClock;
 use dlo_core::config::Config;
 use dlo_core::pipeline::Reconstructor;
-use dlo_graph::launch::{Graph, LaunchOptions, Role};
+use dlo_graph::launch::Role;
 use dlo_graph::GraphConfig;
 use dlo_ipc::{GraphNode, Notify};
-use dlograsp::graph_run::{fresh_prefix, save_graph, sim_graph_config, RunArgs};
+use dlograsp::graph_run::{fresh_prefix, sim_graph_config};
+use graph_common::{args, bin_dir, run_graph, run_graph_with, Fault, Seen, ONE_GRAPH_AT_A_TIME};
 use hsr_sim::episode::{EpisodeEnd, EpisodeSettings, Perception};
 use hsr_sim::layout::{Scene, SceneSpec};
 use hsr_sim::robot::RobotSpec;
 use hsr_sim::Simulator;
 use shm_schema::services;
 use shm_schema::{
-    CycleEvent, CycleOutcome, CyclePhase, GraspState, MotionCommand, MotionKind, Payload, Pose7,
-    SimTruth, SplineState, SplineStatus, TruthKind,
+    CycleEvent, CycleOutcome, CyclePhase, GraspState, MotionKind, Payload, Pose7, SplineState,
+    SplineStatus, TruthKind,
 };
-
-static ONE_GRAPH_AT_A_TIME: Mutex<()> = Mutex::new(());
-
-fn bin_dir() -> PathBuf {
-    let dir = Path::new(env!("CARGO_BIN_EXE_dlograsp"))
-        .parent()
-        .unwrap()
-        .to_path_buf();
-    for role in [
-        Role::SplineOptimiser,
-        Role::PerceptionWorker,
-        Role::SimPerception,
-        Role::CameraCapture,
-        Role::RtLoop,
-        Role::SimRobot,
-        Role::RobotReplay,
-        Role::Recorder,
-    ] {
-        assert!(
-            dir.join(role.name()).is_file(),
-            "{} missing in {}: run the workspace's tests (cargo test --workspace) so that every process is built",
-            role.name(),
-            dir.display()
-        );
-    }
-    dir
-}
-
-fn args(scene: &str, config: &str, out: &Path) -> RunArgs {
-    RunArgs {
-        scene: scene.into(),
-        config: config.into(),
-        perception: "modelled".into(),
-        robot: "hsr".into(),
-        out: out.to_path_buf(),
-        record: false,
-        image_divisor: 1,
-        ros: false,
-    }
-}
-
-/// Everything published on the services the tests look at.
-#[derive(Default)]
-struct Seen {
-    splines: Vec<SplineState>,
-    commands: Vec<MotionCommand>,
-    events: Vec<CycleEvent>,
-    truths: Vec<SimTruth>,
-}
-
-/// What the observer should do to a peer once cycle `after_cycle` has ended.
-#[derive(Clone, Copy)]
-struct Fault {
-    after_cycle: u32,
-    signal: i32,
-}
-
-/// Subscribes on `prefix` (before the graph starts), collects until told to stop; on the end of
-/// cycle `fault.after_cycle` sends `fault.signal` to the pid it is given.
-fn observer(
-    prefix: String,
-    fault: Option<Fault>,
-) -> (
-    mpsc::Sender<u32>,
-    mpsc::Sender<()>,
-    std::thread::JoinHandle<Seen>,
-) {
-    let (ready_tx, ready_rx) = mpsc::channel();
-    let (pid_tx, pid_rx) = mpsc::channel::<u32>();
-    let (stop_tx, stop_rx) = mpsc::channel::<()>();
-    let handle = std::thread::spawn(move || {
-        let node = GraphNode::new(&prefix, "test-observer").unwrap();
-        let n = &node.node;
-        let splines = services::open_or_create_spline_states(n)
-            .unwrap()
-            .subscriber_builder()
-            .create()
-            .unwrap();
-        let commands = services::open_or_create_motion_commands(n)
-            .unwrap()
-            .subscriber_builder()
-            .create()
-            .unwrap();
-        let events = services::open_or_create_cycle_events(n)
-            .unwrap()
-            .subscriber_builder()
-            .create()
-            .unwrap();
-        let truths = services::open_or_create_sim_robot_truth(n)
-            .unwrap()
-            .subscriber_builder()
-            .create()
-            .unwrap();
-        ready_tx.send(()).unwrap();
-        let mut seen = Seen::default();
-        let mut pid: Option<u32> = None;
-        let mut faulted = false;
-        loop {
-            let stopping = stop_rx.try_recv().is_ok();
-            if let Ok(p) = pid_rx.try_recv() {
-                pid = Some(p);
-            }
-            while let Some(s) = splines.receive().unwrap() {
-                seen.splines.push(*s.payload());
-            }
-            while let Some(s) = commands.receive().unwrap() {
-                seen.commands.push(*s.payload());
-            }
-            while let Some(s) = truths.receive().unwrap() {
-                seen.truths.push(*s.payload());
-            }
-            while let Some(s) = events.receive().unwrap() {
-                let e = *s.payload();
-                seen.events.push(e);
-                if let (Some(f), Some(p)) = (fault, pid) {
-                    if !faulted && e.phase() == Ok(CyclePhase::Cycle) && e.cycle == f.after_cycle {
-                        faulted = true;
-                        // SAFETY: kill(2) on a child of this test process.
-                        unsafe { libc::kill(p as i32, f.signal) };
-                    }
-                    if faulted && f.signal == libc::SIGSTOP && e.phase() == Ok(CyclePhase::SafeStop)
-                    {
-                        // SAFETY: as above; let the stalled peer go on so it can be stopped.
-                        unsafe { libc::kill(p as i32, libc::SIGCONT) };
-                    }
-                }
-            }
-            if stopping {
-                return seen;
-            }
-            std::thread::sleep(Duration::from_micros(100));
-        }
-    });
-    ready_rx.recv().unwrap();
-    (pid_tx, stop_tx, handle)
-}
-
-struct Run {
-    outcome: dlo_graph::launch::RunOutcome,
-    seen: Seen,
-    /// Files of the prefix left once the observer's node is gone too.
-    leftovers: Vec<PathBuf>,
-}
-
-fn run_graph(config: &GraphConfig, out: &Path, target: Option<(Role, Fault)>) -> Run {
-    run_graph_with(config, out, target, &[])
-}
-
-/// [`run_graph`] with the test standing in for `stand_ins` (not started).
-fn run_graph_with(
-    config: &GraphConfig,
-    out: &Path,
-    target: Option<(Role, Fault)>,
-    stand_ins: &[Role],
-) -> Run {
-    let graph_file = save_graph(config, out).unwrap();
-    let (pid_tx, stop_tx, handle) = observer(config.graph.prefix.clone(), target.map(|t| t.1));
-    let mut options = LaunchOptions::new(bin_dir());
-    options.echo = false;
-    options.stand_ins = stand_ins.to_vec();
-    let graph = Graph::start(config, &graph_file, &options).unwrap();
-    if let Some((role, _)) = target {
-        pid_tx.send(graph.pid(role).unwrap()).unwrap();
-    }
-    let outcome = graph.supervise(&|| false);
-    stop_tx.send(()).unwrap();
-    let seen = handle.join().unwrap();
-    let _ = dlo_ipc::graph::cleanup(&config.graph.prefix);
-    Run {
-        outcome,
-        seen,
-        leftovers: dlo_ipc::graph::leftovers(&config.graph.prefix),
-    }
-}
 
 #[test]
 fn the_graph_and_the_in_process_runner_agree_exactly() {
@@ -376,13 +205,7 @@ fn fault_ends_in_safe_state(role: Role, signal: i32, phase: CyclePhase, outcome:
     let run = run_graph(
         &config,
         dir.path(),
-        Some((
-            role,
-            Fault {
-                after_cycle: 1,
-                signal,
-            },
-        )),
+        Some((role, Fault::after_cycle(1, signal))),
     );
     let who = role.name();
     assert_eq!(
