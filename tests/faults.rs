@@ -24,7 +24,7 @@ use graph_common::{args, bin_dir, one_graph_at_a_time, run_graph_under, Fault, R
 use shm_schema::services::{self, CAMERA_FRAMES};
 use shm_schema::{
     CameraIntrinsics, CycleOutcome, CyclePhase, FrameHeader, ImageEncoding, MotionKind, Pose7,
-    SplineState, TruthKind, SCHEMA_VERSION,
+    SplineState, SplineStatus, TruthKind, SCHEMA_VERSION,
 };
 
 /// The golden recording's scene: with 160 × 120 views an episode ends in a grasp.
@@ -410,5 +410,143 @@ fn a_service_of_another_schema_version_keeps_the_graph_from_starting() {
     assert_eq!(
         dlo_ipc::graph::leftovers(&config.graph.prefix),
         Vec::<PathBuf>::new()
+    );
+}
+
+/// `configs/default.toml` with `edit` applied to its text, saved as `dir/name.toml`.
+fn method_file(dir: &Path, name: &str, edit: impl FnOnce(String) -> String) -> PathBuf {
+    let default = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/default.toml"),
+    )
+    .unwrap();
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(
+        &path,
+        edit(default.replace("name = \"default\"", &format!("name = \"{name}\""))),
+    )
+    .unwrap();
+    path
+}
+
+#[test]
+fn a_refused_estimate_gets_one_recovery_view_then_the_safe_state_never_a_grasp() {
+    // A length range no estimate fits: the gate refuses every estimate. The refused
+    // initialisation uses up the recovery view (the first cycle's); the refusal after it ends
+    // the episode — in the graph and in the simulator's runner alike.
+    let _one = one_graph_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let method = method_file(dir.path(), "refuse-all", |t| {
+        t.replace("length_m = [0.05, 3.0]", "length_m = [5.0, 10.0]")
+    });
+    let mut config = small_graph(dir.path(), false);
+    config.method.config = method.to_str().unwrap().into();
+    let run = run_graph_under(&config, dir.path(), None, options(&[]));
+    assert_eq!(
+        run.outcome.rt_loop,
+        Some(2),
+        "{:?}",
+        run.outcome.rt_loop_lines
+    );
+    let stop = run
+        .seen
+        .events
+        .iter()
+        .find(|e| e.phase() == Ok(CyclePhase::SafeStop))
+        .expect("a safe-stop event");
+    assert_eq!(
+        stop.outcome(),
+        Ok(CycleOutcome::Rejected),
+        "{}",
+        stop.reason()
+    );
+    assert!(
+        stop.reason()
+            .contains("quality gate refused the estimate of frame 2")
+            && stop.reason().contains("implausible length"),
+        "{}",
+        stop.reason()
+    );
+    assert_eq!(stop.cycle, 1, "{}", stop.reason());
+    assert!(
+        run.outcome
+            .rt_loop_lines
+            .iter()
+            .any(|l| l.contains("refused the estimate of frame 1; one more view")),
+        "{:?}",
+        run.outcome.rt_loop_lines
+    );
+    // The second view, the recovery view, the Stop: never a grasp.
+    let kinds: Vec<_> = run
+        .seen
+        .commands
+        .iter()
+        .map(|c| c.kind().unwrap())
+        .collect();
+    assert_eq!(
+        kinds,
+        [MotionKind::Move, MotionKind::Move, MotionKind::Stop],
+        "{:?}",
+        run.outcome.rt_loop_lines
+    );
+    let statuses: Vec<_> = run
+        .seen
+        .splines
+        .iter()
+        .map(|s| s.status().unwrap())
+        .collect();
+    assert_eq!(
+        statuses,
+        [SplineStatus::Rejected, SplineStatus::Rejected],
+        "the optimiser publishes the refused estimates as Rejected"
+    );
+    assert!(run
+        .seen
+        .splines
+        .iter()
+        .all(|s| s.rejected == shm_schema::quality::LENGTH));
+    assert!(run.leftovers.is_empty(), "{:?}", run.leftovers);
+
+    // The simulator's runner: the same scene and method stop at the same view.
+    let out = dir.path().join("simulated");
+    let sim = std::process::Command::new(env!("CARGO_BIN_EXE_dlograsp"))
+        .args([
+            "simulate",
+            out.to_str().unwrap(),
+            "--layout",
+            "wave",
+            "--config",
+        ])
+        .arg(&method)
+        .output()
+        .unwrap();
+    let text =
+        String::from_utf8_lossy(&sim.stdout).to_string() + &String::from_utf8_lossy(&sim.stderr);
+    assert!(
+        text.contains("quality[2]") && text.contains("outside the DLO"),
+        "{text}"
+    );
+
+    // With no recovery view, the refused initialisation ends it at once.
+    let method = method_file(dir.path(), "refuse-at-once", |t| {
+        t.replace("length_m = [0.05, 3.0]", "length_m = [5.0, 10.0]")
+            .replace(
+                "max_dropped_views = 1",
+                "max_dropped_views = 1\nrecovery_views = 0",
+            )
+    });
+    let mut config = small_graph(dir.path(), false);
+    config.method.config = method.to_str().unwrap().into();
+    let run = run_graph_under(&config, dir.path(), None, options(&[]));
+    let kinds: Vec<_> = run
+        .seen
+        .commands
+        .iter()
+        .map(|c| c.kind().unwrap())
+        .collect();
+    assert_eq!(
+        kinds,
+        [MotionKind::Move, MotionKind::Stop],
+        "{:?}",
+        run.outcome.rt_loop_lines
     );
 }
