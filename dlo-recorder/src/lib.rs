@@ -42,6 +42,7 @@
 
 pub mod catalog;
 mod error;
+mod lengths;
 mod message;
 pub mod profile;
 pub mod reader;

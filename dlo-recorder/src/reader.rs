@@ -26,7 +26,9 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use mcap::records::{op, Record, SchemaHeader, Statistics};
-use mcap::{parse_record, MAGIC};
+use mcap::MAGIC;
+
+use crate::lengths::parse_record;
 
 use crate::catalog::META_SLICE_ELEMENT;
 use crate::{Damage, RecordError, RecordedMessage};
@@ -314,7 +316,7 @@ impl<R: Read> Parser<'_, R> {
     }
 
     fn chunk(&mut self, at: u64, body: &[u8]) -> Result<(), Stop> {
-        let malformed = |e: mcap::McapError| (at, format!("the chunk record is malformed: {e}"));
+        let malformed = |e: String| (at, format!("the chunk record is malformed: {e}"));
         let Record::Chunk { header, data } = parse_record(op::CHUNK, body).map_err(malformed)?
         else {
             return Err((at, "the chunk record is malformed".into()));
