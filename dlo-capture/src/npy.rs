@@ -17,6 +17,7 @@ fn npy_err(path: &Path, reason: impl Into<String>) -> CaptureError {
 /// Reads a C-order float32 (or float64, converted) array of shape `(height, width)`.
 pub fn read_npy_f32(path: &Path, width: usize, height: usize) -> Result<Grid<f32>, CaptureError> {
     let bytes = std::fs::read(path).map_err(|e| CaptureError::io(path, e))?;
+    check_header_nesting(&bytes).map_err(|reason| npy_err(path, reason))?;
     let file = npyz::NpyFile::new(&bytes[..])
         .map_err(|e| npy_err(path, format!("not a .npy file: {e}")))?;
     if file.order() != npyz::Order::C {
@@ -52,6 +53,45 @@ pub fn read_npy_f32(path: &Path, width: usize, height: usize) -> Result<Grid<f32
     };
     Grid::from_vec(width, height, values)
         .ok_or_else(|| npy_err(path, "data length does not match the shape"))
+}
+
+/// Brackets a float array's header nests at most: the dict and the shape tuple.
+const MAX_HEADER_NESTING: usize = 2;
+
+/// Refuses a header whose brackets nest deeper than [`MAX_HEADER_NESTING`] before `npyz` parses
+/// it: its Python-literal parser takes time exponential in the nesting (14 nested `{` took 11 s;
+/// found by `fuzz/`, target `capture_images`). Bytes that are not a `.npy` header are left to
+/// `npyz`'s own errors.
+fn check_header_nesting(bytes: &[u8]) -> Result<(), String> {
+    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
+        return Ok(());
+    }
+    let (len, start): (usize, usize) = match bytes[6] {
+        1 => (usize::from(u16::from_le_bytes([bytes[8], bytes[9]])), 10),
+        _ if bytes.len() >= 12 => (
+            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
+            12,
+        ),
+        _ => return Ok(()),
+    };
+    let header = &bytes[start..bytes.len().min(start.saturating_add(len))];
+    let mut depth = 0usize;
+    for &b in header {
+        match b {
+            b'{' | b'(' | b'[' => {
+                depth += 1;
+                if depth > MAX_HEADER_NESTING {
+                    return Err(format!(
+                        "the header nests brackets more than {MAX_HEADER_NESTING} deep; a float \
+                         array's header is {{'descr': '<f4', 'fortran_order': False, 'shape': (H, W)}}"
+                    ));
+                }
+            }
+            b'}' | b')' | b']' => depth = depth.saturating_sub(1),
+            _ => {}
+        }
+    }
+    Ok(())
 }
 
 /// Writes `grid` as a C-order `<f4` array of shape `(height, width)`, atomically.
@@ -95,6 +135,29 @@ mod tests {
         std::fs::write(&p, &bytes[..bytes.len() - 10]).unwrap();
         let err = read_npy_f32(&p, 8, 8).unwrap_err().to_string();
         assert!(err.contains("d.npy"), "{err}");
+        std::fs::write(&p, b"garbage").unwrap();
+        assert!(read_npy_f32(&p, 8, 8)
+            .unwrap_err()
+            .to_string()
+            .contains("not a .npy"));
+    }
+
+    #[test]
+    fn a_deeply_nested_header_is_refused_at_once() {
+        // The fuzzer's input, shortened: `fortran_order` set to 14 nested dicts made npyz's
+        // header parser run for 11 s.
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("d.npy");
+        let header = format!(
+            "{{'descr': '<f4', 'fortran_order': {}False, 'shape': (12, 16), }}",
+            "{".repeat(14)
+        );
+        let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+        bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
+        bytes.extend_from_slice(header.as_bytes());
+        std::fs::write(&p, &bytes).unwrap();
+        let e = read_npy_f32(&p, 16, 12).unwrap_err().to_string();
+        assert!(e.contains("d.npy") && e.contains("nests brackets"), "{e}");
         std::fs::write(&p, b"garbage").unwrap();
         assert!(read_npy_f32(&p, 8, 8)
             .unwrap_err()
