@@ -60,9 +60,14 @@ impl FrameHeader {
         ImageEncoding::try_from(self.encoding)
     }
 
-    /// Number of payload bytes the header describes.
+    /// Number of payload bytes the header describes; `usize::MAX` (which no payload has) when
+    /// the size overflows it (`u32::MAX` squared times 3 did; found by `fuzz/`, target
+    /// `shm_payload`).
     pub fn payload_len(&self) -> Result<usize, SchemaError> {
-        Ok(self.width as usize * self.height as usize * self.encoding()?.bytes_per_pixel())
+        let bytes_per_pixel = self.encoding()?.bytes_per_pixel();
+        Ok((self.width as usize)
+            .saturating_mul(self.height as usize)
+            .saturating_mul(bytes_per_pixel))
     }
 }
 
@@ -218,5 +223,30 @@ impl Default for DepthHeader {
             width: 0,
             height: 0,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{CameraIntrinsics, Pose7};
+
+    #[test]
+    fn a_huge_frame_size_saturates_instead_of_overflowing() {
+        // The fuzzer's input: width and height u32::MAX, encoding RGB8.
+        let camera = CameraIntrinsics {
+            width: 1,
+            height: 1,
+            fx: 1.0,
+            fy: 1.0,
+            cx: 0.0,
+            cy: 0.0,
+            distortion: [0.0; 5],
+        };
+        let mut h = FrameHeader::new(0, 0, 2, 1, ImageEncoding::Rgb8, Pose7::IDENTITY, camera);
+        assert_eq!(h.payload_len(), Ok(6));
+        h.width = u32::MAX;
+        h.height = u32::MAX;
+        assert_eq!(h.payload_len(), Ok(usize::MAX));
     }
 }
