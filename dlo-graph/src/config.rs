@@ -8,6 +8,12 @@ use shm_schema::Pose7;
 
 pub use crate::ros::RosSection;
 
+/// The longest duration a graph file may give (a day, in ms): the processes compute in
+/// nanoseconds, and a day of them fits every integer type they use, where an unbounded count of
+/// milliseconds overflowed (`ros.max_tf_age_ms = 10000000000000` was accepted and overflowed
+/// the ros-adapter's nanoseconds; found by `fuzz/`, target `graph_toml`).
+pub const MAX_DURATION_MS: u64 = 86_400_000;
+
 /// The configuration could not be read or is invalid.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -284,8 +290,11 @@ impl RosSimSection {
                 return Some((key, "must be a positive number".into()));
             }
         }
-        if self.gripper_ms == 0 {
-            return Some(("robot.gripper_ms", "must be > 0".into()));
+        if !(1..=MAX_DURATION_MS).contains(&self.gripper_ms) {
+            return Some((
+                "robot.gripper_ms",
+                format!("must be 1 to {MAX_DURATION_MS} ms (a day)"),
+            ));
         }
         None
     }
@@ -374,9 +383,15 @@ impl GraphConfig {
             path: path.to_path_buf(),
             error,
         })?;
-        let mut config: GraphConfig = toml::from_str(&text).map_err(|e| ConfigError::Parse {
+        Self::from_toml_str(&text, path)
+    }
+
+    /// Parses and validates `text` as the graph file at `path`: errors name `path`, and relative
+    /// paths inside are resolved against its folder (the file itself is not read).
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<GraphConfig, ConfigError> {
+        let mut config: GraphConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
             path: path.to_path_buf(),
-            detail: one_line(&text, &e),
+            detail: one_line(text, &e),
         })?;
         // Absolute, so that a configuration saved elsewhere (a replay's) still finds its files.
         let parent = path.parent().unwrap_or(Path::new("."));
@@ -453,8 +468,11 @@ impl GraphConfig {
             ("rt_loop.deadlines.grasp_ms", d.grasp_ms),
             ("rt_loop.max_pose_age_ms", r.max_pose_age_ms),
         ] {
-            if v == 0 {
-                return Err(invalid(field, "must be > 0".into()));
+            if !(1..=MAX_DURATION_MS).contains(&v) {
+                return Err(invalid(
+                    field,
+                    format!("is {v}: must be 1 to {MAX_DURATION_MS} ms (a day)"),
+                ));
             }
         }
         if self
@@ -654,5 +672,30 @@ pub(crate) mod tests {
         std::fs::write(&path, "[graph]\nprefix = \"x\"\nbogus = 1\n").unwrap();
         let e = GraphConfig::load(&path).unwrap_err().to_string();
         assert!(e.contains("bogus"), "{e}");
+    }
+
+    #[test]
+    fn durations_beyond_a_day_are_refused_before_they_overflow_as_nanoseconds() {
+        // The fuzzer's find: accepted, then `max_tf_age_ms as i64 * 1_000_000` in the
+        // ros-adapter overflowed (a panic in debug builds, a wrapped negative age in release).
+        let mut config = sample();
+        config.ros.max_tf_age_ms = 10_000_000_000_000;
+        let text = toml::to_string_pretty(&config).unwrap();
+        let e = GraphConfig::from_toml_str(&text, Path::new("/run/graph.toml"))
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            "/run/graph.toml: `ros.max_tf_age_ms` is 10000000000000: must be 1 to 86400000 ms (a day)"
+        );
+        let mut config = sample();
+        config.rt_loop.deadlines.move_ms = i64::MAX as u64;
+        let text = toml::to_string_pretty(&config).unwrap();
+        let e = GraphConfig::from_toml_str(&text, Path::new("g.toml")).unwrap_err();
+        assert!(e.to_string().contains("rt_loop.deadlines.move_ms"), "{e}");
+        let mut config = sample();
+        config.rt_loop.deadlines.move_ms = MAX_DURATION_MS;
+        let text = toml::to_string_pretty(&config).unwrap();
+        assert!(GraphConfig::from_toml_str(&text, Path::new("g.toml")).is_ok());
     }
 }

@@ -157,8 +157,14 @@ impl RosSection {
             ("ros.joint_states_timeout_ms", self.joint_states_timeout_ms),
             ("ros.wrench_timeout_ms", self.wrench_timeout_ms),
         ] {
-            if v == 0 {
-                return Some((key, "must be > 0".into()));
+            if !(1..=crate::config::MAX_DURATION_MS).contains(&v) {
+                return Some((
+                    key,
+                    format!(
+                        "is {v}: must be 1 to {} ms (a day)",
+                        crate::config::MAX_DURATION_MS
+                    ),
+                ));
             }
         }
         if !(self.max_step_m.is_finite() && self.max_step_m > 0.0) {
