@@ -431,6 +431,28 @@ fn what_is_not_a_recording_is_an_error_naming_the_file() {
 }
 
 #[test]
+fn a_length_prefix_beyond_its_record_is_damage_not_an_allocation() {
+    // The fuzzer's input (fuzz/corpus/recording/regression-header-length): the magic, then a
+    // header record whose profile string claims 0xdcdcdc27 bytes. mcap's parser allocated the
+    // 3.7 GB before it found the body short; the reader checks the length prefixes first.
+    let bytes: [u8; 48] = [
+        0x89, 0x4d, 0x43, 0x41, 0x50, 0x30, 0x0d, 0x0a, 0x01, 0x04, 0x00, 0x00, 0x00, 0x00, 0x00,
+        0x00, 0x00, 0x27, 0xdc, 0xdc, 0xdc, 0xdc, 0xdc, 0xdc, 0xdc, 0xdc, 0xdc, 0xdc, 0xdc, 0xdc,
+        0xdc, 0xdc, 0xdc, 0xdc, 0xdc, 0xdc, 0xdc, 0xdc, 0xdc, 0xdc, 0x00, 0x00, 0x00, 0x00, 0xac,
+        0x41, 0x50, 0x30,
+    ];
+    let recording = Recording::read(&bytes[..], Path::new("fuzzed.mcap")).unwrap();
+    assert!(recording.messages.is_empty());
+    let damage = recording.damage.unwrap();
+    assert_eq!(damage.offset, 8, "{damage}");
+    let text = damage.to_string();
+    assert!(
+        text.contains("fuzzed.mcap") && text.contains("claims 3705461799 bytes"),
+        "{text}"
+    );
+}
+
+#[test]
 fn the_writer_refuses_what_does_not_fit_its_channels() {
     let dir = tempfile::tempdir().unwrap();
     let err = RecordingWriter::create(&dir.path().join("no/such/dir/run.mcap")).unwrap_err();
