@@ -13,6 +13,11 @@
 //! * **An unusable view is skipped**, never fatal: a mask with no DLO pixel, an initialisation
 //!   that fails with that view, or a view the caller could not decode ([`Estimator::skip`]). The
 //!   reason is kept in [`Estimator::records`] and the spline stands.
+//! * **A view that disagrees with all the others** after a refinement (the quality gate's
+//!   residual limit near the grasp point, while every other view agrees closely) is dropped and
+//!   the spline refitted without it (`quality.drop_disagreeing`; at most
+//!   `quality.max_dropped_views`, never one of the initialisation's two views). Its record
+//!   becomes [`ViewUse::Dropped`]; the gate's verdict names it.
 //! * **The view corrections** of `refine.align_views` stay inside the estimator: the spline is in
 //!   the frame of the first views ([`Estimator::spline`]); the control law and the grasp use it in
 //!   the robot's current belief ([`Estimator::current_spline`], [`Estimator::grasp`]).

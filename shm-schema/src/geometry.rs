@@ -9,7 +9,7 @@ use iceoryx2::prelude::ZeroCopySend;
 /// The frames are in the field name that holds it (`world_from_camera`, `world_from_palm`).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("dlograsp/Pose7/v1")]
+#[type_name("dlograsp/Pose7/v2")]
 pub struct Pose7 {
     /// Translation in metres.
     pub translation: [f64; 3],

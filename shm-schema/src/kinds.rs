@@ -323,13 +323,13 @@ mod tests {
         round_trip(ImageEncoding::ALL, "ImageEncoding", &[0, 3, u32::MAX]);
         round_trip(MaskKind::ALL, "MaskKind", &[0, 3]);
         round_trip(DepthKind::ALL, "DepthKind", &[0, 3]);
-        round_trip(SplineStatus::ALL, "SplineStatus", &[0, 4]);
+        round_trip(SplineStatus::ALL, "SplineStatus", &[0, 5]);
         round_trip(MotionKind::ALL, "MotionKind", &[0, 4, 255]);
         round_trip(CyclePhase::ALL, "CyclePhase", &[0, 14]);
-        round_trip(CycleOutcome::ALL, "CycleOutcome", &[0, 11]);
+        round_trip(CycleOutcome::ALL, "CycleOutcome", &[0, 12]);
         round_trip(RobotFault::ALL, "RobotFault", &[0, 12]);
         assert_eq!(CyclePhase::ALL.len(), 13);
-        assert_eq!(CycleOutcome::ALL.len(), 10);
+        assert_eq!(CycleOutcome::ALL.len(), 11);
     }
 
     #[test]
