@@ -20,7 +20,9 @@ use dlo_graph::launch::{Graph, LaunchError, LaunchOptions, Role};
 use dlo_graph::GraphConfig;
 use dlo_ipc::{GraphNode, Notify};
 use dlograsp::graph_run::{fresh_prefix, save_graph, sim_graph_config};
-use graph_common::{args, bin_dir, one_graph_at_a_time, run_graph_under, Fault, Run};
+use graph_common::{
+    args, assert_no_motion_after, bin_dir, one_graph_at_a_time, run_graph_under, Fault, Run,
+};
 use shm_schema::services::{self, CAMERA_FRAMES};
 use shm_schema::{
     CameraIntrinsics, CycleOutcome, CyclePhase, FrameHeader, ImageEncoding, MotionKind, Pose7,
@@ -119,24 +121,7 @@ fn check_safe_stop(run: &Run, role: Role, phase: CyclePhase, outcome: CycleOutco
         line.contains(&format!("safe stop in {phase:?}")),
         "{who}: {line}"
     );
-    let last = run.seen.commands.last().unwrap();
-    assert_eq!(last.kind(), Ok(MotionKind::Stop), "{who}");
-    assert!(
-        run.seen
-            .commands
-            .iter()
-            .filter(|c| c.stamp_ns >= stop.start_ns)
-            .all(|c| c.kind() == Ok(MotionKind::Stop)),
-        "{who}: a motion command after the safe stop"
-    );
-    assert!(
-        run.seen
-            .truths
-            .iter()
-            .all(|t| t.kind() != Ok(TruthKind::Grasp)),
-        "{who}: the gripper closed"
-    );
-    assert!(run.leftovers.is_empty(), "{who}: {:?}", run.leftovers);
+    assert_no_motion_after(run, stop, &who);
 }
 
 /// Kills (`SIGKILL`) or stalls (`SIGSTOP`) each peer in the phase where it works.
@@ -228,12 +213,7 @@ fn a_killed_rt_loop_commands_nothing_more_and_the_graph_starts_again() {
         options(&[]),
     );
     assert_eq!(run.outcome.rt_loop, None, "{:?}", run.outcome.rt_loop_lines);
-    let kinds: Vec<_> = run
-        .seen
-        .commands
-        .iter()
-        .map(|c| c.kind().unwrap())
-        .collect();
+    let kinds = run.seen.command_kinds();
     assert!(
         kinds.len() <= 2 && kinds.iter().all(|k| *k == MotionKind::Move),
         "the second view and at most cycle 1's move: {kinds:?}"
@@ -366,12 +346,7 @@ fn a_corrupted_frame_header_ends_in_the_safe_state() {
         assert!(stop.reason().contains(reason), "{}", stop.reason());
         let line = lines.last().unwrap();
         assert!(line.contains(&format!("safe stop in {phase:?}")), "{line}");
-        let kinds: Vec<_> = run
-            .seen
-            .commands
-            .iter()
-            .map(|c| c.kind().unwrap())
-            .collect();
+        let kinds = run.seen.command_kinds();
         assert_eq!(kinds, vec![MotionKind::Stop], "{reason}: no motion");
         assert_eq!(
             dlo_ipc::graph::leftovers(&config.graph.prefix),
@@ -447,12 +422,7 @@ fn a_refused_estimate_gets_one_recovery_view_then_the_safe_state_never_a_grasp()
         "{:?}",
         run.outcome.rt_loop_lines
     );
-    let stop = run
-        .seen
-        .events
-        .iter()
-        .find(|e| e.phase() == Ok(CyclePhase::SafeStop))
-        .expect("a safe-stop event");
+    let stop = run.seen.safe_stop().expect("a safe-stop event");
     assert_eq!(
         stop.outcome(),
         Ok(CycleOutcome::Rejected),
@@ -476,12 +446,7 @@ fn a_refused_estimate_gets_one_recovery_view_then_the_safe_state_never_a_grasp()
         run.outcome.rt_loop_lines
     );
     // The second view, the recovery view, the Stop: never a grasp.
-    let kinds: Vec<_> = run
-        .seen
-        .commands
-        .iter()
-        .map(|c| c.kind().unwrap())
-        .collect();
+    let kinds = run.seen.command_kinds();
     assert_eq!(
         kinds,
         [MotionKind::Move, MotionKind::Move, MotionKind::Stop],
@@ -537,12 +502,7 @@ fn a_refused_estimate_gets_one_recovery_view_then_the_safe_state_never_a_grasp()
     let mut config = small_graph(dir.path(), false);
     config.method.config = method.to_str().unwrap().into();
     let run = run_graph_under(&config, dir.path(), None, options(&[]));
-    let kinds: Vec<_> = run
-        .seen
-        .commands
-        .iter()
-        .map(|c| c.kind().unwrap())
-        .collect();
+    let kinds = run.seen.command_kinds();
     assert_eq!(
         kinds,
         [MotionKind::Move, MotionKind::Stop],

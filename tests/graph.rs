@@ -22,7 +22,10 @@ use dlo_graph::launch::Role;
 use dlo_graph::GraphConfig;
 use dlo_ipc::{GraphNode, Notify};
 use dlograsp::graph_run::{fresh_prefix, sim_graph_config};
-use graph_common::{args, bin_dir, run_graph, run_graph_with, Fault, Seen, ONE_GRAPH_AT_A_TIME};
+use graph_common::{
+    args, assert_no_motion_after, bin_dir, run_graph, run_graph_with, Fault, Seen,
+    ONE_GRAPH_AT_A_TIME,
+};
 use hsr_sim::episode::{EpisodeEnd, EpisodeSettings, Perception};
 use hsr_sim::layout::{Scene, SceneSpec};
 use hsr_sim::robot::RobotSpec;
@@ -237,24 +240,11 @@ fn fault_ends_in_safe_state(role: Role, signal: i32, phase: CyclePhase, outcome:
         "{who}: {line}"
     );
     // The Stop command is the last one; nothing after the safe stop moves the robot.
-    let last = run.seen.commands.last().unwrap();
-    assert_eq!(last.kind(), Ok(MotionKind::Stop), "{who}");
+    assert_no_motion_after(&run, stop, who);
     assert!(
-        run.seen
-            .commands
-            .iter()
-            .filter(|c| c.stamp_ns >= stop.start_ns)
-            .all(|c| c.kind() == Ok(MotionKind::Stop)),
-        "{who}: a motion command after the safe stop"
-    );
-    assert!(
-        run.seen
-            .commands
-            .iter()
-            .all(|c| c.kind() != Ok(MotionKind::Grasp)),
+        !run.seen.command_kinds().contains(&MotionKind::Grasp),
         "{who}: no grasp"
     );
-    assert!(run.leftovers.is_empty(), "{who}: {:?}", run.leftovers);
 }
 
 #[test]
@@ -569,7 +559,7 @@ fn a_target_outside_the_workspace_is_never_commanded() {
         "{}",
         stop.reason()
     );
-    let kinds: Vec<_> = seen.commands.iter().map(|c| c.kind().unwrap()).collect();
+    let kinds = seen.command_kinds();
     assert_eq!(kinds, vec![MotionKind::Stop], "only the safe stop was sent");
 }
 
@@ -619,7 +609,7 @@ fn a_view_without_a_detection_is_taken_again_then_stops_safely() {
     );
     // One move to where the palm already is (the retry), then the safe stop; never the second
     // view.
-    let kinds: Vec<_> = seen.commands.iter().map(|c| c.kind().unwrap()).collect();
+    let kinds = seen.command_kinds();
     assert_eq!(kinds, vec![MotionKind::Move, MotionKind::Stop]);
     let perceived = seen
         .events
@@ -641,7 +631,7 @@ fn a_stale_robot_pose_is_not_planned_from() {
         stop.reason()
     );
     assert_eq!(stop.cycle, 1);
-    let kinds: Vec<_> = seen.commands.iter().map(|c| c.kind().unwrap()).collect();
+    let kinds = seen.command_kinds();
     assert_eq!(
         kinds,
         vec![MotionKind::Move, MotionKind::Stop],
@@ -666,7 +656,7 @@ fn a_robot_fault_ends_in_the_safe_state() {
         "{}",
         stop.reason()
     );
-    let kinds: Vec<_> = seen.commands.iter().map(|c| c.kind().unwrap()).collect();
+    let kinds = seen.command_kinds();
     assert_eq!(kinds, vec![MotionKind::Move, MotionKind::Stop]);
     let palm = seen
         .truths
@@ -790,12 +780,7 @@ fn a_spline_state_ends_in_the_safe_state(state: SplineState, outcome: CycleOutco
         "{line}"
     );
     // The second view was the only motion; then the Stop, and nothing after it.
-    let kinds: Vec<_> = run
-        .seen
-        .commands
-        .iter()
-        .map(|c| c.kind().unwrap())
-        .collect();
+    let kinds = run.seen.command_kinds();
     assert_eq!(kinds, vec![MotionKind::Move, MotionKind::Stop]);
     assert!(
         run.seen.splines.iter().all(|s| s.frame_ids() == [0, 1]),

@@ -13,7 +13,9 @@ use dlo_graph::GraphConfig;
 use dlo_ipc::GraphNode;
 use dlograsp::graph_run::{save_graph, RunArgs};
 use shm_schema::services;
-use shm_schema::{CycleEvent, CyclePhase, MotionCommand, SimTruth, SplineState};
+use shm_schema::{
+    CycleEvent, CyclePhase, MotionCommand, MotionKind, SimTruth, SplineState, TruthKind,
+};
 
 /// The runs of one test target are serialised (one graph at a time), so that the deadlines are
 /// not raced by parallel tests on a small machine.
@@ -183,6 +185,37 @@ pub fn observer(
     });
     ready_rx.recv().unwrap();
     (pid_tx, stop_tx, handle)
+}
+
+impl Seen {
+    /// The kinds of the commands seen, in order.
+    pub fn command_kinds(&self) -> Vec<MotionKind> {
+        self.commands.iter().map(|c| c.kind().unwrap()).collect()
+    }
+}
+
+/// What the safe state promises after `stop` (the safe-stop event): the `Stop` is the last
+/// command, nothing but a `Stop` is stamped after the safe stop, the gripper never closed, and
+/// nothing of the run is left in `/dev/shm`.
+pub fn assert_no_motion_after(run: &Run, stop: &CycleEvent, who: &str) {
+    let last = run.seen.commands.last().unwrap();
+    assert_eq!(last.kind(), Ok(MotionKind::Stop), "{who}");
+    assert!(
+        run.seen
+            .commands
+            .iter()
+            .filter(|c| c.stamp_ns >= stop.start_ns)
+            .all(|c| c.kind() == Ok(MotionKind::Stop)),
+        "{who}: a motion command after the safe stop"
+    );
+    assert!(
+        run.seen
+            .truths
+            .iter()
+            .all(|t| t.kind() != Ok(TruthKind::Grasp)),
+        "{who}: the gripper closed"
+    );
+    assert!(run.leftovers.is_empty(), "{who}: {:?}", run.leftovers);
 }
 
 /// A finished run.
