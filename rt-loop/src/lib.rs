@@ -5,9 +5,15 @@
 //! view 0    capture → perceive                      (frame 0 and its relative depth)
 //! view 1    move to the predefined second view → capture → perceive → optimise (initialise)
 //! cycle k   plan (control law, γ of the way to the hover pose) → move → capture → perceive
-//!           → optimise (refine), k = 1 … cycles
+//!           → optimise (refine), k = 1 … cycles (+ 1 recovery view, see below)
 //! grasp     the final grasp command; the robot closes the gripper
 //! ```
+//!
+//! An estimate the quality gate refused comes as a `Rejected` spline state: it is never grasped
+//! from. It uses up one of the `[quality] recovery_views` (1 in `default`): the next cycle's view,
+//! or one more after the last; planned from its hover target like any other. A refused estimate
+//! with no recovery view left ends the episode in the safe state (`CycleOutcome::Rejected`, the
+//! failed checks named).
 //!
 //! Every phase has a deadline from the configuration (`[rt_loop.deadlines]`). The rt-loop only
 //! commands motion; the other processes react to what is published (the camera captures when
