@@ -248,13 +248,18 @@ pub fn spline_markers(
     })
 }
 
-/// The grasp pose of a spline state, if it has a valid grasp.
+/// The grasp pose of a spline state, if it has a valid grasp and the quality gate accepted
+/// it: a refused estimate's grasp (status `Rejected`) is never one, not even on RViz.
 pub fn grasp_pose(
     state: &SplineState,
     frame: &str,
     stamp: rosrust::Time,
 ) -> Option<geometry_msgs::PoseStamped> {
-    state.grasp.is_valid().then(|| geometry_msgs::PoseStamped {
+    let accepted = matches!(
+        state.status(),
+        Ok(shm_schema::SplineStatus::Initialised | shm_schema::SplineStatus::Refined)
+    );
+    (accepted && state.grasp.is_valid()).then(|| geometry_msgs::PoseStamped {
         header: header(frame, stamp),
         pose: ros_pose(&state.grasp.world_from_palm),
     })
@@ -423,6 +428,10 @@ mod tests {
         state.grasp = shm_schema::GraspState::new([0.25, 0.0, 0.4], 0.0, palm, palm);
         let g = grasp_pose(&state, "map", stamp).unwrap();
         assert_eq!((g.pose.position.x, g.pose.position.z), (0.25, 0.5));
+        // A refused estimate shows its spline, never its grasp.
+        state.status = shm_schema::SplineStatus::Rejected.as_u32();
+        assert!(spline_markers(&state, "map", stamp).is_some());
+        assert_eq!(grasp_pose(&state, "map", stamp), None);
         assert!(spline_markers(&SplineState::EMPTY, "map", stamp).is_none());
     }
 }
