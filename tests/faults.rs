@@ -21,7 +21,8 @@ use dlo_graph::GraphConfig;
 use dlo_ipc::{GraphNode, Notify};
 use dlograsp::graph_run::{fresh_prefix, save_graph, sim_graph_config};
 use graph_common::{
-    args, assert_no_motion_after, bin_dir, one_graph_at_a_time, run_graph_under, Fault, Run,
+    args, assert_no_motion_after, bin_dir, one_graph_at_a_time, run_graph_under, stand_in, Fault,
+    Run,
 };
 use shm_schema::services::{self, CAMERA_FRAMES};
 use shm_schema::{
@@ -248,59 +249,55 @@ fn stand_in_camera(
     height: u32,
     corrupt: fn(&mut FrameHeader),
 ) -> (mpsc::Sender<()>, std::thread::JoinHandle<bool>) {
-    let (ready_tx, ready_rx) = mpsc::channel();
-    let (stop_tx, stop_rx) = mpsc::channel::<()>();
-    let prefix = prefix.to_string();
-    let handle = std::thread::spawn(move || {
-        let node = GraphNode::new(&prefix, Role::CameraCapture.name()).unwrap();
-        let robot = services::open_or_create_robot_state(&node.node)
-            .unwrap()
-            .subscriber_builder()
-            .create()
-            .unwrap();
-        let frames = services::open_or_create_camera_frames(&node.node)
-            .unwrap()
-            .publisher_builder()
-            .initial_max_slice_len(CAMERA_FRAMES.max_slice_len)
-            .create()
-            .unwrap();
-        let sent = Notify::new(&node, &CAMERA_FRAMES).unwrap();
-        ready_tx.send(()).unwrap();
-        let mut published = false;
-        while stop_rx.try_recv().is_err() {
-            if !published && robot.receive().unwrap().is_some() {
-                let camera = CameraIntrinsics {
-                    width,
-                    height,
-                    fx: 130.0,
-                    fy: 130.0,
-                    cx: 80.0,
-                    cy: 60.0,
-                    distortion: [0.0; 5],
-                };
-                let mut header = FrameHeader::new(
-                    1,
-                    dlo_ipc::monotonic_ns(),
-                    width,
-                    height,
-                    ImageEncoding::Rgb8,
-                    Pose7::IDENTITY,
-                    camera,
-                );
-                corrupt(&mut header);
-                let len = (width * height * 3) as usize;
-                let mut loan = frames.loan_slice_uninit(len).unwrap();
-                *loan.user_header_mut() = header;
-                loan.write_from_fn(|_| 0).send().unwrap();
-                sent.notify();
-                published = true;
+    stand_in(
+        prefix,
+        Role::CameraCapture,
+        |node| {
+            let robot = services::open_or_create_robot_state(&node.node)
+                .unwrap()
+                .subscriber_builder()
+                .create()
+                .unwrap();
+            let frames = services::open_or_create_camera_frames(&node.node)
+                .unwrap()
+                .publisher_builder()
+                .initial_max_slice_len(CAMERA_FRAMES.max_slice_len)
+                .create()
+                .unwrap();
+            let sent = Notify::new(node, &CAMERA_FRAMES).unwrap();
+            (robot, frames, sent)
+        },
+        move |(robot, frames, sent), published| {
+            if published || robot.receive().unwrap().is_none() {
+                return false;
             }
-            std::thread::sleep(Duration::from_millis(1));
-        }
-        published
-    });
-    ready_rx.recv().unwrap();
-    (stop_tx, handle)
+            let camera = CameraIntrinsics {
+                width,
+                height,
+                fx: 130.0,
+                fy: 130.0,
+                cx: 80.0,
+                cy: 60.0,
+                distortion: [0.0; 5],
+            };
+            let mut header = FrameHeader::new(
+                1,
+                dlo_ipc::monotonic_ns(),
+                width,
+                height,
+                ImageEncoding::Rgb8,
+                Pose7::IDENTITY,
+                camera,
+            );
+            corrupt(&mut header);
+            let len = (width * height * 3) as usize;
+            let mut loan = frames.loan_slice_uninit(len).unwrap();
+            *loan.user_header_mut() = header;
+            loan.write_from_fn(|_| 0).send().unwrap();
+            sent.notify();
+            true
+        },
+    )
 }
 
 #[test]

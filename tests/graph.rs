@@ -20,10 +20,10 @@ use dlo_core::config::Config;
 use dlo_core::pipeline::Reconstructor;
 use dlo_graph::launch::Role;
 use dlo_graph::GraphConfig;
-use dlo_ipc::{GraphNode, Notify};
+use dlo_ipc::Notify;
 use dlograsp::graph_run::{fresh_prefix, sim_graph_config};
 use graph_common::{
-    args, assert_no_motion_after, bin_dir, run_graph, run_graph_with, Fault, Seen,
+    args, assert_no_motion_after, bin_dir, run_graph, run_graph_with, stand_in, Fault, Seen,
     ONE_GRAPH_AT_A_TIME,
 };
 use hsr_sim::episode::{EpisodeEnd, EpisodeSettings, Perception};
@@ -677,38 +677,35 @@ fn stand_in_optimiser(
     prefix: &str,
     state: SplineState,
 ) -> (mpsc::Sender<()>, std::thread::JoinHandle<bool>) {
-    let (ready_tx, ready_rx) = mpsc::channel();
-    let (stop_tx, stop_rx) = mpsc::channel::<()>();
-    let prefix = prefix.to_string();
-    let handle = std::thread::spawn(move || {
-        let node = GraphNode::new(&prefix, Role::SplineOptimiser.name()).unwrap();
-        let masks = services::open_or_create_masks(&node.node)
-            .unwrap()
-            .subscriber_builder()
-            .create()
-            .unwrap();
-        let states = services::open_or_create_spline_states(&node.node)
-            .unwrap()
-            .publisher_builder()
-            .create()
-            .unwrap();
-        let sent = Notify::new(&node, &services::SPLINE_STATES).unwrap();
-        ready_tx.send(()).unwrap();
-        let mut answered = false;
-        while stop_rx.try_recv().is_err() {
+    stand_in(
+        prefix,
+        Role::SplineOptimiser,
+        |node| {
+            let masks = services::open_or_create_masks(&node.node)
+                .unwrap()
+                .subscriber_builder()
+                .create()
+                .unwrap();
+            let states = services::open_or_create_spline_states(&node.node)
+                .unwrap()
+                .publisher_builder()
+                .create()
+                .unwrap();
+            let sent = Notify::new(node, &services::SPLINE_STATES).unwrap();
+            (masks, states, sent)
+        },
+        move |(masks, states, sent), answered| {
+            let mut answers = false;
             while let Some(mask) = masks.receive().unwrap() {
-                if !answered && mask.user_header().frame_id == 1 {
+                if !answered && !answers && mask.user_header().frame_id == 1 {
                     states.send_copy(state).unwrap();
                     sent.notify();
-                    answered = true;
+                    answers = true;
                 }
             }
-            std::thread::sleep(Duration::from_millis(1));
-        }
-        answered
-    });
-    ready_rx.recv().unwrap();
-    (stop_tx, handle)
+            answers
+        },
+    )
 }
 
 /// A state of frames 0 and 1 that passes every check of the rt-loop: four control points on a

@@ -218,6 +218,33 @@ pub fn assert_no_motion_after(run: &Run, stop: &CycleEvent, who: &str) {
     assert!(run.leftovers.is_empty(), "{who}: {:?}", run.leftovers);
 }
 
+/// Runs a stand-in for `role` on `prefix` in a thread: `setup` opens its ports on the node,
+/// then `step` is called every millisecond (told whether it acted already) until the returned
+/// sender is used. Returns once the ports are open; the thread gives whether `step` ever acted.
+pub fn stand_in<S>(
+    prefix: &str,
+    role: Role,
+    setup: impl FnOnce(&GraphNode) -> S + Send + 'static,
+    mut step: impl FnMut(&mut S, bool) -> bool + Send + 'static,
+) -> (mpsc::Sender<()>, std::thread::JoinHandle<bool>) {
+    let (ready_tx, ready_rx) = mpsc::channel();
+    let (stop_tx, stop_rx) = mpsc::channel::<()>();
+    let prefix = prefix.to_string();
+    let handle = std::thread::spawn(move || {
+        let node = GraphNode::new(&prefix, role.name()).unwrap();
+        let mut ports = setup(&node);
+        ready_tx.send(()).unwrap();
+        let mut acted = false;
+        while stop_rx.try_recv().is_err() {
+            acted |= step(&mut ports, acted);
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        acted
+    });
+    ready_rx.recv().unwrap();
+    (stop_tx, handle)
+}
+
 /// A finished run.
 pub struct Run {
     pub outcome: dlo_graph::launch::RunOutcome,
