@@ -236,7 +236,7 @@ pub fn serve_recording(
             path: recording.path.clone(),
         });
     }
-    let node = GraphNode::new(&config.graph.prefix, "camera-capture")?;
+    let node = config.graph.node("camera-capture")?;
     let mut ports = Ports::open(&node)?;
     dlo_ipc::graph::announce_ready("camera-capture");
     let mut summary = CaptureSummary::default();
@@ -345,7 +345,7 @@ pub fn serve(
     config: &GraphConfig,
     source: &mut dyn Source,
 ) -> Result<CaptureSummary, CaptureError> {
-    let node = GraphNode::new(&config.graph.prefix, "camera-capture")?;
+    let node = config.graph.node("camera-capture")?;
     let mut ports = Ports::open(&node)?;
     let robot_truths = services::open_or_create_sim_robot_truth(&node.node)?
         .subscriber_builder()

@@ -1,8 +1,10 @@
 //! The configuration file of a run of the process graph.
 
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 use dlo_core::config::Config;
+use dlo_ipc::{GraphError, GraphNode};
 use serde::{Deserialize, Serialize};
 use shm_schema::Pose7;
 
@@ -116,6 +118,50 @@ pub struct GraphSection {
     /// Episode number, carried in the spline states and cycle events.
     #[serde(default = "one")]
     pub episode: u64,
+    /// How long (µs) every process's wake-up wait polls before it blocks, 0 to
+    /// [`MAX_WAKE_SPIN_US`] (default [`DEFAULT_WAKE_SPIN_US`]; 0: block at once). See
+    /// `dlo_ipc::wake`, "A bounded spin before blocking".
+    #[serde(
+        default = "default_wake_spin_us",
+        skip_serializing_if = "is_default_wake_spin_us"
+    )]
+    pub wake_spin_us: u64,
+}
+
+/// `[graph] wake_spin_us` when the file gives none: [`dlo_ipc::wake::DEFAULT_SPIN`].
+pub const DEFAULT_WAKE_SPIN_US: u64 = dlo_ipc::wake::DEFAULT_SPIN.as_micros() as u64;
+
+/// The largest `[graph] wake_spin_us`: [`dlo_ipc::wake::MAX_SPIN`].
+pub const MAX_WAKE_SPIN_US: u64 = dlo_ipc::wake::MAX_SPIN.as_micros() as u64;
+
+fn default_wake_spin_us() -> u64 {
+    DEFAULT_WAKE_SPIN_US
+}
+
+fn is_default_wake_spin_us(v: &u64) -> bool {
+    *v == DEFAULT_WAKE_SPIN_US
+}
+
+impl GraphSection {
+    /// `[graph]` of a run on `prefix`, episode `episode`, with the default spin.
+    pub fn new(prefix: impl Into<String>, episode: u64) -> Self {
+        GraphSection {
+            prefix: prefix.into(),
+            episode,
+            wake_spin_us: DEFAULT_WAKE_SPIN_US,
+        }
+    }
+
+    /// The spin before blocking of the wake-up waits (`wake_spin_us`).
+    pub fn wake_spin(&self) -> Duration {
+        Duration::from_micros(self.wake_spin_us)
+    }
+
+    /// The process's iceoryx2 node `name` on this run's prefix, its wake-up waits spinning for
+    /// [`GraphSection::wake_spin`]: how every process of the graph makes its node.
+    pub fn node(&self, name: &str) -> Result<GraphNode, GraphError> {
+        Ok(GraphNode::new(&self.prefix, name)?.with_wake_spin(self.wake_spin()))
+    }
 }
 
 fn one() -> u64 {
@@ -441,6 +487,15 @@ impl GraphConfig {
                 format!("`{p}` must be non-empty letters, digits and `_`"),
             ));
         }
+        if self.graph.wake_spin_us > MAX_WAKE_SPIN_US {
+            return Err(invalid(
+                "graph.wake_spin_us",
+                format!(
+                    "is {}: must be 0 to {MAX_WAKE_SPIN_US} µs (a tenth of a wake-up tick; 0 blocks at once)",
+                    self.graph.wake_spin_us
+                ),
+            ));
+        }
         let r = &self.rt_loop;
         if !(r
             .second_view
@@ -541,10 +596,7 @@ pub(crate) mod tests {
     /// A simulated run's configuration.
     pub(crate) fn sample() -> GraphConfig {
         GraphConfig {
-            graph: GraphSection {
-                prefix: "dlograsp_test_1".into(),
-                episode: 1,
-            },
+            graph: GraphSection::new("dlograsp_test_1", 1),
             method: MethodSection {
                 config: "default".into(),
             },
@@ -672,6 +724,42 @@ pub(crate) mod tests {
         std::fs::write(&path, "[graph]\nprefix = \"x\"\nbogus = 1\n").unwrap();
         let e = GraphConfig::load(&path).unwrap_err().to_string();
         assert!(e.contains("bogus"), "{e}");
+    }
+
+    #[test]
+    fn the_wake_spin_defaults_round_trips_and_is_bounded() {
+        let path = Path::new("/run/graph.toml");
+        let config = sample();
+        let text = toml::to_string_pretty(&config).unwrap();
+        // The default is not written, so saved files (and recordings' copies) stay as they were.
+        assert!(!text.contains("wake_spin_us"), "{text}");
+        let back = GraphConfig::from_toml_str(&text, path).unwrap();
+        assert_eq!(back.graph.wake_spin_us, DEFAULT_WAKE_SPIN_US);
+        assert_eq!(back.graph.wake_spin(), dlo_ipc::wake::DEFAULT_SPIN);
+        for us in [0, 200, MAX_WAKE_SPIN_US] {
+            let mut config = sample();
+            config.graph.wake_spin_us = us;
+            let text = toml::to_string_pretty(&config).unwrap();
+            let back = GraphConfig::from_toml_str(&text, path).unwrap();
+            assert_eq!(back.graph.wake_spin(), Duration::from_micros(us));
+        }
+        let mut config = sample();
+        config.graph.wake_spin_us = MAX_WAKE_SPIN_US + 1;
+        let text = toml::to_string_pretty(&config).unwrap();
+        let e = GraphConfig::from_toml_str(&text, path)
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            "/run/graph.toml: `graph.wake_spin_us` is 1001: must be 0 to 1000 µs (a tenth of a wake-up tick; 0 blocks at once)"
+        );
+        let e = GraphConfig::from_toml_str(
+            &text.replace("wake_spin_us = 1001", "wake_spin_us = -5"),
+            path,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("wake_spin_us") || e.contains("-5"), "{e}");
     }
 
     #[test]

@@ -1,9 +1,9 @@
 //! The frame hand-off benchmark: how long it takes to hand a camera frame (RGB8 pixels behind a
 //! real [`FrameHeader`]) from the camera process to the perception-worker, for frame sizes from
-//! 64×48 to 1920×1080, over three transports (iceoryx2 polled and woken), in one run:
+//! 64×48 to 1920×1080, over three transports (iceoryx2 polled, woken and spun before blocking), in one run:
 //!
 //! ```text
-//! cargo bench -p dlo-ipc --bench handoff -- [--out DIR] [--iterations N] [--warmup N]
+//! cargo bench -p dlo-ipc --bench handoff -- [--out DIR] [--iterations N] [--warmup N] [--spin-us N]
 //! ```
 //!
 //! It prints a table (rows: sizes; columns: p50/p99 per transport, µs) and writes
@@ -40,7 +40,14 @@
 //!   producer notifies it after `send()`. From the stamp right before `send()` to the stamp right
 //!   after `receive()`: the send, the notification (a datagram to each listener), the kernel
 //!   waking the consumer and the receive. Measured after the `iceoryx2` frames of each size, on
-//!   the same service and consumer process.
+//!   the same service and consumer process, with the spin before blocking set to zero (how the
+//!   graph waited before the spin).
+//! * `iceoryx2_spun` — the same as the graph's processes wait now: the consumer polls the
+//!   wake-up event for `--spin-us` (default `dlo_ipc::wake::DEFAULT_SPIN`, 50 µs) before it
+//!   blocks. A frame that is sent within the spin is seen without the kernel's wake-up; here the
+//!   next frame is sent once the producer has written it after the previous acknowledgement
+//!   (the `iceoryx2_producer` time), so sizes whose write takes longer than the spin fall back
+//!   to the woken figure. Measured after the `iceoryx2_woken` frames, on the same service.
 //! * `crossbeam` — two threads of one process and a bounded `crossbeam-channel` carrying the
 //!   header and a `Box<[u8]>` frame from a pool of two, recycled through a return channel (no
 //!   allocation in the loop). From the stamp right before `send()` to the stamp right after the
@@ -80,6 +87,7 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::time::Duration;
 
 use anyhow::{anyhow, bail, ensure, Context as _};
 use dlo_ipc::handoff::{
@@ -95,6 +103,8 @@ struct Plan {
     sizes: Vec<FrameSize>,
     warmup: usize,
     iterations: usize,
+    /// The consumer's spin before blocking in the `iceoryx2_spun` frames.
+    spin: Duration,
 }
 
 impl Plan {
@@ -111,13 +121,15 @@ enum Transport {
     Iceoryx2Producer,
     Iceoryx2LoanSend,
     Iceoryx2Woken,
+    Iceoryx2Spun,
     Crossbeam,
     Memcpy,
 }
 
-const TRANSPORTS: [Transport; 6] = [
+const TRANSPORTS: [Transport; 7] = [
     Transport::Iceoryx2,
     Transport::Iceoryx2Woken,
+    Transport::Iceoryx2Spun,
     Transport::Iceoryx2Producer,
     Transport::Iceoryx2LoanSend,
     Transport::Crossbeam,
@@ -131,6 +143,7 @@ impl Transport {
             Transport::Iceoryx2Producer => "iceoryx2_producer",
             Transport::Iceoryx2LoanSend => "iceoryx2_loan_send",
             Transport::Iceoryx2Woken => "iceoryx2_woken",
+            Transport::Iceoryx2Spun => "iceoryx2_spun",
             Transport::Crossbeam => "crossbeam",
             Transport::Memcpy => "memcpy",
         }
@@ -186,22 +199,25 @@ type ConsumerCommand<'a> = &'a dyn Fn(&[String]) -> Command;
 
 /// Measures the iceoryx2 hand-off for every size of `plan` ([`handoff::measure_iceoryx2`],
 /// shared with the ros-adapter's transport benchmark), with the consumer process started by
-/// `command`: four measurements per size (`iceoryx2`, `iceoryx2_producer`,
+/// `command`: five measurements per size (`iceoryx2`, `iceoryx2_producer`,
 /// `iceoryx2_loan_send` from the first `plan.frames()` frames, the consumer spinning;
-/// `iceoryx2_woken` from as many more, the consumer blocked on the wake-up event).
+/// `iceoryx2_woken` from as many more, the consumer blocked on the wake-up event;
+/// `iceoryx2_spun` from as many more, the consumer polling the event for `plan.spin` first).
 fn measure_iceoryx2(
     plan: &Plan,
     prefix: &str,
     command: ConsumerCommand<'_>,
 ) -> anyhow::Result<Vec<Measurement>> {
-    let samples = handoff::measure_iceoryx2(&plan.sizes, plan.frames(), prefix, command)?;
-    let mut results = Vec::with_capacity(4 * samples.len());
+    let samples =
+        handoff::measure_iceoryx2(&plan.sizes, plan.frames(), plan.spin, prefix, command)?;
+    let mut results = Vec::with_capacity(5 * samples.len());
     for s in samples {
         for (transport, ns) in [
             (Transport::Iceoryx2, &s.handoff_ns),
             (Transport::Iceoryx2Producer, &s.producer_ns),
             (Transport::Iceoryx2LoanSend, &s.loan_send_ns),
             (Transport::Iceoryx2Woken, &s.woken_ns),
+            (Transport::Iceoryx2Spun, &s.spun_ns),
         ] {
             let mut m = Measurement::new(transport, s.size)?;
             for (index, ns) in ns.iter().enumerate() {
@@ -442,6 +458,7 @@ struct Options {
     out: PathBuf,
     iterations: usize,
     warmup: usize,
+    spin: Duration,
 }
 
 /// The workspace root: cargo runs a benchmark in its package's directory (`dlo-ipc/`), so a
@@ -456,6 +473,7 @@ fn parse_options(args: &[String]) -> anyhow::Result<Options> {
         out: PathBuf::from("out/handoff"),
         iterations: 2000,
         warmup: 200,
+        spin: dlo_ipc::wake::DEFAULT_SPIN,
     };
     let mut it = args.iter();
     while let Some(arg) = it.next() {
@@ -471,10 +489,22 @@ fn parse_options(args: &[String]) -> anyhow::Result<Options> {
             "--warmup" => {
                 options.warmup = value()?.parse().context("--warmup needs a whole number")?;
             }
+            "--spin-us" => {
+                let us: u64 = value()?
+                    .parse()
+                    .context("--spin-us needs a whole number of µs")?;
+                let spin = Duration::from_micros(us);
+                ensure!(
+                    spin <= dlo_ipc::wake::MAX_SPIN,
+                    "--spin-us must be at most {} µs",
+                    dlo_ipc::wake::MAX_SPIN.as_micros()
+                );
+                options.spin = spin;
+            }
             "-h" | "--help" => {
                 println!(
                     "usage: cargo bench -p dlo-ipc --bench handoff -- \
-                     [--out DIR] [--iterations N] [--warmup N]\n\
+                     [--out DIR] [--iterations N] [--warmup N] [--spin-us N]\n\
                      Measures the camera-frame hand-off over iceoryx2 (two processes), \
                      crossbeam-channel (two threads) and memcpy; writes DIR/handoff.csv \
                      (a relative DIR is taken from the workspace root)."
@@ -503,6 +533,7 @@ fn run_producer(options: &Options) -> anyhow::Result<()> {
         sizes: SIZES.to_vec(),
         warmup: options.warmup,
         iterations: options.iterations,
+        spin: options.spin,
     };
     let command = self_as_consumer()?;
     let prefix = format!("dlob_{}_", std::process::id());
@@ -517,8 +548,11 @@ fn run_producer(options: &Options) -> anyhow::Result<()> {
     let results = results?;
 
     println!(
-        "frame hand-off, {} recorded frames per transport and size after {} warm-up frames\n",
-        plan.iterations, plan.warmup
+        "frame hand-off, {} recorded frames per transport and size after {} warm-up frames; \
+         iceoryx2_spun: {} µs spin before blocking\n",
+        plan.iterations,
+        plan.warmup,
+        plan.spin.as_micros()
     );
     print!("{}", table(&plan, &results));
     write_csv(&options.out, &results)
@@ -666,6 +700,7 @@ mod smoke {
             sizes: vec![SIZES[0], SIZES[1]],
             warmup: 2,
             iterations: 3,
+            spin: dlo_ipc::wake::DEFAULT_SPIN,
         };
         let command = self_as_consumer()?;
         let prefix = format!("dlob_{}_smoke_", std::process::id());
@@ -702,6 +737,7 @@ mod smoke {
         let plan = ConsumerPlan {
             prefix: "dlob_1_".to_string(),
             frames: vec![(SIZES[3], 2200), (SIZES[5], 700)],
+            spin: Duration::from_micros(20),
         };
         ensure!(ConsumerPlan::parse(&plan.to_args())? == plan);
         ensure!(ConsumerPlan::parse(&["--frames".to_string(), "7x7:1".to_string()]).is_err());

@@ -6,12 +6,14 @@
 //! nothing that a new run trips over. [`cleanup`] removes what dead processes left behind.
 
 use std::io::Write;
+use std::time::Duration;
 
 use iceoryx2::config::Config;
 use iceoryx2::node::{Node, NodeState, NodeView};
 use iceoryx2::prelude::*;
 use iceoryx2::service::ipc;
 
+use crate::wake::{DEFAULT_SPIN, MAX_SPIN};
 use crate::Iceoryx2Error;
 
 /// Setting up the node failed.
@@ -59,6 +61,8 @@ pub struct GraphNode {
     pub prefix: String,
     /// The node's name (the process's role: `rt-loop`, `perception-worker`, …).
     pub name: String,
+    /// How long the wake-up waits of its ports spin before they block ([`crate::wake`]).
+    wake_spin: Duration,
 }
 
 impl GraphNode {
@@ -82,7 +86,22 @@ impl GraphNode {
             node,
             prefix: prefix.to_string(),
             name: name.to_string(),
+            wake_spin: DEFAULT_SPIN,
         })
+    }
+
+    /// This node with `spin` as the spin before blocking of the wake-up listeners made on it
+    /// afterwards (clamped to [`MAX_SPIN`]; default [`DEFAULT_SPIN`]). A listener can still be
+    /// given its own ([`crate::WakeOn::with_spin`]).
+    #[must_use]
+    pub fn with_wake_spin(mut self, spin: Duration) -> Self {
+        self.wake_spin = spin.min(MAX_SPIN);
+        self
+    }
+
+    /// The spin before blocking of the wake-up listeners made on this node.
+    pub fn wake_spin(&self) -> Duration {
+        self.wake_spin
     }
 }
 

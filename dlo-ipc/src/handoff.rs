@@ -16,9 +16,14 @@
 //! * `producer_ns` — the producer's whole cost: `loan_slice_uninit`, writing header and pixels,
 //!   `send()`;
 //! * `loan_send_ns` — the same without the write;
-//! * `woken_ns` — the hand-off as the graph's processes do it: as many frames again, the
-//!   consumer blocked on the service's wake-up event ([`crate::WakeOn`]) and the producer
-//!   notifying it after `send()`.
+//! * `woken_ns` — the hand-off as the graph's processes did it before the spin: as many
+//!   frames again, the consumer blocked on the service's wake-up event ([`crate::WakeOn`],
+//!   spin zero) and the producer notifying it after `send()`;
+//! * `spun_ns` — as many frames again, the consumer waiting as the graph's processes do now:
+//!   polling the wake-up event for the plan's spin ([`ConsumerPlan::spin`], by default
+//!   [`crate::wake::DEFAULT_SPIN`]) before it blocks. The producer writes each frame after the
+//!   consumer's acknowledgement of the previous one, so whether a frame comes within the spin
+//!   depends on how long its write takes (tens of µs at 640 × 480, more at larger sizes).
 //!
 //! The consumer checks each frame's header, length, first and last byte (never the whole
 //! frame) and exits when it has acknowledged every frame, when the producer is gone, or after
@@ -256,8 +261,11 @@ type AckSubscriber = Subscriber<ipc::Service, Ack, ()>;
 pub struct ConsumerPlan {
     /// The run's iceoryx2 prefix.
     pub prefix: String,
-    /// Sizes in the order the producer sends them, with the number of frames of each.
+    /// Sizes in the order the producer sends them, with the number of frames of each (a
+    /// third of them polled, a third woken, a third spun).
     pub frames: Vec<(FrameSize, usize)>,
+    /// The spin before blocking of the spun third.
+    pub spin: Duration,
 }
 
 impl ConsumerPlan {
@@ -273,6 +281,8 @@ impl ConsumerPlan {
             self.prefix.clone(),
             "--frames".to_string(),
             frames.join(","),
+            "--spin-ns".to_string(),
+            self.spin.as_nanos().to_string(),
         ]
     }
 
@@ -281,6 +291,7 @@ impl ConsumerPlan {
         let plan = |m: String| HandoffError::Plan(m);
         let mut prefix = None;
         let mut frames = Vec::new();
+        let mut spin = crate::wake::DEFAULT_SPIN;
         let mut it = args.iter();
         while let Some(arg) = it.next() {
             let mut value = || {
@@ -304,19 +315,27 @@ impl ConsumerPlan {
                         frames.push((*size, count));
                     }
                 }
+                "--spin-ns" => {
+                    let ns = value()?;
+                    spin = Duration::from_nanos(
+                        ns.parse()
+                            .map_err(|_| plan(format!("bad --spin-ns `{ns}`")))?,
+                    );
+                }
                 other => return Err(plan(format!("unknown argument `{other}`"))),
             }
         }
         Ok(ConsumerPlan {
             prefix: prefix.ok_or_else(|| plan("--prefix is missing".into()))?,
             frames,
+            spin,
         })
     }
 }
 
 /// The consumer process: opens every frame service, acknowledges readiness, then receives and
-/// acknowledges every planned frame (the first half of each size's frames polled, the second
-/// half waited for on the wake-up event). Leaves early, with an error, when the producer
+/// acknowledges every planned frame (the first third of each size's frames polled, the second
+/// waited for on the wake-up event without a spin, the last with the plan's spin). Leaves early, with an error, when the producer
 /// process is gone or nothing arrives for [`PEER_TIMEOUT`].
 pub fn run_consumer(plan: &ConsumerPlan) -> Result<(), HandoffError> {
     let parent = std::os::unix::process::parent_id();
@@ -342,8 +361,14 @@ pub fn run_consumer(plan: &ConsumerPlan) -> Result<(), HandoffError> {
 
     for ((size, count), (_, subscriber, wake)) in plan.frames.iter().zip(&subscribers) {
         let spec = size.spec();
+        let third = *count as u64 / 3;
         for frame_id in 0..*count as u64 {
-            let woken = frame_id >= *count as u64 / 2;
+            let woken = frame_id >= third;
+            let spin = if frame_id >= 2 * third {
+                plan.spin
+            } else {
+                Duration::ZERO
+            };
             let deadline = Deadline::after(PEER_TIMEOUT);
             let mut polls = 0u32;
             let sample = loop {
@@ -354,7 +379,7 @@ pub fn run_consumer(plan: &ConsumerPlan) -> Result<(), HandoffError> {
                     break sample;
                 }
                 if woken {
-                    wake.wait(PEER_TIMEOUT)?;
+                    wake.wait_spinning(PEER_TIMEOUT, spin)?;
                     polls = POLLS_PER_CHECK - 1;
                 }
                 polls += 1;
@@ -508,14 +533,17 @@ pub struct Iceoryx2Samples {
     pub loan_send_ns: Vec<u64>,
     /// `send()` to `receive()`, the consumer woken by the event.
     pub woken_ns: Vec<u64>,
+    /// `send()` to `receive()`, the consumer polling the event for the spin, then blocking.
+    pub spun_ns: Vec<u64>,
 }
 
-/// Measures the iceoryx2 hand-off of `frames` frames per size (and as many more woken), the
-/// consumer process started by `command` with the `--consumer` arguments it is given, on
-/// `prefix` (the caller cleans it up).
+/// Measures the iceoryx2 hand-off of `frames` frames per size (and as many more woken, and as
+/// many more woken after spinning for `spin`), the consumer process started by `command` with
+/// the `--consumer` arguments it is given, on `prefix` (the caller cleans it up).
 pub fn measure_iceoryx2(
     sizes: &[FrameSize],
     frames: usize,
+    spin: Duration,
     prefix: &str,
     command: &dyn Fn(&[String]) -> Command,
 ) -> Result<Vec<Iceoryx2Samples>, HandoffError> {
@@ -542,7 +570,8 @@ pub fn measure_iceoryx2(
 
     let consumer_plan = ConsumerPlan {
         prefix: prefix.to_string(),
-        frames: sizes.iter().map(|s| (*s, 2 * frames)).collect(),
+        frames: sizes.iter().map(|s| (*s, 3 * frames)).collect(),
+        spin,
     };
     let child = command(&consumer_plan.to_args())
         .stdin(Stdio::null())
@@ -570,11 +599,12 @@ pub fn measure_iceoryx2(
             producer_ns: Vec::with_capacity(frames),
             loan_send_ns: Vec::with_capacity(frames),
             woken_ns: Vec::with_capacity(frames),
+            spun_ns: Vec::with_capacity(frames),
         };
         let bytes = size.bytes();
-        for frame in 0..2 * frames {
+        for frame in 0..3 * frames {
             let frame_id = frame as u64;
-            let woken_half = frame >= frames;
+            let woken_third = frame >= frames;
             let loan_ns = monotonic_ns();
             let mut sample = publisher
                 .loan_slice_uninit(bytes)
@@ -587,7 +617,7 @@ pub fn measure_iceoryx2(
             sample
                 .send()
                 .map_err(|e| PortError::transfer(&spec, "send", e))?;
-            if woken_half {
+            if woken_third {
                 notify.notify();
             }
             let sent_ns = monotonic_ns();
@@ -619,7 +649,11 @@ pub fn measure_iceoryx2(
                 }
                 s => return Err(HandoffError::Frame(format!("unexpected ack status {s}"))),
             }
-            if woken_half {
+            if frame >= 2 * frames {
+                samples.spun_ns.push(ack.latency_ns);
+                continue;
+            }
+            if woken_third {
                 samples.woken_ns.push(ack.latency_ns);
                 continue;
             }
@@ -644,6 +678,7 @@ mod tests {
         let plan = ConsumerPlan {
             prefix: "dlob_1_".to_string(),
             frames: vec![(SIZES[3], 2200), (SIZES[5], 700)],
+            spin: Duration::from_micros(73),
         };
         assert_eq!(ConsumerPlan::parse(&plan.to_args()).unwrap(), plan);
         assert!(ConsumerPlan::parse(&["--frames".to_string(), "7x7:1".to_string()]).is_err());

@@ -20,7 +20,38 @@
 //! Neither [`Notify::notify`] nor [`WakeOn::wait`] allocates (the rt-loop's no-allocation test
 //! covers both); [`WakeOnAny::wait`] does (iceoryx2's `WaitSet` collects the ready descriptors in
 //! a vector), which is why the rt-loop holds one [`WakeOn`] per phase instead.
+//!
+//! # A bounded spin before blocking
+//! A reader blocked in the kernel is woken tens of microseconds after the notification (the
+//! kernel, and on a virtual machine the hypervisor, has to wake its idle core). A publication
+//! that comes soon after a reader started waiting need not pay that: [`WakeOn::wait`] first
+//! polls its listener for the port's *spin* ([`WakeOn::with_spin`]; [`GraphNode::wake_spin`],
+//! set from `graph.toml`'s `[graph] wake_spin_us`, by default [`DEFAULT_SPIN`]) and only then
+//! blocks. The spin is bounded twice so that an idle graph keeps giving its CPU back: by the
+//! port's spin (at most [`MAX_SPIN`]) and by a rule — a wait spins only when the previous wait
+//! of the same port ended by a publication. A port whose wait timed out (nothing was published
+//! for a [`TICK`]) blocks at once until its next publication, so a reader idling for seconds
+//! costs no spinning at all, and a busy one at most one spin per publication.
+//!
+//! ```
+//! use std::time::Duration;
+//! use dlo_ipc::{GraphNode, Notify, WakeOn};
+//! use shm_schema::services::MASKS;
+//! let prefix = format!("dlo_wake_doc_{}_", std::process::id());
+//! let node = GraphNode::new(&prefix, "doc")?.with_wake_spin(Duration::from_micros(100));
+//! let notify = Notify::new(&node, &MASKS)?;
+//! let wake = WakeOn::new(&node, &MASKS)?; // spins 100 µs, the node's spin
+//! assert_eq!(wake.spin(), Duration::from_micros(100));
+//! notify.notify();
+//! assert!(wake.wait(Duration::from_secs(1))?); // seen while spinning, without blocking
+//! let wake = wake.with_spin(Duration::ZERO); // this port: block at once
+//! assert!(!wake.wait(Duration::from_millis(1))?);
+//! # drop((notify, wake, node));
+//! # dlo_ipc::graph::cleanup(&prefix)?;
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 
+use std::cell::Cell;
 use std::time::Duration;
 
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
@@ -32,7 +63,7 @@ use iceoryx2::service::ipc;
 use shm_schema::services::{self, ServiceSpec};
 use shm_schema::SchemaError;
 
-use crate::{GraphNode, Iceoryx2Error, PortError};
+use crate::{monotonic_ns, GraphNode, Iceoryx2Error, PortError};
 
 /// A wake-up event could not be set up or waited on.
 #[derive(Debug, thiserror::Error)]
@@ -82,6 +113,16 @@ type WakeService = iceoryx2::service::port_factory::event::PortFactory<ipc::Serv
 /// notified, and on how late a loop sees a stop request.
 pub const TICK: Duration = Duration::from_millis(10);
 
+/// How long a [`WakeOn::wait`] polls before it blocks unless its node or port says otherwise
+/// (see the module docs, "A bounded spin before blocking"). 50 µs: longer than the kernel's
+/// wake-up takes (the `handoff` benchmark: p99 ≈ 100 µs on a loaded 2-core VM, ≈ 25 µs quiet),
+/// short enough that a port costs at most 0.5 % of a core per [`TICK`] of publications.
+pub const DEFAULT_SPIN: Duration = Duration::from_micros(50);
+
+/// The longest spin a port may be given (a tenth of a [`TICK`]): beyond it a reader would spend
+/// a noticeable share of a core polling, and a longer wait is what blocking is for.
+pub const MAX_SPIN: Duration = Duration::from_millis(1);
+
 /// The notifier of one service's wake-up event: held by a publisher of the service.
 #[derive(Debug)]
 pub struct Notify {
@@ -111,10 +152,15 @@ impl Notify {
 pub struct WakeOn {
     listener: Listener<ipc::Service>,
     service: &'static str,
+    /// How long a wait polls before it blocks (at most [`MAX_SPIN`]).
+    spin: Duration,
+    /// Whether the last wait ended by a publication, so that the next one spins first.
+    active: Cell<bool>,
 }
 
 impl WakeOn {
-    /// Opens (or creates) the wake-up event of `spec` on `node`'s prefix and its listener.
+    /// Opens (or creates) the wake-up event of `spec` on `node`'s prefix and its listener; its
+    /// waits spin for the node's [`GraphNode::wake_spin`] before they block.
     pub fn new(node: &GraphNode, spec: &ServiceSpec) -> Result<Self, WakeError> {
         let listener = open(node, spec)?
             .listener_builder()
@@ -123,19 +169,73 @@ impl WakeOn {
         Ok(WakeOn {
             listener,
             service: spec.name,
+            spin: node.wake_spin(),
+            active: Cell::new(true),
         })
     }
 
-    /// Blocks until a publisher of the service notifies, `timeout` passes, or [`TICK`] passes,
+    /// This port with its own spin before blocking (clamped to [`MAX_SPIN`]; zero: block at
+    /// once, as before the spin existed).
+    #[must_use]
+    pub fn with_spin(mut self, spin: Duration) -> Self {
+        self.spin = spin.min(MAX_SPIN);
+        self
+    }
+
+    /// How long a wait of this port polls before it blocks.
+    pub fn spin(&self) -> Duration {
+        self.spin
+    }
+
+    /// Waits until a publisher of the service notifies, `timeout` passes, or [`TICK`] passes,
     /// whichever is first, and consumes every notification that has arrived. An interrupting
     /// signal ends the wait early (the caller looks at the stop flag). `true`: woken by a
     /// notification. The error is the listener's failure (building it allocates; the wait
     /// itself does not).
+    ///
+    /// It first polls for the port's [`spin`](Self::spin) (never beyond `timeout`), if the
+    /// previous wait ended by a notification, and blocks only when nothing came meanwhile (see
+    /// the module docs).
     pub fn wait(&self, timeout: Duration) -> Result<bool, WakeError> {
-        match self.listener.timed_wait(|_| {}, timeout.min(TICK)) {
-            Ok(n) => Ok(n > 0),
-            Err(ListenerWaitError::InterruptSignal) => Ok(false),
-            Err(e) => Err(self.failed(e)),
+        self.wait_spinning(timeout, self.spin)
+    }
+
+    /// [`WakeOn::wait`] with `spin` (clamped to [`MAX_SPIN`]) instead of the port's spin for
+    /// this one wait.
+    pub fn wait_spinning(&self, timeout: Duration, spin: Duration) -> Result<bool, WakeError> {
+        let timeout = timeout.min(TICK);
+        let spin = if self.active.get() {
+            timeout.min(spin).min(MAX_SPIN)
+        } else {
+            Duration::ZERO
+        };
+        if self.spin_for(spin)? {
+            return Ok(true);
+        }
+        let woken = match self.listener.timed_wait(|_| {}, timeout - spin) {
+            Ok(n) => n > 0,
+            Err(ListenerWaitError::InterruptSignal) => false,
+            Err(e) => return Err(self.failed(e)),
+        };
+        self.active.set(woken);
+        Ok(woken)
+    }
+
+    /// Polls the listener for up to `spin`; `true` when a notification came (consumed).
+    fn spin_for(&self, spin: Duration) -> Result<bool, WakeError> {
+        if spin.is_zero() {
+            return Ok(false);
+        }
+        let spin_ns = u64::try_from(spin.as_nanos()).unwrap_or(u64::MAX);
+        let start = monotonic_ns();
+        loop {
+            if self.drain()? {
+                return Ok(true);
+            }
+            if monotonic_ns().saturating_sub(start) >= spin_ns {
+                return Ok(false);
+            }
+            std::hint::spin_loop();
         }
     }
 
@@ -337,6 +437,76 @@ mod tests {
         splines.notify();
         assert!(any.wait(Duration::from_secs(5)).unwrap());
         assert!(!any.wait(Duration::from_millis(1)).unwrap());
+    }
+
+    #[test]
+    fn a_wait_spins_only_after_a_publication_and_the_spin_is_bounded() {
+        let p = prefix("spin");
+        let a = GraphNode::new(&p, "a").unwrap();
+        assert_eq!(a.wake_spin(), DEFAULT_SPIN);
+        let b = GraphNode::new(&p, "b")
+            .unwrap()
+            .with_wake_spin(Duration::from_micros(300));
+        let notify = Notify::new(&a, &MASKS).unwrap();
+        let wake = WakeOn::new(&b, &MASKS).unwrap();
+        assert_eq!(wake.spin(), Duration::from_micros(300), "the node's spin");
+        assert!(wake.active.get(), "a fresh port spins on its first wait");
+        // Nothing published: the spin, then the block, then the timeout; the port goes idle.
+        let t0 = monotonic_ns();
+        assert!(!wake.wait(Duration::from_millis(2)).unwrap());
+        assert!(monotonic_ns() - t0 >= 2_000_000);
+        assert!(
+            !wake.active.get(),
+            "a timed-out port blocks at once next time"
+        );
+        // Idle: the notification is taken by the blocking wait, and the port is active again.
+        notify.notify();
+        assert!(wake.wait(Duration::from_secs(5)).unwrap());
+        assert!(wake.active.get());
+        // Active: a notification already there is taken while spinning.
+        notify.notify();
+        assert!(wake.wait(Duration::from_secs(5)).unwrap());
+        assert!(wake.active.get());
+        assert!(!wake.wait(Duration::from_millis(1)).unwrap(), "consumed");
+        // Per port and per wait; never beyond MAX_SPIN.
+        let wake = wake.with_spin(Duration::from_secs(1));
+        assert_eq!(wake.spin(), MAX_SPIN);
+        let t0 = monotonic_ns();
+        assert!(!wake
+            .wait_spinning(Duration::from_millis(1), Duration::ZERO)
+            .unwrap());
+        assert!(monotonic_ns() - t0 >= 1_000_000);
+        let c = GraphNode::new(&p, "c")
+            .unwrap()
+            .with_wake_spin(Duration::from_secs(1));
+        assert_eq!(c.wake_spin(), MAX_SPIN);
+    }
+
+    #[test]
+    fn a_spinning_wait_sees_a_notification_from_another_thread() {
+        let p = prefix("spin_thread");
+        let b = GraphNode::new(&p, "b").unwrap();
+        let wake = WakeOn::new(&b, &SPLINE_STATES).unwrap().with_spin(MAX_SPIN);
+        let (tx, rx) = std::sync::mpsc::channel::<()>();
+        let p2 = p.clone();
+        let notifier = std::thread::spawn(move || {
+            let a = GraphNode::new(&p2, "a").unwrap();
+            let notify = Notify::new(&a, &SPLINE_STATES).unwrap();
+            tx.send(()).unwrap();
+            // Within the waiter's spin, most of the time (and woken by the kernel otherwise).
+            std::thread::sleep(Duration::from_micros(200));
+            notify.notify();
+        });
+        rx.recv().unwrap();
+        let mut woken = false;
+        for _ in 0..100 {
+            if wake.wait(Duration::from_secs(1)).unwrap() {
+                woken = true;
+                break;
+            }
+        }
+        notifier.join().unwrap();
+        assert!(woken, "the notification never arrived");
     }
 
     #[test]

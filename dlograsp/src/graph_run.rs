@@ -85,10 +85,7 @@ pub fn sim_graph_config(args: &RunArgs, prefix: &str) -> anyhow::Result<GraphCon
             .to_string()
     };
     Ok(GraphConfig {
-        graph: GraphSection {
-            prefix: prefix.to_string(),
-            episode: 1,
-        },
+        graph: GraphSection::new(prefix, 1),
         method: MethodSection { config },
         rt_loop: RtLoopSection {
             second_view: second.into(),

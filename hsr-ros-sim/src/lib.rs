@@ -382,7 +382,7 @@ pub fn run(config: &GraphConfig) -> Result<SimSummary, SimError> {
     };
     let kinematics = Arc::new(Mutex::new(Kinematics::new(palms, ros_sim.speed_m_s)));
 
-    let node = GraphNode::new(&config.graph.prefix, NAME)?;
+    let node = config.graph.node(NAME)?;
     let truths = Truths::open(&node)?;
     let ros = Ros::open(config)?;
     let renderer = Renderer::new(&hand_camera_scaled(image_divisor));

@@ -22,10 +22,10 @@ fn usage_and_bad_graph_files_are_named() {
 /// A graph that asks for the simulated HSR on ROS, as `dlograsp run --ros` writes it.
 fn ros_sim_graph() -> GraphConfig {
     GraphConfig {
-        graph: GraphSection {
-            prefix: format!("dlograsp_hsr_ros_sim_cli_{}", std::process::id()),
-            episode: 1,
-        },
+        graph: GraphSection::new(
+            format!("dlograsp_hsr_ros_sim_cli_{}", std::process::id()),
+            1,
+        ),
         method: MethodSection {
             config: "default".into(),
         },

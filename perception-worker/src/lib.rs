@@ -335,7 +335,7 @@ pub fn run(config: &dlo_graph::GraphConfig) -> Result<PerceptionSummary, WorkerE
             let backend = onnx::OnnxPerception::load(&manifest, prompt, size)
                 .map_err(WorkerError::Onnx)?
                 .with_strategy(strategy);
-            let node = GraphNode::new(&config.graph.prefix, "perception-worker")?;
+            let node = config.graph.node("perception-worker")?;
             Ok(serve(&node, backend, config.graph.episode)?)
         }
     }

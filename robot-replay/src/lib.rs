@@ -10,7 +10,7 @@
 use dlo_graph::config::RobotSection;
 use dlo_graph::GraphConfig;
 use dlo_ipc::wake::TICK;
-use dlo_ipc::{monotonic_ns, GraphError, GraphNode, Notify, PortError, WakeError, WakeOn};
+use dlo_ipc::{monotonic_ns, GraphError, Notify, PortError, WakeError, WakeOn};
 use dlo_recorder::{DecodeError, RecordError, Recording};
 use shm_schema::services::{self, MOTION_COMMANDS, ROBOT_STATE};
 use shm_schema::{MotionCommand, Payload, RobotState, SchemaError};
@@ -88,7 +88,7 @@ pub fn run(config: &GraphConfig) -> Result<ReplaySummary, ReplayError> {
         eprintln!("robot-replay: warning: {damage}; replaying what was read before it");
     }
     let (states, commands) = recorded(&recording)?;
-    let node = GraphNode::new(&config.graph.prefix, "robot-replay")?;
+    let node = config.graph.node("robot-replay")?;
     let publisher = services::open_or_create_robot_state(&node.node)?
         .publisher_builder()
         .create()

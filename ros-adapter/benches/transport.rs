@@ -337,6 +337,7 @@ fn measure_iceoryx2(warmup: usize, messages: usize) -> anyhow::Result<(Vec<u64>,
     let result = handoff::measure_iceoryx2(
         &[SIZES[HSR_HAND_CAMERA]],
         warmup + messages,
+        dlo_ipc::wake::DEFAULT_SPIN,
         &prefix,
         &command,
     );

@@ -374,7 +374,7 @@ pub fn run(config: &GraphConfig) -> Result<Summary, AdapterError> {
     if !(camera_is_ros && robot_is_ros) {
         return Err(AdapterError::Roles);
     }
-    let node = GraphNode::new(&config.graph.prefix, NAME)?;
+    let node = config.graph.node(NAME)?;
     let shm = Shm::open(&node)?;
     let ros = Ros::open(config)?;
     let topics = &config.ros;

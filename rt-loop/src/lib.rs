@@ -222,7 +222,7 @@ impl Ports {
 /// Runs one episode with the graph of `config` and returns how it ended.
 pub fn run(config: &GraphConfig) -> Result<Verdict, RtLoopError> {
     let settings = Settings::of(config)?;
-    let node = GraphNode::new(&config.graph.prefix, "rt-loop")?;
+    let node = config.graph.node("rt-loop")?;
     let ports = Ports::new(&node)?;
     dlo_ipc::graph::announce_ready("rt-loop");
     let mut scheduler = Scheduler::new(&ports, &config.rt_loop, settings);

@@ -80,10 +80,7 @@ fn config(prefix: &str) -> GraphConfig {
         scene.table.height_m,
     );
     GraphConfig {
-        graph: GraphSection {
-            prefix: prefix.into(),
-            episode: 7,
-        },
+        graph: GraphSection::new(prefix, 7),
         method: MethodSection {
             config: "thesis".into(),
         },

@@ -14,7 +14,7 @@ mod emulated;
 pub use emulated::{Emulated, EmulatedError};
 
 use dlo_graph::{GraphConfig, MissingSim, Role};
-use dlo_ipc::{GraphError, GraphNode};
+use dlo_ipc::GraphError;
 use perception_worker::{PerceptionSummary, ServeError};
 
 /// sim-perception could not run.
@@ -37,7 +37,7 @@ pub enum SimPerceptionError {
 /// Runs the emulated perception of `config`'s `[sim]` until a stop is requested.
 pub fn run(config: &GraphConfig) -> Result<PerceptionSummary, SimPerceptionError> {
     let sim = config.sim("sim-perception")?;
-    let node = GraphNode::new(&config.graph.prefix, Role::SimPerception.name())?;
+    let node = config.graph.node(Role::SimPerception.name())?;
     let backend = Emulated::new(&node, &sim.scene, &sim.perception, sim.image_divisor)
         .map_err(SimPerceptionError::Setup)?;
     Ok(perception_worker::serve(

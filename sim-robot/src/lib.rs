@@ -16,7 +16,7 @@ use dlo_core::pose::{Palm, Pose, World};
 use dlo_graph::{GraphConfig, MissingSim};
 use dlo_ipc::convert::{pose_from_wire, pose_to_wire};
 use dlo_ipc::wake::TICK;
-use dlo_ipc::{monotonic_ns, GraphError, GraphNode, Notify, PortError, WakeError, WakeOn};
+use dlo_ipc::{monotonic_ns, GraphError, Notify, PortError, WakeError, WakeOn};
 use hsr_sim::episode::{stream_seed, ROBOT_STREAM};
 use hsr_sim::gripper::Gripper;
 use hsr_sim::layout::{Scene, SceneSpec};
@@ -147,7 +147,7 @@ pub fn run(config: &GraphConfig) -> Result<RobotSummary, SimRobotError> {
     let (scene, spec, start) = setup(config)?;
     let gripper = Gripper::default();
     let mut robot = SimRobot::new(spec, start, stream_seed(&scene, ROBOT_STREAM));
-    let node = GraphNode::new(&config.graph.prefix, "sim-robot")?;
+    let node = config.graph.node("sim-robot")?;
     let states = services::open_or_create_robot_state(&node.node)?
         .publisher_builder()
         .create()

@@ -37,7 +37,7 @@ use dlo_ipc::convert::{
     camera_from_wire, grasp_to_wire, mask_from_bytes, pose_from_wire, spline_to_state,
 };
 use dlo_ipc::wake::TICK;
-use dlo_ipc::{monotonic_ns, GraphNode, Notify, WakeOn};
+use dlo_ipc::{monotonic_ns, Notify, WakeOn};
 use shm_schema::services::{self, MASKS, SPLINE_STATES};
 use shm_schema::{DepthKind, FrameHeader, SplineState, SplineStatus, MAX_FRAMES};
 
@@ -383,7 +383,7 @@ pub enum OptimiserError {
 /// Runs the spline-optimiser until a stop is requested.
 pub fn run(config: &GraphConfig) -> Result<OptimiserSummary, OptimiserError> {
     let method = config.method_config()?;
-    let node = GraphNode::new(&config.graph.prefix, "spline-optimiser")?;
+    let node = config.graph.node("spline-optimiser")?;
     let frames = services::open_or_create_camera_frames(&node.node)?
         .subscriber_builder()
         .create()
