@@ -478,6 +478,16 @@ impl BSpline {
         self.param_at_with_table(&table, s)
     }
 
+    /// [`BSpline::param_at_arc_length`] of each of `lengths`, bit for bit, with the arc-length
+    /// table (an adaptive integral over every span) built once instead of once per length.
+    pub fn params_at_arc_lengths(&self, lengths: impl IntoIterator<Item = f64>) -> Vec<f64> {
+        let table = self.arc_table();
+        lengths
+            .into_iter()
+            .map(|s| self.param_at_with_table(&table, s))
+            .collect()
+    }
+
     /// Parameters at arc lengths `0, spacing, 2·spacing, …` (below `L`) plus the domain end, so
     /// consecutive points are at most `spacing` apart along the curve.
     ///
@@ -1087,6 +1097,21 @@ mod tests {
             let u = s.param_at_arc_length(target);
             let back = s.arc_length_between(0.0, u);
             prop_assert!((back - target).abs() <= 1e-10 * (1.0 + l), "{back} vs {target}");
+        }
+
+        #[test]
+        fn params_at_arc_lengths_are_param_at_arc_length_bit_for_bit(
+            s in arb_spline(),
+            fracs in proptest::collection::vec(-0.2f64..1.2, 1..12),
+        ) {
+            let l = s.arc_length();
+            let mut lengths: Vec<f64> = fracs.iter().map(|f| f * l).collect();
+            lengths.extend([0.0, l, f64::NAN, -1.0, 2.0 * l + 1.0]);
+            let batch = s.params_at_arc_lengths(lengths.iter().copied());
+            prop_assert_eq!(batch.len(), lengths.len());
+            for (u, &len) in batch.iter().zip(&lengths) {
+                prop_assert_eq!(u.to_bits(), s.param_at_arc_length(len).to_bits(), "at {}", len);
+            }
         }
 
         #[test]

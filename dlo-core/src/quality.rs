@@ -240,9 +240,7 @@ pub fn window(spline: &BSpline, u: f64, half_m: f64) -> Vec<f64> {
     let at = spline.arc_length_between(u0, u);
     let (from, to) = ((at - half_m).max(0.0), (at + half_m).min(total));
     let n = (((to - from) / BEND_STEP_M).ceil() as usize).max(1);
-    (0..=n)
-        .map(|i| spline.param_at_arc_length(from + (to - from) * i as f64 / n as f64))
-        .collect()
+    spline.params_at_arc_lengths((0..=n).map(|i| from + (to - from) * i as f64 / n as f64))
 }
 
 /// The largest angle (degrees) between two views' camera centres seen from `at`.
