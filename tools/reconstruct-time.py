@@ -1,0 +1,24 @@
+#!/usr/bin/env python3
+"""Whole-process time of `dlograsp reconstruct`: binaries alternated per round, N rounds.
+usage: tools/reconstruct-time.py CAPTURE CONFIG N BIN [BIN...]"""
+import os, statistics, subprocess, sys, time
+cap, config, n, bins = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4:]
+times = {b: [] for b in bins}
+cpu = {b: [] for b in bins}
+for r in range(n):
+    for b in (bins if r % 2 == 0 else bins[::-1]):
+        out = f"/tmp/perf14/out-{os.getpid()}.json"
+        t0 = time.perf_counter()
+        ru0 = os.times()
+        p = subprocess.run([b, "reconstruct", cap, "--out", out, "--config", config],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        t1 = time.perf_counter()
+        ru1 = os.times()
+        if p.returncode not in (0, 3):
+            sys.exit(f"{b}: exit {p.returncode}: {p.stderr.decode()}")
+        times[b].append((t1 - t0) * 1e3)
+        cpu[b].append(((ru1.children_user - ru0.children_user) + (ru1.children_system - ru0.children_system)) * 1e3)
+for b in bins:
+    t = sorted(times[b])
+    print(f"{b}: wall median {statistics.median(t):.1f} ms, min {t[0]:.1f}, max {t[-1]:.1f} (n={len(t)}); "
+          f"cpu median {statistics.median(cpu[b]):.1f} ms")
