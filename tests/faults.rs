@@ -507,3 +507,50 @@ fn a_refused_estimate_gets_one_recovery_view_then_the_safe_state_never_a_grasp()
         run.outcome.rt_loop_lines
     );
 }
+
+#[test]
+fn a_guarded_descent_that_feels_nothing_ends_in_the_safe_state_with_the_gripper_open() {
+    // The grasp aimed 20 mm above the centreline and a descent allowed 1 mm below the plan: the
+    // simulated robot's wrist feels no table, stops with the gripper open and reports
+    // `NoContact`; the rt-loop stops safely on it.
+    let _one = one_graph_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let method = method_file(dir.path(), "no-contact", |t| {
+        t.replace("tip_below_centre_m = 0.0025", "tip_below_centre_m = -0.02")
+            .replace("start_above_m = 0.04", "start_above_m = 0.001")
+            .replace("max_below_m = 0.04", "max_below_m = 0.001")
+    });
+    let mut config = small_graph(dir.path(), false);
+    config.method.config = method.to_str().unwrap().into();
+    let run = run_graph_under(&config, dir.path(), None, options(&[]));
+    let lines = &run.outcome.rt_loop_lines;
+    assert_eq!(run.outcome.rt_loop, Some(2), "{lines:?}");
+    let stop = run.seen.safe_stop().expect("a safe-stop event");
+    assert_eq!(
+        stop.outcome(),
+        Ok(CycleOutcome::RobotFault),
+        "{}",
+        stop.reason()
+    );
+    assert!(
+        stop.reason()
+            .contains("no contact in the guarded descent (fault 12)"),
+        "{}",
+        stop.reason()
+    );
+    let kinds = run.seen.command_kinds();
+    assert_eq!(
+        kinds[kinds.len() - 2..],
+        [MotionKind::Grasp, MotionKind::Stop],
+        "{lines:?}"
+    );
+    // The robot's truth never reports a closure.
+    assert!(
+        run.seen
+            .truths
+            .iter()
+            .all(|t| t.kind() != Ok(TruthKind::Grasp)),
+        "the gripper never closed"
+    );
+    assert!(run.leftovers.is_empty(), "{:?}", run.leftovers);
+}

@@ -171,6 +171,36 @@ pub struct GraspConfig {
     /// Aiming a little low centres the tolerance window, which spans from the arm's compliance
     /// below the table top to the DLO's top.
     pub tip_below_centre_m: f64,
+    /// The contact-guarded descent (`[grasp.descent]`); absent, the gripper closes at the planned
+    /// pose (the thesis).
+    #[serde(default)]
+    pub descent: Option<DescentConfig>,
+}
+
+/// The contact-guarded descent (docs/method.md, "The contact-guarded grasp"): the palm goes to
+/// `start_above_m` above the planned pose, descends with open fingers until the wrist's force
+/// sensor feels the table (or the DLO) under the fingertips, and closes with the fingertips
+/// `press_m` below the surface it felt, wherever the estimate put the grasp point in height.
+/// The planned pose fixes x, y and the wrist yaw; the contact fixes z.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DescentConfig {
+    /// Where the descent starts, above the planned fingertip height (m). The approach to it is
+    /// not guarded: it must exceed how far the estimate can lie below the true surface.
+    pub start_above_m: f64,
+    /// How far below the planned fingertip height the descent may go before it gives up with no
+    /// contact and stops (m).
+    pub max_below_m: f64,
+    /// Descent speed (m/s).
+    pub speed_m_s: f64,
+    /// The force rise above the force at the start (the tare) that is a contact (N).
+    pub contact_force_n: f64,
+    /// The stiffness assumed between the fingertips and the surface (N/m: the arm's and the
+    /// table's give together): the felt force over it is how far the fingertips are in.
+    pub contact_stiffness_n_per_m: f64,
+    /// How far below the felt surface the fingertips are when the fingers close (m): light
+    /// contact, within the arm's give.
+    pub press_m: f64,
 }
 
 /// Control law (thesis 4.3, 5.3).
@@ -325,6 +355,39 @@ impl Config {
             "grasp.tip_below_centre_m",
             "a finite value within ±0.02 (m)",
         )?;
+        if let Some(d) = &self.grasp.descent {
+            let positive = |x: f64| x.is_finite() && x > 0.0;
+            check(
+                positive(d.start_above_m) && d.start_above_m <= 0.2,
+                "grasp.descent.start_above_m",
+                "in (0, 0.2] (m)",
+            )?;
+            check(
+                positive(d.max_below_m) && d.max_below_m <= 0.2,
+                "grasp.descent.max_below_m",
+                "in (0, 0.2] (m)",
+            )?;
+            check(
+                positive(d.speed_m_s) && d.speed_m_s <= 0.1,
+                "grasp.descent.speed_m_s",
+                "in (0, 0.1] (m/s)",
+            )?;
+            check(
+                positive(d.contact_force_n),
+                "grasp.descent.contact_force_n",
+                "a finite value > 0 (N)",
+            )?;
+            check(
+                positive(d.contact_stiffness_n_per_m),
+                "grasp.descent.contact_stiffness_n_per_m",
+                "a finite value > 0 (N/m)",
+            )?;
+            check(
+                d.press_m.is_finite() && d.press_m.abs() <= 0.01,
+                "grasp.descent.press_m",
+                "a finite value within ±0.01 (m)",
+            )?;
+        }
         let c = &self.control;
         check(
             c.gamma.is_finite() && c.gamma > 0.0 && c.gamma <= 1.0,

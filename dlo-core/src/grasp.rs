@@ -102,6 +102,7 @@ mod tests {
                 point: GraspPoint::ArcLengthMidpoint,
                 fingertip_offset_m: 0.083,
                 tip_below_centre_m: 0.0,
+                descent: None,
             },
         );
         assert_relative_eq!(g.yaw_rad, std::f64::consts::FRAC_PI_4, epsilon = 1e-9);
@@ -129,6 +130,7 @@ mod tests {
                 point: GraspPoint::ArcLengthMidpoint,
                 fingertip_offset_m: 0.083,
                 tip_below_centre_m: 0.0025,
+                descent: None,
             },
         );
         let tips_low = low

@@ -69,6 +69,10 @@ pub struct EpisodeRecord {
     pub grasp_error_mm: Option<[f64; 4]>,
     /// Fingertip height above the table at closure (mm).
     pub tip_height_mm: Option<f64>,
+    /// How far the contact-guarded descent went (mm), when the configuration has one.
+    pub descent_mm: Option<f64>,
+    /// The true force on the fingertips where the descent stopped (N).
+    pub contact_force_n: Option<f64>,
     /// Which strand the estimate matched.
     pub matched_strand: usize,
     /// The method's compute time over the episode (ms).
@@ -113,6 +117,8 @@ impl EpisodeRecord {
                 EpisodeEnd::Grasped(o) => Some(o.tip_height_m * 1e3),
                 EpisodeEnd::Stopped { .. } => None,
             },
+            descent_mm: episode.descent.map(|d| d.travel_m * 1e3),
+            contact_force_n: episode.descent.map(|d| d.true_force_n),
             matched_strand: episode.matched_strand,
             compute_ms: episode.compute_ns() as f64 / 1e6,
             stage_ms,

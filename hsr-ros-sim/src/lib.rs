@@ -68,8 +68,9 @@ pub const ROS_NODE: &str = "hsr_ros_sim";
 pub const WRENCH_FRAME: &str = "wrist_ft_sensor_frame";
 /// Where a test or a user presses the simulated run-stop (`std_msgs/Bool`, `true`).
 pub const RUNSTOP_PRESS_TOPIC: &str = "/hsr_ros_sim/press_runstop";
-/// The noise of the wrist force sensor (N, per axis, 1 σ).
-pub const WRENCH_NOISE_N: f64 = 0.2;
+/// The noise of the wrist force sensor (N, per axis, 1 σ): the offline simulator's
+/// ([`hsr_sim::contact::WRIST_NOISE_N`]).
+pub const WRENCH_NOISE_N: f64 = hsr_sim::contact::WRIST_NOISE_N;
 /// How often the joint states, the wrench and the run-stop are published (ns).
 const RUNSTOP_PERIOD_NS: u64 = 100_000_000;
 /// How long after a run-stop press the goal in progress is reported aborted (ns).

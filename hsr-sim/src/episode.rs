@@ -27,6 +27,7 @@ use nalgebra::Point3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use crate::contact::{guarded_grasp, Descent, ForceSensor, GuardedEnd};
 use crate::emulate::{disparity, segment, PerceptionSpec};
 use crate::gripper::{GraspOutcome, Gripper};
 use crate::layout::Scene;
@@ -66,6 +67,8 @@ pub struct EpisodeSettings {
     pub robot: RobotSpec,
     /// The gripper.
     pub gripper: Gripper,
+    /// The wrist force sensor a contact-guarded descent reads (`[grasp.descent]` of the method).
+    pub force_sensor: ForceSensor,
     /// Keep every view's RGB image and true mask (for exporting the episode).
     pub keep_images: bool,
 }
@@ -90,6 +93,7 @@ impl Default for EpisodeSettings {
             perception: Perception::Modelled,
             robot: RobotSpec::hsr(),
             gripper: Gripper::default(),
+            force_sensor: ForceSensor::hsr(),
             keep_images: false,
         }
     }
@@ -141,6 +145,8 @@ pub struct Episode {
     pub grasp: Option<Grasp>,
     /// The true palm pose at closure.
     pub true_grasp_palm: Option<Pose<World, Palm>>,
+    /// The contact-guarded descent before the closure, when the method asked for one.
+    pub descent: Option<Descent>,
     /// How it ended.
     pub end: EpisodeEnd,
     /// The final spline against the strand it matches best (see [`Episode::metrics`]).
@@ -289,6 +295,7 @@ struct Run<'a> {
     perception_rng: ChaCha8Rng,
     views: Vec<EpisodeView>,
     timings: Vec<StageTiming>,
+    descent: Option<Descent>,
 }
 
 impl<'a> Run<'a> {
@@ -320,6 +327,7 @@ impl<'a> Run<'a> {
             perception_rng: ChaCha8Rng::seed_from_u64(stream_seed(scene, PERCEPTION_STREAM)),
             views: Vec::new(),
             timings: Vec::new(),
+            descent: None,
         }
     }
 
@@ -438,6 +446,7 @@ impl<'a> Run<'a> {
             splines,
             grasp,
             true_grasp_palm,
+            descent: self.descent,
             end,
             metrics,
             matched_strand,
@@ -506,18 +515,44 @@ impl<'a> Run<'a> {
             ns: self.clock.now_ns().saturating_sub(t),
         });
         let grasp = grasp.ok_or_else(|| stop("grasp", "no spline".into()))?;
-        self.robot
-            .move_to(&grasp.world_from_palm)
-            .map_err(|e| stop("grasp", e.to_string()))?;
-        let palm = self.robot.true_palm();
-        let outcome = self.settings.gripper.close(&palm, self.scene);
-        Ok((grasp, palm, outcome))
+        let Some(plan) = config.grasp.descent else {
+            self.robot
+                .move_to(&grasp.world_from_palm)
+                .map_err(|e| stop("grasp", e.to_string()))?;
+            let palm = self.robot.true_palm();
+            let outcome = self.settings.gripper.close(&palm, self.scene);
+            return Ok((grasp, palm, outcome));
+        };
+        // The contact-guarded descent: x, y and yaw from the plan, the height from the contact.
+        let g = guarded_grasp(
+            &mut self.robot,
+            &grasp.world_from_palm,
+            &plan,
+            &self.settings.force_sensor,
+            &self.settings.gripper,
+            self.scene,
+            stream_seed(self.scene, WRENCH_STREAM),
+        )
+        .map_err(|e| stop("grasp", e.to_string()))?;
+        self.descent = g.descent;
+        match g.end {
+            GuardedEnd::Closed(outcome) => Ok((grasp, g.palm, outcome)),
+            GuardedEnd::NoContact => Err(stop(
+                "descent",
+                format!(
+                    "no contact within {:.0} mm below the planned fingertip height: the gripper \
+                     stays open",
+                    plan.max_below_m * 1e3
+                ),
+            )),
+        }
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::gripper::GraspFailure;
     use crate::layout::{DloKind, Layout, SceneSpec, Texture};
     use dlo_core::config::Config;
     use dlo_core::pipeline::PreparedView;
@@ -552,6 +587,94 @@ mod tests {
         // fingertip offset and looks down.
         let last = a.views[5].true_world_from_camera;
         assert!(last.translation().z > 0.45 + 0.083);
+    }
+
+    #[test]
+    fn the_contact_guarded_descent_grasps_where_the_plan_is_20_mm_too_high_or_too_low() {
+        let sim = Simulator::default();
+        let scene = Scene::generate(SceneSpec {
+            kind: DloKind::Cable,
+            texture: Texture::Black,
+            layout: Layout::SCurve,
+            seed: 1,
+        });
+        let settings = EpisodeSettings {
+            perception: Perception::Exact,
+            robot: RobotSpec::exact(),
+            ..EpisodeSettings::default()
+        };
+        let run = |tip_below_centre_m: f64, guarded: bool| {
+            let mut config = Config::default_config();
+            config.grasp.tip_below_centre_m = tip_below_centre_m;
+            if !guarded {
+                config.grasp.descent = None;
+            }
+            let method = Reconstructor::new(sim.camera().clone(), config);
+            sim.run_episode(&scene, &method, &settings, &StepClock::new(1000))
+        };
+        let outcome = |e: &Episode| match &e.end {
+            EpisodeEnd::Grasped(o) => *o,
+            other => panic!("{other:?}"),
+        };
+        // Aimed 20 mm above the centreline: the fingertips close above a 7.5 mm cable.
+        let high = run(-0.02, false);
+        assert_eq!(outcome(&high).failure, Some(GraspFailure::TooHigh));
+        assert!(high.descent.is_none());
+        // Aimed 20 mm below it: they press 16 mm into the table.
+        assert_eq!(
+            outcome(&run(0.02, false)).failure,
+            Some(GraspFailure::TableCollision)
+        );
+        // Guarded, both close 1 mm into the table (`press_m`), within the sensor's noise, and
+        // catch the cable; the descent from 20 mm higher is 20 mm longer.
+        let press = Config::default_config().grasp.descent.unwrap().press_m;
+        let mut travels = Vec::new();
+        for tip_below in [-0.02, 0.02] {
+            let e = run(tip_below, true);
+            let o = outcome(&e);
+            assert!(o.success(), "{tip_below}: {o:?}");
+            assert!((o.tip_height_m + press).abs() < 5e-4, "{tip_below}: {o:?}");
+            let d = e.descent.expect("a descent");
+            assert!(d.contact && d.true_force_n < 10.0, "{d:?}");
+            travels.push(d.travel_m);
+        }
+        assert!(
+            (travels[0] - travels[1] - 0.04).abs() < 0.002,
+            "{travels:?}"
+        );
+    }
+
+    #[test]
+    fn a_descent_that_feels_nothing_stops_with_the_gripper_open() {
+        let sim = Simulator::default();
+        let scene = Scene::generate(SceneSpec {
+            kind: DloKind::Cable,
+            texture: Texture::Wood,
+            layout: Layout::Arc,
+            seed: 2,
+        });
+        let settings = EpisodeSettings {
+            perception: Perception::Exact,
+            robot: RobotSpec::exact(),
+            ..EpisodeSettings::default()
+        };
+        let mut config = Config::default_config();
+        // Aimed 20 mm high, allowed 5 mm below the plan: the table is 16 mm further.
+        config.grasp.tip_below_centre_m = -0.02;
+        if let Some(d) = config.grasp.descent.as_mut() {
+            d.max_below_m = 0.005;
+        }
+        let method = Reconstructor::new(sim.camera().clone(), config);
+        let e = sim.run_episode(&scene, &method, &settings, &StepClock::new(1000));
+        match &e.end {
+            EpisodeEnd::Stopped { stage, reason } => {
+                assert_eq!(stage, "descent");
+                assert!(reason.contains("no contact within 5 mm"), "{reason}");
+            }
+            other => panic!("{other:?}"),
+        }
+        let d = e.descent.expect("the descent is recorded");
+        assert!(!d.contact && (d.travel_m - 0.045).abs() < 1e-9, "{d:?}");
     }
 
     #[test]

@@ -5,7 +5,7 @@
 //! - fingertips 83 mm below `hand_palm_link` along the palm z axis (thesis 5.3);
 //! - opening between the fingertips before closing: 100 mm (the HSR hand opens to about 135 mm;
 //!   the thesis does not say how far it was opened, 100 mm leaves room beside the table edge);
-//! - finger pad width along the palm x axis: 20 mm;
+//! - finger pad width along the palm x axis: 20 mm, 12 mm thick along palm y;
 //! - arm compliance: the fingertips may press up to 5 mm into the table (light contact is allowed,
 //!   thesis 5.5); deeper, the closure is aborted;
 //! - the fingers straddle the DLO when its tangent is within 50° of the palm x axis (the fingers
@@ -35,6 +35,9 @@ pub struct Gripper {
     pub opening_m: f64,
     /// Pad width along palm x, m.
     pub pad_width_m: f64,
+    /// Pad thickness along palm y (outwards from the opening), m: what the open fingertips land
+    /// on in a contact-guarded descent.
+    pub pad_thickness_m: f64,
     /// How far the fingertips may press into the table, m.
     pub compliance_m: f64,
     /// Largest angle between the DLO tangent and the palm x axis, rad.
@@ -47,6 +50,7 @@ impl Default for Gripper {
             fingertip_offset_m: 0.083,
             opening_m: 0.100,
             pad_width_m: 0.020,
+            pad_thickness_m: 0.012,
             compliance_m: 0.005,
             max_yaw_error_rad: 50f64.to_radians(),
         }
@@ -124,6 +128,32 @@ impl GraspOutcome {
 }
 
 impl Gripper {
+    /// The height (world z, m) of the first thing the open fingertips at `world_from_palm` meet
+    /// when the palm descends straight down: the table top, or a strand's top under a finger pad
+    /// (a DLO crossing under a fingertip stops a contact-guarded descent early).
+    pub fn surface_under_fingertips(
+        &self,
+        world_from_palm: &Pose<World, Palm>,
+        scene: &Scene,
+    ) -> f64 {
+        let palm_from_world = world_from_palm.inverse();
+        let inner = self.opening_m / 2.0;
+        let mut top = scene.table.height_m;
+        for strand in &scene.strands {
+            let r = strand.radius_m();
+            for c in &strand.centreline {
+                let p = palm_from_world.transform_point(c);
+                let under_pad = p.x.abs() <= self.pad_width_m / 2.0 + r
+                    && p.y.abs() >= inner - r
+                    && p.y.abs() <= inner + self.pad_thickness_m + r;
+                if under_pad {
+                    top = top.max(c.z + r);
+                }
+            }
+        }
+        top
+    }
+
     /// Closes the gripper at the true palm pose `world_from_palm` over `scene`.
     pub fn close(&self, world_from_palm: &Pose<World, Palm>, scene: &Scene) -> GraspOutcome {
         let tip = world_from_palm.transform_point(&nalgebra::Point3::new(

@@ -22,6 +22,7 @@
 //! Everything is reproducible from a seed (ChaCha8, whose stream is fixed across versions).
 
 pub mod appearance;
+pub mod contact;
 pub mod emulate;
 pub mod episode;
 pub mod export;

@@ -236,6 +236,10 @@ wire_enum! {
         /// joint_states_timeout_ms`, or no wrist wrench within `wrench_timeout_ms`. The
         /// ros-adapter is in the safe state.
         RobotSilent = 11,
+        /// A contact-guarded grasp (the method's `[grasp.descent]`) felt no contact down to
+        /// `max_below_m` below the planned fingertips: the gripper stays open and nothing more
+        /// moves. The estimate is higher than the table by more than the descent allows.
+        NoContact = 12,
     }
 }
 
@@ -254,6 +258,7 @@ impl RobotFault {
             RobotFault::MasterLost => "ROS master lost",
             RobotFault::ContactForce => "contact force",
             RobotFault::RobotSilent => "robot silent",
+            RobotFault::NoContact => "no contact in the guarded descent",
         }
     }
 }
@@ -316,6 +321,7 @@ mod tests {
         assert_eq!(RobotFault::MasterLost.as_u32(), 9);
         assert_eq!(RobotFault::ContactForce.as_u32(), 10);
         assert_eq!(RobotFault::RobotSilent.as_u32(), 11);
+        assert_eq!(RobotFault::NoContact.as_u32(), 12);
     }
 
     #[test]
@@ -327,7 +333,7 @@ mod tests {
         round_trip(MotionKind::ALL, "MotionKind", &[0, 4, 255]);
         round_trip(CyclePhase::ALL, "CyclePhase", &[0, 14]);
         round_trip(CycleOutcome::ALL, "CycleOutcome", &[0, 12]);
-        round_trip(RobotFault::ALL, "RobotFault", &[0, 12]);
+        round_trip(RobotFault::ALL, "RobotFault", &[0, 13]);
         assert_eq!(CyclePhase::ALL.len(), 13);
         assert_eq!(CycleOutcome::ALL.len(), 11);
     }

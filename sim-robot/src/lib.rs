@@ -6,19 +6,25 @@
 //! state. Once a move settles it reports the pose *it believes* (drift and a fresh arm error
 //! included) on the robot-state service, and the true pose on the simulator's own truth service,
 //! which only the simulated camera and the recorder read. A grasp command moves and closes the
-//! gripper; the gripper model's verdict goes out with the truth. A command out of reach or not
-//! finite is refused without motion and reported as a fault.
+//! gripper; the gripper model's verdict goes out with the truth. When the method's configuration
+//! (`[method] config`) has a `[grasp.descent]`, the grasp is contact-guarded
+//! ([`hsr_sim::contact::guarded_grasp`], the wrist sensor's model): from above the planned pose
+//! down until the fingertips feel the table, and closed there; a descent that feels nothing is
+//! the fault `NoContact`, the gripper open. A command out of reach or not finite is refused
+//! without motion and reported as a fault.
 //!
 //! It draws its random errors from the same stream, in the same order, as the in-process
 //! episode runner (`hsr_sim::episode`), so both runs move the robot identically.
 
+use dlo_core::config::DescentConfig;
 use dlo_core::pose::{Palm, Pose, World};
-use dlo_graph::{GraphConfig, MissingSim};
+use dlo_graph::{GraphConfig, MethodError, MissingSim};
 use dlo_ipc::convert::{pose_from_wire, pose_to_wire};
 use dlo_ipc::wake::TICK;
 use dlo_ipc::{monotonic_ns, GraphError, Notify, PortError, WakeError, WakeOn};
-use hsr_sim::episode::{stream_seed, ROBOT_STREAM};
-use hsr_sim::gripper::Gripper;
+use hsr_sim::contact::{guarded_grasp, ForceSensor, GuardedEnd};
+use hsr_sim::episode::{stream_seed, ROBOT_STREAM, WRENCH_STREAM};
+use hsr_sim::gripper::{GraspOutcome, Gripper};
 use hsr_sim::layout::{Scene, SceneSpec};
 use hsr_sim::rig::Rig;
 use hsr_sim::robot::{MoveError, RobotSpec, SimRobot};
@@ -52,6 +58,9 @@ pub enum SimRobotError {
         /// Why it is not a robot.
         reason: String,
     },
+    /// `[method] config` (whose `[grasp.descent]` the robot executes) could not be read.
+    #[error(transparent)]
+    Method(#[from] MethodError),
     /// The node could not be created.
     #[error(transparent)]
     Node(#[from] GraphError),
@@ -99,7 +108,7 @@ pub fn setup(config: &GraphConfig) -> Result<(Scene, RobotSpec, Pose<World, Palm
 }
 
 /// What a command did.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 enum Done {
     /// Refused without motion, for this reason.
     Refused(RobotFault),
@@ -107,8 +116,46 @@ enum Done {
     Held,
     /// Moved, gripper open.
     Moved,
-    /// Moved and closed the gripper.
-    Closed,
+    /// Moved and closed the gripper: the gripper model's verdict.
+    Closed(GraspOutcome),
+    /// A guarded descent felt nothing down to its limit: moved, gripper open, a fault.
+    NoContact,
+}
+
+/// How the robot grasps: its gripper over the scene, with the method's contact-guarded descent
+/// (`[grasp.descent]` of `[method] config`) when it has one.
+struct Hand<'a> {
+    gripper: Gripper,
+    scene: &'a Scene,
+    descent: Option<DescentConfig>,
+    sensor: ForceSensor,
+    /// The sensor's noise ([`WRENCH_STREAM`], as the episode runner draws it).
+    seed: u64,
+}
+
+impl Hand<'_> {
+    /// Grasps at `target` (the robot's belief).
+    fn grasp(&self, robot: &mut SimRobot, target: &Pose<World, Palm>) -> Result<Done, MoveError> {
+        let Some(plan) = &self.descent else {
+            robot.move_to(target)?;
+            return Ok(Done::Closed(
+                self.gripper.close(&robot.true_palm(), self.scene),
+            ));
+        };
+        let g = guarded_grasp(
+            robot,
+            target,
+            plan,
+            &self.sensor,
+            &self.gripper,
+            self.scene,
+            self.seed,
+        )?;
+        Ok(match g.end {
+            GuardedEnd::Closed(outcome) => Done::Closed(outcome),
+            GuardedEnd::NoContact => Done::NoContact,
+        })
+    }
 }
 
 /// Executes `command` on the robot model at `now_ns` (no motion unless it is a valid,
@@ -118,7 +165,13 @@ enum Done {
 /// gave up waiting for it at that deadline and is in the safe state, so a robot that was held
 /// up (a stalled process, a full queue) must not execute it late — its `Stop` may not even be
 /// sent yet.
-fn execute(robot: &mut SimRobot, command: &MotionCommand, closed: bool, now_ns: u64) -> Done {
+fn execute(
+    robot: &mut SimRobot,
+    command: &MotionCommand,
+    closed: bool,
+    now_ns: u64,
+    hand: &Hand,
+) -> Done {
     let kind = match command.kind() {
         Ok(k) if command.schema_version == SCHEMA_VERSION => k,
         _ => return Done::Refused(RobotFault::InvalidCommand),
@@ -134,9 +187,13 @@ fn execute(robot: &mut SimRobot, command: &MotionCommand, closed: bool, now_ns: 
     else {
         return Done::Refused(RobotFault::InvalidCommand);
     };
-    match robot.move_to(&target) {
-        Ok(()) if kind == MotionKind::Grasp => Done::Closed,
-        Ok(()) => Done::Moved,
+    let done = if kind == MotionKind::Grasp {
+        hand.grasp(robot, &target)
+    } else {
+        robot.move_to(&target).map(|()| Done::Moved)
+    };
+    match done {
+        Ok(done) => done,
         Err(MoveError::OutOfReach { .. }) => Done::Refused(RobotFault::OutOfReach),
         Err(_) => Done::Refused(RobotFault::InvalidCommand),
     }
@@ -145,7 +202,13 @@ fn execute(robot: &mut SimRobot, command: &MotionCommand, closed: bool, now_ns: 
 /// Runs the simulated robot until a stop is requested (SIGINT/SIGTERM).
 pub fn run(config: &GraphConfig) -> Result<RobotSummary, SimRobotError> {
     let (scene, spec, start) = setup(config)?;
-    let gripper = Gripper::default();
+    let hand = Hand {
+        gripper: Gripper::default(),
+        scene: &scene,
+        descent: config.method_config()?.grasp.descent,
+        sensor: ForceSensor::hsr(),
+        seed: stream_seed(&scene, WRENCH_STREAM),
+    };
     let mut robot = SimRobot::new(spec, start, stream_seed(&scene, ROBOT_STREAM));
     let node = config.graph.node("sim-robot")?;
     let states = services::open_or_create_robot_state(&node.node)?
@@ -214,7 +277,7 @@ pub fn run(config: &GraphConfig) -> Result<RobotSummary, SimRobotError> {
         let command = *sample.payload();
         drop(sample);
         summary.commands += 1;
-        match execute(&mut robot, &command, closed, monotonic_ns()) {
+        match execute(&mut robot, &command, closed, monotonic_ns(), &hand) {
             Done::Refused(fault) => {
                 let truth = robot.true_palm();
                 publish(
@@ -250,15 +313,27 @@ pub fn run(config: &GraphConfig) -> Result<RobotSummary, SimRobotError> {
                     0,
                 )?;
             }
-            Done::Closed => {
+            Done::Closed(outcome) => {
                 summary.moves += 1;
                 last_done = command.seq;
+                reported = robot.report_palm();
                 let truth = robot.true_palm();
-                let outcome = gripper.close(&truth, &scene);
                 closed = true;
                 summary.grasp_code = Some(outcome.code());
                 let t = (TruthKind::Grasp, &truth, outcome.code());
                 publish(command.seq, &reported, t, true, 0)?;
+            }
+            Done::NoContact => {
+                summary.moves += 1;
+                reported = robot.report_palm();
+                let truth = robot.true_palm();
+                publish(
+                    command.seq,
+                    &reported,
+                    (TruthKind::Palm, &truth, 0),
+                    false,
+                    RobotFault::NoContact.as_u32(),
+                )?;
             }
         }
     }
@@ -276,6 +351,35 @@ mod tests {
     fn robot() -> SimRobot {
         let start = pose_from_wire(&palm(START), "start").unwrap();
         SimRobot::new(RobotSpec::exact(), start, 7)
+    }
+
+    /// A straight cable along world x at y = 0 on the scene's table (the table top's height).
+    fn scene() -> (Scene, f64) {
+        let mut scene = Scene::generate(SceneSpec::parse_id("cable-black-arc-s1").unwrap());
+        let top = scene.table.height_m;
+        scene.strands = vec![hsr_sim::scene::Dlo {
+            centreline: (0..=400)
+                .map(|i| Point3::new(0.4 + i as f64 * 0.001, 0.0, top + 0.00375))
+                .collect(),
+            diameter_m: 0.0075,
+        }];
+        (scene, top)
+    }
+
+    fn hand(scene: &Scene, descent: Option<DescentConfig>) -> Hand<'_> {
+        Hand {
+            gripper: Gripper::default(),
+            scene,
+            descent,
+            sensor: ForceSensor::hsr(),
+            seed: 3,
+        }
+    }
+
+    /// `execute` with the unguarded hand over [`scene`].
+    fn run(robot: &mut SimRobot, command: &MotionCommand, closed: bool, now_ns: u64) -> Done {
+        let (scene, _) = scene();
+        execute(robot, command, closed, now_ns, &hand(&scene, None))
     }
 
     fn palm(t: [f64; 3]) -> Pose7 {
@@ -298,7 +402,7 @@ mod tests {
         let mut r = robot();
         let target = [0.5, 0.1, 0.7];
         assert_eq!(
-            execute(&mut r, &command(MotionKind::Move, palm(target)), false, 0),
+            run(&mut r, &command(MotionKind::Move, palm(target)), false, 0),
             Done::Moved
         );
         assert_eq!(at(&r), target);
@@ -308,11 +412,55 @@ mod tests {
     fn a_grasp_within_reach_moves_and_closes() {
         let mut r = robot();
         let target = [0.6, 0.0, 0.5];
-        assert_eq!(
-            execute(&mut r, &command(MotionKind::Grasp, palm(target)), false, 0),
-            Done::Closed
-        );
+        assert!(matches!(
+            run(&mut r, &command(MotionKind::Grasp, palm(target)), false, 0),
+            Done::Closed(_)
+        ));
         assert_eq!(at(&r), target);
+    }
+
+    #[test]
+    fn a_guarded_grasp_closes_on_the_table_or_faults_with_the_gripper_open() {
+        let (scene, top) = scene();
+        let plan = dlo_core::config::Config::default_config()
+            .grasp
+            .descent
+            .unwrap();
+        // Planned 20 mm above the cable's centreline: the descent finds the table and closes
+        // `press_m` into it, catching the cable.
+        let tip = |r: &SimRobot| r.true_palm().translation().z - 0.083;
+        let mut r = robot();
+        let planned = palm([0.6, 0.0, top + 0.00375 + 0.02 + 0.083]);
+        match execute(
+            &mut r,
+            &command(MotionKind::Grasp, planned),
+            false,
+            0,
+            &hand(&scene, Some(plan)),
+        ) {
+            Done::Closed(o) => assert!(o.success(), "{o:?}"),
+            other => panic!("{other:?}"),
+        }
+        assert!(
+            (tip(&r) - (top - plan.press_m)).abs() < 5e-4,
+            "{}",
+            tip(&r) - top
+        );
+        // Planned 60 mm above the table with 40 mm allowed below the plan: nothing is felt;
+        // the palm stops at the limit, open.
+        let mut r = robot();
+        let planned = palm([0.6, 0.0, top + 0.06 + 0.083]);
+        assert_eq!(
+            execute(
+                &mut r,
+                &command(MotionKind::Grasp, planned),
+                false,
+                0,
+                &hand(&scene, Some(plan))
+            ),
+            Done::NoContact
+        );
+        assert!((tip(&r) - (top + 0.06 - plan.max_below_m)).abs() < 1e-9);
     }
 
     #[test]
@@ -326,7 +474,7 @@ mod tests {
             let mut r = robot();
             for kind in [MotionKind::Move, MotionKind::Grasp] {
                 assert_eq!(
-                    execute(&mut r, &command(kind, palm(target)), false, 0),
+                    run(&mut r, &command(kind, palm(target)), false, 0),
                     Done::Refused(RobotFault::OutOfReach),
                     "{target:?}"
                 );
@@ -346,7 +494,7 @@ mod tests {
         for pose in [nan, infinite, not_unit] {
             let mut r = robot();
             assert_eq!(
-                execute(&mut r, &command(MotionKind::Move, pose), false, 0),
+                run(&mut r, &command(MotionKind::Move, pose), false, 0),
                 Done::Refused(RobotFault::InvalidCommand),
                 "{pose:?}"
             );
@@ -360,13 +508,13 @@ mod tests {
         let mut unknown = command(MotionKind::Move, palm([0.5, 0.0, 0.7]));
         unknown.kind = 42;
         assert_eq!(
-            execute(&mut r, &unknown, false, 0),
+            run(&mut r, &unknown, false, 0),
             Done::Refused(RobotFault::InvalidCommand)
         );
         let mut other = command(MotionKind::Move, palm([0.5, 0.0, 0.7]));
         other.schema_version = SCHEMA_VERSION + 1;
         assert_eq!(
-            execute(&mut r, &other, false, 0),
+            run(&mut r, &other, false, 0),
             Done::Refused(RobotFault::InvalidCommand)
         );
         assert_eq!(at(&r), START);
@@ -378,9 +526,9 @@ mod tests {
         // The pose of a `Stop` is ignored, even a non-finite one.
         let mut stop = command(MotionKind::Stop, palm([0.5, 0.0, 0.7]));
         stop.world_from_palm.translation[0] = f64::NAN;
-        assert_eq!(execute(&mut r, &stop, false, 0), Done::Held);
+        assert_eq!(run(&mut r, &stop, false, 0), Done::Held);
         assert_eq!(
-            execute(
+            run(
                 &mut r,
                 &command(MotionKind::Move, palm([0.5, 0.0, 0.7])),
                 true,
@@ -400,19 +548,18 @@ mod tests {
             let mut r = robot();
             let late = MotionCommand::new(1, 0, kind, palm([0.5, 0.0, 0.7]), 1_000);
             assert_eq!(
-                execute(&mut r, &late, false, 1_001),
+                run(&mut r, &late, false, 1_001),
                 Done::Refused(RobotFault::GoalFailed),
                 "{kind:?}"
             );
             assert_eq!(at(&r), START, "no motion");
-            assert_eq!(
-                execute(&mut r, &late, false, 1_000),
-                if kind == MotionKind::Grasp {
-                    Done::Closed
-                } else {
-                    Done::Moved
-                },
-                "at its deadline it still may"
+            let done = run(&mut r, &late, false, 1_000);
+            assert!(
+                matches!(
+                    (kind, done),
+                    (MotionKind::Grasp, Done::Closed(_)) | (MotionKind::Move, Done::Moved)
+                ),
+                "at its deadline it still may: {done:?}"
             );
         }
     }
