@@ -198,24 +198,45 @@ fn an_episode_through_ros_moves_and_grasps_as_the_one_in_shared_memory() {
         .all(|t| t.kind() == Ok(TruthKind::CameraImage)));
 
     // What ROS saw: each motion as a hand goal in map, its header naming the command; the
-    // gripper closed once; the spline, its control points and the grasp pose for RViz.
+    // grasp (`default`'s, contact-guarded) as the goal 40 mm above it, 3 mm steps down until
+    // the wrist feels the table, and the goal to the closing height; the gripper closed once;
+    // the spline, its control points and the grasp pose for RViz.
     let goals: Vec<&Value> = messages(&seen, "/dlograsp/hand_goal").collect();
     let moving: Vec<&MotionCommand> = ros_cmds
         .iter()
         .filter(|c| c.kind() != Ok(MotionKind::Stop))
         .collect();
+    let (grasp, moves) = moving.split_last().unwrap();
+    let seq_of = |g: &Value| g["header"]["seq"].as_u64();
+    let (grasp_goals, move_goals): (Vec<&Value>, Vec<&Value>) =
+        goals.iter().partition(|g| seq_of(g) == Some(grasp.seq));
     // rospy connects to the adapter's goal topic a moment after the adapter advertises it,
     // and the adapter waits only for the robot's side: the first goal may go out before.
-    assert!(goals.len() + 1 >= moving.len(), "{goals:?}");
-    let moving = &moving[moving.len() - goals.len()..];
-    for (goal, command) in goals.iter().zip(moving) {
+    assert!(move_goals.len() + 1 >= moves.len(), "{goals:?}");
+    let moves = &moves[moves.len() - move_goals.len()..];
+    let position = |g: &Value| {
+        let p = &g["pose"]["position"];
+        ["x", "y", "z"].map(|axis| p[axis].as_f64().unwrap())
+    };
+    for (goal, command) in move_goals.iter().zip(moves) {
         assert_eq!(goal["header"]["frame_id"], "map");
-        assert_eq!(goal["header"]["seq"].as_u64(), Some(command.seq));
-        let p = &goal["pose"]["position"];
-        let t = command.world_from_palm.translation;
-        for (axis, want) in ["x", "y", "z"].iter().zip(t) {
-            assert!((p[axis].as_f64().unwrap() - want).abs() < 1e-12, "{goal}");
-        }
+        assert_eq!(seq_of(goal), Some(command.seq));
+        let (p, t) = (position(goal), command.world_from_palm.translation);
+        assert!((0..3).all(|i| (p[i] - t[i]).abs() < 1e-12), "{goal}");
+    }
+    let planned = grasp.world_from_palm.translation;
+    let zs: Vec<f64> = grasp_goals
+        .iter()
+        .map(|g| {
+            let p = position(g);
+            assert!((p[0] - planned[0]).abs() < 1e-12 && (p[1] - planned[1]).abs() < 1e-12);
+            p[2]
+        })
+        .collect();
+    assert!(zs.len() >= 3, "start, steps, closing height: {zs:?}");
+    assert!((zs[0] - planned[2] - 0.04).abs() < 1e-9, "{zs:?}");
+    for w in zs[..zs.len() - 1].windows(2) {
+        assert!((w[0] - w[1] - 0.003).abs() < 1e-9, "3 mm steps: {zs:?}");
     }
     let grips: Vec<&Value> = messages(&seen, "/dlograsp/gripper").collect();
     assert_eq!(grips.len(), 1);

@@ -66,6 +66,12 @@ pub struct RosSection {
     pub max_contact_force_n: f64,
     /// The farthest the palm may be sent in one goal (m).
     pub max_step_m: f64,
+    /// The contact-guarded grasp on ROS (when the method has `[grasp.descent]`): the palm goes
+    /// down in hand goals of this length, the wrist force read at rest after each (m). A
+    /// contact is found within one step, so this bounds how far past it the fingertips press.
+    pub descent_step_m: f64,
+    /// Wrist wrench samples averaged at rest for the descent's tare and after each step.
+    pub descent_samples: u32,
 }
 
 impl Default for RosSection {
@@ -103,6 +109,10 @@ impl Default for RosSection {
             // press hard.
             max_contact_force_n: 20.0,
             max_step_m: 0.5,
+            // 3 mm past the contact press with 6 N at the model's 2000 N/m (hsr_sim::contact),
+            // within the gripper's give; at 100 Hz, three samples are 30 ms a step.
+            descent_step_m: 0.003,
+            descent_samples: 3,
         }
     }
 }
@@ -178,6 +188,15 @@ impl RosSection {
                 "ros.max_contact_force_n",
                 "must be a positive number of newtons".into(),
             ));
+        }
+        if !(self.descent_step_m.is_finite()
+            && self.descent_step_m > 0.0
+            && self.descent_step_m <= 0.02)
+        {
+            return Some(("ros.descent_step_m", "must be in (0, 0.02] m".into()));
+        }
+        if !(1..=100).contains(&self.descent_samples) {
+            return Some(("ros.descent_samples", "must be 1 to 100".into()));
         }
         None
     }

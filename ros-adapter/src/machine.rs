@@ -18,6 +18,15 @@
 //! 3. **Moving / closing.** The adapter waits for the robot side's result (`std_msgs/Bool`) up
 //!    to the command's deadline.
 //!
+//! **The contact-guarded grasp** (when the method's configuration has `[grasp.descent]`,
+//! [`Settings::descent`]): a `Grasp` goes first to `start_above_m` above the planned pose; at
+//! rest there the wrist force averaged over `samples` wrenches is the tare. Then hand goals of
+//! `step_m` straight down, the force averaged at rest after each: a rise over the tare beyond
+//! `contact_force_n` is the surface. One more goal puts the fingertips `press_m` into it (the
+//! rise over `contact_stiffness_n_per_m` is how far they are in), then the gripper closes. No
+//! contact down to `max_below_m` below the plan: the safe state, [`RobotFault::NoContact`], the
+//! gripper open. All of it within the command's deadline, every goal inside the workspace box.
+//!
 //! **The robot's driver** must be alive before and while the robot is driven: the joint states
 //! and the wrist wrench are watched like the camera, each silent for its timeout
 //! (`joint_states_timeout`, `wrench_timeout`, counted from the start as well) is a fault. The
@@ -47,6 +56,7 @@ use crate::convert::{self, BadMessage};
 use crate::msg::{geometry_msgs, sensor_msgs, tf2_msgs};
 use crate::safety::{Checked, GoalLimits};
 use crate::tf::{TfBuffer, TfError, TfInsertError};
+use dlo_core::config::DescentConfig;
 use dlo_core::pose::{CameraOptical, Palm, Pose, World};
 
 /// How much TF history the adapter keeps.
@@ -85,6 +95,37 @@ pub struct Settings {
     pub wrench_timeout_ns: u64,
     /// The largest contact force while a command is out (N, against the bias).
     pub max_contact_force_n: f64,
+    /// The contact-guarded grasp, when the method has one.
+    pub descent: Option<StepDescent>,
+}
+
+/// The contact-guarded grasp on ROS: the method's `[grasp.descent]` carried out in hand goals
+/// of `step_m` (`[ros] descent_step_m`), the wrist force averaged over `samples` wrenches at
+/// rest after each (`[ros] descent_samples`). See the module docs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepDescent {
+    /// The method's plan.
+    pub plan: DescentConfig,
+    /// One step down (m).
+    pub step_m: f64,
+    /// Wrenches averaged at rest.
+    pub samples: u32,
+}
+
+/// A guarded grasp in progress.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct DescentRun {
+    /// Where the descent starts (the planned pose `start_above_m` higher).
+    start: Pose<World, Palm>,
+    /// Steps taken below it.
+    steps: u32,
+    /// The force at rest at the start (N, the sensor's frame).
+    tare: Option<[f64; 3]>,
+    /// Whether the arm is at rest and the wrenches are being averaged (else a step is out).
+    reading: bool,
+    /// The sum of the wrenches read so far, and how many.
+    sum: [f64; 3],
+    read: u32,
 }
 
 /// A message stream that must keep coming: when its last usable message arrived (or the
@@ -212,6 +253,20 @@ pub enum Phase {
         /// The command's deadline (monotonic ns; 0: none).
         deadline_ns: u64,
     },
+    /// A contact-guarded grasp descends: a step goal is out, or the force at rest is read.
+    Descending {
+        /// The command.
+        seq: u64,
+        /// The command's deadline (monotonic ns; 0: none).
+        deadline_ns: u64,
+    },
+    /// The descent felt the surface: the goal to the closing height is out.
+    Lifting {
+        /// The command.
+        seq: u64,
+        /// The command's deadline (monotonic ns; 0: none).
+        deadline_ns: u64,
+    },
     /// The gripper close is out.
     Closing {
         /// The command.
@@ -246,6 +301,8 @@ pub struct Machine {
     force_bias_n: Option<[f64; 3]>,
     /// The largest contact force measured during the latest command (N).
     peak_contact_n: f64,
+    /// The guarded grasp in progress.
+    descent: Option<DescentRun>,
 }
 
 impl Machine {
@@ -276,6 +333,7 @@ impl Machine {
             force_n: None,
             force_bias_n: None,
             peak_contact_n: 0.0,
+            descent: None,
         }
     }
 
@@ -428,6 +486,9 @@ impl Machine {
             let during = match self.phase {
                 Phase::Moving { seq, .. } => format!("the hand goal of command {seq}"),
                 Phase::Closing { seq, .. } => format!("the gripper close of command {seq}"),
+                Phase::Descending { seq, .. } | Phase::Lifting { seq, .. } => {
+                    format!("the guarded descent of command {seq}")
+                }
                 _ => "a command".into(),
             };
             let reason = format!(
@@ -435,8 +496,111 @@ impl Machine {
                 self.settings.wrench_topic, self.settings.max_contact_force_n
             );
             self.enter_safe(RobotFault::ContactForce, reason, out);
+            return Ok(());
+        }
+        if let (Phase::Descending { seq, .. }, Some(run)) = (self.phase, self.descent.as_mut()) {
+            if run.reading {
+                for (s, f) in run.sum.iter_mut().zip(force) {
+                    *s += f;
+                }
+                run.read += 1;
+                let samples = self.settings.descent.map_or(1, |d| d.samples);
+                if run.read >= samples {
+                    let mean = run.sum.map(|s| s / run.read as f64);
+                    self.descent_step(seq, mean, out);
+                }
+            }
         }
         Ok(())
+    }
+
+    /// The force at rest `mean` was read in the guarded descent of command `seq`: the tare at
+    /// the start, else a contact (to the closing height), the end of the travel (the safe
+    /// state) or the next step down.
+    fn descent_step(&mut self, seq: u64, mean: [f64; 3], out: &mut Vec<Action>) {
+        let (Some(d), Some(mut run)) = (self.settings.descent, self.descent) else {
+            return;
+        };
+        let plan = d.plan;
+        run.reading = false;
+        run.sum = [0.0; 3];
+        run.read = 0;
+        let start = run.start.translation();
+        let at = |down_m: f64| {
+            Pose::<World, Palm>::from_parts(
+                start - nalgebra::Vector3::new(0.0, 0.0, down_m),
+                run.start.rotation(),
+            )
+        };
+        let travel_m = plan.start_above_m + plan.max_below_m;
+        let down_m = run.steps as f64 * d.step_m;
+        let target = match run.tare {
+            None => {
+                run.tare = Some(mean);
+                run.steps = 1;
+                at(d.step_m.min(travel_m))
+            }
+            Some(tare) => {
+                let rise_n = (0..3)
+                    .map(|i| (mean[i] - tare[i]).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                if rise_n > plan.contact_force_n {
+                    // The fingertips are rise / stiffness in: end `press_m` in.
+                    let depth_m = rise_n / plan.contact_stiffness_n_per_m;
+                    self.descent = Some(run);
+                    let target = at(down_m - depth_m + plan.press_m);
+                    if self.guarded_goal(seq, &target, out) {
+                        let Phase::Descending { deadline_ns, .. } = self.phase else {
+                            return;
+                        };
+                        self.phase = Phase::Lifting { seq, deadline_ns };
+                    }
+                    return;
+                }
+                if down_m >= travel_m - 1e-9 {
+                    let reason = format!(
+                        "no contact in the guarded descent of command {seq}: {:.0} mm below the \
+                         planned fingertips, the force {rise_n:.1} N over the tare (a contact is \
+                         {:.1} N); the gripper stays open",
+                        plan.max_below_m * 1e3,
+                        plan.contact_force_n
+                    );
+                    self.descent = Some(run);
+                    self.enter_safe(RobotFault::NoContact, reason, out);
+                    return;
+                }
+                run.steps += 1;
+                at((run.steps as f64 * d.step_m).min(travel_m))
+            }
+        };
+        self.descent = Some(run);
+        self.guarded_goal(seq, &target, out);
+    }
+
+    /// Sends a goal of the guarded descent, within the workspace box (else the safe state).
+    fn guarded_goal(
+        &mut self,
+        seq: u64,
+        target: &Pose<World, Palm>,
+        out: &mut Vec<Action>,
+    ) -> bool {
+        let p = target.translation_array();
+        if !self.settings.limits.contains(p) {
+            let reason = format!(
+                "command {seq}: the guarded descent's goal ({:.3}, {:.3}, {:.3}) m is outside the \
+                 workspace",
+                p[0], p[1], p[2]
+            );
+            self.enter_safe(RobotFault::OutsideWorkspace, reason, out);
+            return false;
+        }
+        self.goals += 1;
+        out.push(Action::Goal {
+            seq,
+            world_from_palm: dlo_ipc::convert::pose_to_wire(target),
+        });
+        true
     }
 
     /// A command goes out now: the force at rest is the bias of its contact check.
@@ -488,13 +652,13 @@ impl Machine {
 
     /// The robot side's result of the hand goal out (`ok`: reached), at ROS time `now_ros_ns`.
     pub fn on_goal_result(&mut self, ok: bool, now_ros_ns: i64, out: &mut Vec<Action>) {
-        let Phase::Moving {
-            seq,
-            grasp,
-            deadline_ns,
-        } = self.phase
-        else {
-            return;
+        let (seq, deadline_ns) = match self.phase {
+            Phase::Moving {
+                seq, deadline_ns, ..
+            }
+            | Phase::Descending { seq, deadline_ns }
+            | Phase::Lifting { seq, deadline_ns } => (seq, deadline_ns),
+            _ => return,
         };
         if self.safe.is_some() {
             return;
@@ -507,19 +671,36 @@ impl Machine {
             );
             return;
         }
-        if grasp {
+        let close = |m: &mut Self, out: &mut Vec<Action>| {
             out.push(Action::Gripper { seq, close: true });
-            self.phase = Phase::Closing { seq, deadline_ns };
+            m.phase = Phase::Closing { seq, deadline_ns };
             // The arm is at rest at the grasp pose: the hand's weight there is the new bias.
-            self.start_contact_check();
-        } else {
-            self.force_bias_n = None;
-            self.phase = Phase::Settle {
-                seq,
-                after_ros_ns: now_ros_ns,
-                view: true,
-                first_image_mono_ns: None,
-            };
+            m.start_contact_check();
+        };
+        match self.phase {
+            Phase::Moving { grasp: true, .. } if self.descent.is_some() => {
+                // At rest at the descent's start: its bias, and the tare is read next.
+                self.start_contact_check();
+                self.phase = Phase::Descending { seq, deadline_ns };
+                if let Some(run) = self.descent.as_mut() {
+                    run.reading = true;
+                }
+            }
+            Phase::Moving { grasp: true, .. } | Phase::Lifting { .. } => close(self, out),
+            Phase::Descending { .. } => {
+                if let Some(run) = self.descent.as_mut() {
+                    run.reading = true;
+                }
+            }
+            _ => {
+                self.force_bias_n = None;
+                self.phase = Phase::Settle {
+                    seq,
+                    after_ros_ns: now_ros_ns,
+                    view: true,
+                    first_image_mono_ns: None,
+                };
+            }
         }
     }
 
@@ -541,6 +722,7 @@ impl Machine {
         }
         self.gripper_closed = true;
         self.force_bias_n = None;
+        self.descent = None;
         self.phase = Phase::Settle {
             seq,
             after_ros_ns: now_ros_ns,
@@ -561,7 +743,36 @@ impl Machine {
             Ok(Checked::Stop) => out.push(Action::State(self.state(0))),
             Ok(_) if self.gripper_closed => out.push(Action::State(self.state(0))),
             Ok(Checked::Move(target)) => self.send(command, target, false, out),
-            Ok(Checked::Grasp(target)) => self.send(command, target, true, out),
+            Ok(Checked::Grasp(target)) => match self.settings.descent {
+                None => self.send(command, target, true, out),
+                Some(d) => {
+                    // Guarded: first to `start_above_m` above the planned pose.
+                    let start = Pose::from_parts(
+                        target.translation()
+                            + nalgebra::Vector3::new(0.0, 0.0, d.plan.start_above_m),
+                        target.rotation(),
+                    );
+                    let p = start.translation_array();
+                    if !self.settings.limits.contains(p) {
+                        let reason = format!(
+                            "command {}: the guarded descent's start ({:.3}, {:.3}, {:.3}) m is \
+                             outside the workspace",
+                            command.seq, p[0], p[1], p[2]
+                        );
+                        self.enter_safe(RobotFault::OutsideWorkspace, reason, out);
+                        return;
+                    }
+                    self.descent = Some(DescentRun {
+                        start,
+                        steps: 0,
+                        tare: None,
+                        reading: false,
+                        sum: [0.0; 3],
+                        read: 0,
+                    });
+                    self.send(command, start, true, out);
+                }
+            },
         }
     }
 
@@ -629,6 +840,8 @@ impl Machine {
             Phase::Moving {
                 seq, deadline_ns, ..
             }
+            | Phase::Descending { seq, deadline_ns }
+            | Phase::Lifting { seq, deadline_ns }
             | Phase::Closing { seq, deadline_ns }
                 if deadline_ns != 0 && now_mono_ns > deadline_ns =>
             {
@@ -748,6 +961,13 @@ impl Machine {
                 Phase::Settle { seq, .. } => format!("settling after command {seq}"),
                 Phase::Idle => "waiting for a motion command".into(),
                 Phase::Moving { seq, .. } => format!("hand goal of command {seq} out"),
+                Phase::Descending { seq, .. } => {
+                    let steps = self.descent.map_or(0, |d| d.steps);
+                    format!("guarded descent of command {seq}, step {steps}")
+                }
+                Phase::Lifting { seq, .. } => {
+                    format!("contact felt in command {seq}: to the closing height")
+                }
                 Phase::Closing { seq, .. } => format!("closing the gripper for command {seq}"),
             },
         };
@@ -802,6 +1022,7 @@ mod tests {
             joint_states_timeout_ns: 1_000 * MS,
             wrench_timeout_ns: 1_000 * MS,
             max_contact_force_n: 20.0,
+            descent: None,
         }
     }
 
@@ -951,6 +1172,126 @@ mod tests {
         let mut out = Vec::new();
         m.tick(now_ns, &mut out);
         out
+    }
+
+    fn guarded() -> StepDescent {
+        StepDescent {
+            plan: dlo_core::config::Config::default_config()
+                .grasp
+                .descent
+                .unwrap(),
+            step_m: 0.003,
+            samples: 2,
+        }
+    }
+
+    /// The goals' z in `out`.
+    fn goal_z(out: &[Action]) -> Vec<f64> {
+        out.iter()
+            .filter_map(|a| match a {
+                Action::Goal {
+                    world_from_palm, ..
+                } => Some(world_from_palm.translation[2]),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// Walks a guarded grasp at z `planned_z` down onto a table that the fingertips meet with
+    /// the palm at `surface_z` (2000 N/m: the wrench rises along z when they press); returns the
+    /// z of every goal, the actions at the end and the machine.
+    fn walk_descent(planned_z: f64, surface_z: f64) -> (Vec<f64>, Vec<Action>, Machine) {
+        let mut m = started([0.4, 0.0, 0.9], 5_000 * MS as i64);
+        m.settings.descent = Some(guarded());
+        let mut out = Vec::new();
+        m.on_command(
+            &command(1, MotionKind::Grasp, [0.5, 0.0, planned_z], 0),
+            &mut out,
+        );
+        let mut zs = goal_z(&out);
+        let mut z = *zs.last().unwrap();
+        let mut t = 200 * MS;
+        for _ in 0..100 {
+            out.clear();
+            // The goal reached; two wrenches at rest there.
+            m.on_goal_result(true, t as i64, &mut out);
+            if matches!(m.phase(), Phase::Closing { .. }) {
+                break;
+            }
+            let press = (surface_z - z).max(0.0);
+            for _ in 0..2 {
+                t += 10 * MS;
+                out.extend(push(&mut m, [0.0, 0.0, 2000.0 * press], t));
+            }
+            let new = goal_z(&out);
+            if new.is_empty() {
+                break;
+            }
+            zs.extend(&new);
+            z = *new.last().unwrap();
+        }
+        (zs, out, m)
+    }
+
+    #[test]
+    fn a_guarded_grasp_steps_down_until_the_force_rises_then_closes_press_m_into_the_table() {
+        // Planned 20 mm above the surface: the start 40 mm above the plan, 3 mm steps.
+        let surface = 0.600;
+        let (zs, out, m) = walk_descent(surface + 0.020, surface);
+        assert!((zs[0] - (surface + 0.060)).abs() < 1e-12, "{zs:?}");
+        for w in zs[..zs.len() - 1].windows(2) {
+            assert!((w[0] - w[1] - 0.003).abs() < 1e-9, "3 mm steps: {zs:?}");
+        }
+        // The step that first presses 3 N (1.5 mm) in: at most one step past the surface.
+        let deepest = zs[zs.len() - 2];
+        assert!(
+            surface - deepest > 0.0015 && surface - deepest <= 0.0045,
+            "{zs:?}"
+        );
+        // The closing height: `press_m` (1 mm) into the surface, read from the force.
+        let close_z = *zs.last().unwrap();
+        assert!((close_z - (surface - 0.001)).abs() < 1e-9, "{close_z}");
+        assert_eq!(
+            out,
+            [Action::Gripper {
+                seq: 1,
+                close: true
+            }]
+        );
+        assert!(matches!(m.phase(), Phase::Closing { seq: 1, .. }));
+        assert!(m.safe_state().is_none());
+    }
+
+    #[test]
+    fn a_guarded_descent_that_feels_nothing_ends_in_the_safe_state_with_the_gripper_open() {
+        // The surface 100 mm below the plan: the descent gives up 40 mm below it.
+        let (zs, out, m) = walk_descent(0.700, 0.600);
+        let deepest = *zs.last().unwrap();
+        assert!((deepest - (0.700 - 0.040)).abs() < 1e-9, "{zs:?}");
+        let (fault, reason) = fault_of(&out).expect("the safe state");
+        assert_eq!(fault, RobotFault::NoContact);
+        assert!(
+            reason.contains("no contact in the guarded descent of command 1: 40 mm"),
+            "{reason}"
+        );
+        assert!(!out.iter().any(|a| matches!(a, Action::Gripper { .. })));
+        assert!(m.safe_state().is_some());
+    }
+
+    #[test]
+    fn a_guarded_descent_whose_start_leaves_the_workspace_is_refused() {
+        let mut m = started([0.4, 0.0, 0.9], 1_000 * MS as i64);
+        m.settings.descent = Some(guarded());
+        let mut out = Vec::new();
+        // 1.33 m is inside the box (1.35), its start 40 mm higher is not.
+        m.on_command(
+            &command(1, MotionKind::Grasp, [0.5, 0.0, 1.33], 0),
+            &mut out,
+        );
+        let (fault, reason) = fault_of(&out).expect("the safe state");
+        assert_eq!(fault, RobotFault::OutsideWorkspace);
+        assert!(reason.contains("guarded descent's start"), "{reason}");
+        assert!(goal_z(&out).is_empty(), "no goal sent");
     }
 
     #[test]

@@ -29,7 +29,7 @@ use shm_schema::{FrameHeader, MotionCommand, Pose7, RobotState, SchemaError, Spl
 
 use crate::convert::{self, stamp_ns};
 use crate::latency::Latencies;
-use crate::machine::{Action, Image, Machine, Settings};
+use crate::machine::{Action, Image, Machine, Settings, StepDescent};
 use crate::msg::{
     diagnostic_msgs, geometry_msgs, sensor_msgs, std_msgs, tf2_msgs, visualization_msgs,
 };
@@ -68,6 +68,9 @@ pub enum AdapterError {
         /// rosrust's reason.
         detail: String,
     },
+    /// `[method] config` (whose `[grasp.descent]` the adapter carries out) could not be read.
+    #[error(transparent)]
+    Method(#[from] dlo_graph::MethodError),
     /// The node could not be created.
     #[error(transparent)]
     Node(#[from] GraphError),
@@ -148,10 +151,20 @@ fn watch_master(tx: Sender<Inbox>) -> Result<(), AdapterError> {
         })
 }
 
-/// The machine's settings from the graph file.
-pub fn settings(config: &GraphConfig) -> Settings {
+/// The machine's settings from the graph file (and the guarded descent from its method's
+/// configuration).
+pub fn settings(config: &GraphConfig) -> Result<Settings, AdapterError> {
     let ros = &config.ros;
-    Settings {
+    let descent = config
+        .method_config()?
+        .grasp
+        .descent
+        .map(|plan| StepDescent {
+            plan,
+            step_m: ros.descent_step_m,
+            samples: ros.descent_samples,
+        });
+    Ok(Settings {
         limits: GoalLimits {
             workspace_min: config.rt_loop.workspace_min,
             workspace_max: config.rt_loop.workspace_max,
@@ -171,7 +184,8 @@ pub fn settings(config: &GraphConfig) -> Settings {
         joint_states_timeout_ns: ros.joint_states_timeout_ms * 1_000_000,
         wrench_timeout_ns: ros.wrench_timeout_ms * 1_000_000,
         max_contact_force_n: ros.max_contact_force_n,
-    }
+        descent,
+    })
 }
 
 /// The ROS side: subscriptions (kept alive) and publishers.
@@ -374,11 +388,12 @@ pub fn run(config: &GraphConfig) -> Result<Summary, AdapterError> {
     if !(camera_is_ros && robot_is_ros) {
         return Err(AdapterError::Roles);
     }
+    let settings = settings(config)?;
     let node = config.graph.node(NAME)?;
     let shm = Shm::open(&node)?;
     let ros = Ros::open(config)?;
     let topics = &config.ros;
-    let mut machine = Machine::new(settings(config), monotonic_ns(), stamp_ns(&rosrust::now()));
+    let mut machine = Machine::new(settings, monotonic_ns(), stamp_ns(&rosrust::now()));
     dlo_ipc::graph::announce_ready(NAME);
 
     let mut actions = Vec::new();

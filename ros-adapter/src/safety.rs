@@ -90,6 +90,11 @@ pub enum Checked {
 }
 
 impl GoalLimits {
+    /// Whether `p` (m, map) lies in the workspace box (its faces included).
+    pub fn contains(&self, p: [f64; 3]) -> bool {
+        (0..3).all(|i| self.workspace_min[i] <= p[i] && p[i] <= self.workspace_max[i])
+    }
+
     /// Checks `command` against the limits, the palm last reported at `palm_m`.
     pub fn check(&self, command: &MotionCommand, palm_m: [f64; 3]) -> Result<Checked, Refusal> {
         let seq = command.seq;
@@ -108,8 +113,7 @@ impl GoalLimits {
             pose_from_wire(&command.world_from_palm, "MotionCommand::world_from_palm")
                 .map_err(|e| invalid(e.to_string()))?;
         let p = target.translation_array();
-        let inside = (0..3).all(|i| self.workspace_min[i] <= p[i] && p[i] <= self.workspace_max[i]);
-        if !inside {
+        if !self.contains(p) {
             return Err(Refusal::OutsideWorkspace { seq, target: p });
         }
         let step_m = (0..3)

@@ -417,3 +417,47 @@ fn silent_joint_states_end_in_the_safe_state() {
     assert_eq!(graph.state().fault, RobotFault::RobotSilent.as_u32());
     assert_eq!(goals(&hsr, Duration::from_secs(1)), Vec::<Value>::new());
 }
+
+#[test]
+fn a_guarded_grasp_steps_down_through_ros_until_the_wrist_feels_the_table() {
+    // `default`'s grasp: to 40 mm above the plan, down in 3 mm hand goals, the wrench read at
+    // rest after each; the table (fingertips' z 0.610) felt, the palm goes to `press_m` (1 mm)
+    // into it and the gripper closes.
+    let master = Master::start();
+    let mut hsr = master.fake_hsr();
+    let mut graph = Graph::new("guarded");
+    let _adapter = master.adapter(&master.graph_file_with(&graph.prefix, "", "default"));
+    graph.state();
+    graph.frame();
+    hsr.say("table_at 0.610");
+    hsr.line(|l| l.contains("table_at"));
+    // Planned with the fingertips at 0.620 (10 mm above the table): the palm at 0.703.
+    let seq = graph.command(MotionKind::Grasp, [0.5, 0.05, 0.703]);
+    let mut zs = Vec::new();
+    loop {
+        let line = hsr.line(|l| l.contains("\"goal\"") || l.contains("\"gripper\""));
+        if line.contains("\"gripper\"") {
+            assert_eq!(line, r#"{"gripper": {"close": true}}"#);
+            break;
+        }
+        let v: Value = serde_json::from_str(&line).unwrap();
+        let t = &v["goal"]["t"];
+        assert!((t[0].as_f64().unwrap() - 0.5).abs() < 1e-9, "{line}");
+        assert!((t[1].as_f64().unwrap() - 0.05).abs() < 1e-9, "{line}");
+        zs.push(t[2].as_f64().unwrap());
+    }
+    assert!(
+        (zs[0] - 0.743).abs() < 1e-9,
+        "the start 40 mm above: {zs:?}"
+    );
+    for w in zs[..zs.len() - 1].windows(2) {
+        assert!((w[0] - w[1] - 0.003).abs() < 1e-9, "3 mm steps: {zs:?}");
+    }
+    // The closing height: the fingertips 1 mm into the table, read from the force of the
+    // deepest step (within the wrench's float rounding).
+    let close_tips = zs.last().unwrap() - 0.083;
+    assert!((close_tips - 0.609).abs() < 1e-6, "{zs:?}");
+    let state = graph.state();
+    assert_eq!((state.last_done_seq, state.fault), (seq, 0));
+    assert!(state.is_gripper_closed());
+}

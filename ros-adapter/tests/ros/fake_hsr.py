@@ -13,8 +13,10 @@ the adapter's contact limit: only a change counts as contact).
 
 Every goal and gripper command received is printed to stdout as one JSON line, so the test
 sees exactly what reached ROS. Lines on stdin change its behaviour: `stop_camera`,
-`stop_tf`, `stop_joints`, `fail_goals`, and `contact_on_goal N`: a hand goal meets the
-table, the wrench's force grows by N newtons along z and the goal is never answered. It
+`stop_tf`, `stop_joints`, `fail_goals`, `contact_on_goal N`: a hand goal meets the
+table, the wrench's force grows by N newtons along z and the goal is never answered, and
+`table_at Z`: a table whose top is at z = Z in map, which pushes on fingertips 83 mm below the
+palm with 2000 N/m once a goal has put them below it (the simulator's contact stiffness). It
 prints `ready` once its publishers and subscribers exist.
 """
 
@@ -34,6 +36,8 @@ START = [0.4, 0.0, 0.9], [1.0, 0.0, 0.0, 0.0]
 MOUNT = [0.0, 0.03, 0.05], [0.0, 0.0, 0.7071067811865476, 0.7071067811865476]
 K = [50.0, 0.0, 31.5, 0.0, 51.0, 23.5, 0.0, 0.0, 1.0]
 D = [0.01, -0.02, 0.001, 0.002, 0.003]
+# The fingertips below the palm along its z axis (m; the palm points down).
+FINGERTIPS = 0.083
 # The raw wrist force at rest (N): offset and the hand's weight, |.| = 25 N.
 AT_REST = [4.0, -3.0, -24.0]
 JOINTS = ["arm_lift_joint", "arm_flex_joint", "arm_roll_joint", "wrist_flex_joint",
@@ -64,7 +68,7 @@ def say(**kw):
 def main():
     rospy.init_node("fake_hsr", disable_signals=True)
     state = {"camera": True, "tf": True, "joints": True, "fail": False, "palm": START,
-             "hand": HAND_OPEN, "contact": None, "push": 0.0}
+             "hand": HAND_OPEN, "contact": None, "push": 0.0, "table": None}
     lock = threading.Lock()
     image_pub = rospy.Publisher("/hsrb/hand_camera/image_raw", Image, queue_size=2)
     info_pub = rospy.Publisher("/hsrb/hand_camera/camera_info", CameraInfo, queue_size=2)
@@ -92,6 +96,9 @@ def main():
             ok = not state["fail"]
             if ok:
                 state["palm"] = pose
+                if state["table"] is not None:
+                    tips = pose[0][2] - FINGERTIPS
+                    state["push"] = 2000.0 * max(0.0, state["table"] - tips)
         goal_result.publish(Bool(data=ok))
 
     def on_gripper(m):
@@ -118,6 +125,8 @@ def main():
                     state["fail"] = True
                 elif word.startswith("contact_on_goal "):
                     state["contact"] = float(word.split()[1])
+                elif word.startswith("table_at "):
+                    state["table"] = float(word.split()[1])
             say(done=word)
 
     threading.Thread(target=commands, daemon=True).start()

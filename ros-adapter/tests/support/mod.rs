@@ -25,15 +25,21 @@ impl Master {
         hsr
     }
 
-    /// Writes the graph file of a run on `prefix` with camera and robot from ROS.
+    /// Writes the graph file of a run on `prefix` with camera and robot from ROS, the method
+    /// `thesis` (a grasp goes to the planned pose and closes: no guarded descent).
     pub fn graph_file(&self, prefix: &str, ros: &str) -> PathBuf {
+        self.graph_file_with(prefix, ros, "thesis")
+    }
+
+    /// [`Master::graph_file`] with the method `method` (`default`: guarded grasps).
+    pub fn graph_file_with(&self, prefix: &str, ros: &str, method: &str) -> PathBuf {
         let path = self.dir.path().join("graph.toml");
         let text = format!(
             r#"[graph]
 prefix = "{prefix}"
 
 [method]
-config = "default"
+config = "{method}"
 
 [rt_loop]
 workspace_min = [0.0, -0.6, 0.3]
