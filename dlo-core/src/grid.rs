@@ -97,6 +97,41 @@ impl<T> Grid<T> {
         self.data[v * self.width + u] = value;
     }
 
+    /// The `width` × `height` window of the grid whose top-left pixel is `(u0, v0)`. Panics
+    /// when the window does not lie inside the grid (an indexing bug).
+    pub fn crop(&self, u0: usize, v0: usize, width: usize, height: usize) -> Grid<T>
+    where
+        T: Clone,
+    {
+        assert!(u0 + width <= self.width && v0 + height <= self.height);
+        let mut data = Vec::with_capacity(width * height);
+        for v in v0..v0 + height {
+            let start = v * self.width + u0;
+            data.extend_from_slice(&self.data[start..start + width]);
+        }
+        Grid {
+            width,
+            height,
+            data,
+        }
+    }
+
+    /// Copies `window` into the grid with its top-left pixel at `(u0, v0)`. Panics when it does
+    /// not fit (an indexing bug).
+    pub fn paste(&mut self, window: &Grid<T>, u0: usize, v0: usize)
+    where
+        T: Clone,
+    {
+        assert!(u0 + window.width <= self.width && v0 + window.height <= self.height);
+        if window.width == 0 {
+            return;
+        }
+        for (r, row) in window.data.chunks_exact(window.width).enumerate() {
+            let start = (v0 + r) * self.width + u0;
+            self.data[start..start + window.width].clone_from_slice(row);
+        }
+    }
+
     /// A grid of the same size with `f` applied to every value.
     pub fn map<U>(&self, f: impl FnMut(&T) -> U) -> Grid<U> {
         Grid {
@@ -111,6 +146,35 @@ impl Mask {
     /// Number of foreground pixels.
     pub fn count(&self) -> usize {
         self.data.iter().filter(|&&b| b).count()
+    }
+
+    /// The smallest rectangle holding every foreground pixel, as `(u0, v0, u1, v1)` with both
+    /// corners inclusive, or `None` for a mask without foreground.
+    pub fn bounding_box(&self) -> Option<(usize, usize, usize, usize)> {
+        let w = self.width;
+        if w == 0 {
+            return None;
+        }
+        let mut rows = self
+            .data
+            .chunks_exact(w)
+            .enumerate()
+            .filter(|(_, row)| row.contains(&true));
+        let (v0, first) = rows.next()?;
+        let mut u0 = first.iter().position(|&b| b).unwrap_or(0);
+        let mut u1 = first.iter().rposition(|&b| b).unwrap_or(0);
+        let mut v1 = v0;
+        for (v, row) in rows {
+            v1 = v;
+            // only the columns outside the box so far can widen it
+            if let Some(u) = row[..u0].iter().position(|&b| b) {
+                u0 = u;
+            }
+            if let Some(u) = row[u1 + 1..].iter().rposition(|&b| b) {
+                u1 += 1 + u;
+            }
+        }
+        Some((u0, v0, u1, v1))
     }
 
     /// The foreground pixels as `(u, v)`, in row-major order.
@@ -135,6 +199,26 @@ mod tests {
         assert_eq!(*g.at(2, 1), 12);
         assert_eq!(g.get(3, 0), None);
         assert!(g.contains(2, 1) && !g.contains(-1, 0) && !g.contains(0, 2));
+    }
+
+    #[test]
+    fn crop_paste_and_bounding_box() {
+        let g = Grid::from_fn(5, 4, |u, v| 10 * v + u);
+        let c = g.crop(1, 2, 3, 2);
+        assert_eq!(c.data(), &[21, 22, 23, 31, 32, 33]);
+        let mut z = Grid::filled(5, 4, 0);
+        z.paste(&c, 1, 2);
+        assert_eq!(z.crop(1, 2, 3, 2), c);
+        assert_eq!(z.data().iter().filter(|&&x| x != 0).count(), 6);
+
+        let mut m = Mask::filled(7, 6, false);
+        assert_eq!(m.bounding_box(), None);
+        m.set(3, 1, true);
+        assert_eq!(m.bounding_box(), Some((3, 1, 3, 1)));
+        m.set(0, 4, true);
+        m.set(6, 2, true);
+        assert_eq!(m.bounding_box(), Some((0, 1, 6, 4)));
+        assert_eq!(Mask::filled(0, 3, true).bounding_box(), None);
     }
 
     #[test]

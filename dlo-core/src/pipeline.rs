@@ -13,7 +13,7 @@ use crate::align::{align_view, AlignPrior, ViewCorrection};
 use crate::bspline::BSpline;
 use crate::camera::Camera;
 use crate::centreline::{chain_branches, majority_filter, prune_spurs};
-use crate::config::{AffineModel, Config};
+use crate::config::{AffineModel, Config, SkeletonConfig};
 use crate::edt::{distance_to_background, distance_to_foreground};
 use crate::estimator::{Estimator, ViewRecord};
 use crate::fit::{fit_smoothing, FitError, FitParams};
@@ -22,7 +22,7 @@ use crate::grid::{Grid, Mask};
 use crate::init::{back_project_branch, estimate_affine, AffineError, AffineEstimate, DepthKind};
 use crate::pose::{CameraOptical, Pose, World};
 use crate::refine::{refine, RefineReport, RefineView};
-use crate::skeleton::{branches, extend_ends, longest_branch, Branch, SkeletonParams};
+use crate::skeleton::{branches, extend_ends_at, longest_branch, Branch, SkeletonParams};
 use crate::thinning::zhang_suen;
 use crate::undistort::UndistortMap;
 
@@ -214,6 +214,69 @@ const ALIGN_SCALE_PX: f64 = 4.0;
 /// At most this many skeleton pixels per view enter the coverage term.
 const MAX_COVERAGE_PIXELS: usize = 80;
 
+/// Background frame (px) around the mask's bounding box in which [`centreline_in_roi`] works.
+/// Zero would do (see there); one keeps the window's border background wherever the image
+/// does not clip it.
+const ROI_MARGIN_PX: usize = 1;
+
+/// The mask's clean-up and centreline of [`Reconstructor::prepare`]: majority filter, Zhang–Suen
+/// thinning, spur pruning and end extension, as configured; `None` when the (filtered) mask has
+/// no foreground. Returns the full-size filtered mask and skeleton.
+///
+/// All four steps are computed on the window of the mask's bounding box plus
+/// [`ROI_MARGIN_PX`] and pasted back, which is bit for bit the full-image result: each step
+/// treats pixels outside the image as background and looks at 3×3 neighbourhoods only or walks
+/// along set pixels, and outside the box every pixel is background in the full image too — the
+/// majority filter sets no pixel outside its input's bounding box (a pixel there sees at most the
+/// 3 pixels of one row or column of the box), thinning and pruning only remove pixels, and the
+/// end extension only adds pixels of the mask, its march rounded in full-image coordinates
+/// ([`crate::skeleton`]'s `extend_ends_at`). Integer coordinates and row-major order are kept by
+/// the translation, so the order in which ends are processed is the same as well. The tests
+/// compare it with the full-image steps on random masks, and hsr-sim's on the simulator's.
+/// The skeleton's pixels come with it, in row-major order of the full image.
+#[allow(clippy::type_complexity)]
+fn centreline_in_roi(mask: Mask, sk: &SkeletonConfig) -> Option<(Mask, Mask, Vec<(usize, usize)>)> {
+    let (w, h) = (mask.width(), mask.height());
+    let (u0, v0, u1, v1) = mask.bounding_box()?;
+    let (u0, v0) = (
+        u0.saturating_sub(ROI_MARGIN_PX),
+        v0.saturating_sub(ROI_MARGIN_PX),
+    );
+    let (u1, v1) = (
+        (u1 + ROI_MARGIN_PX).min(w - 1),
+        (v1 + ROI_MARGIN_PX).min(h - 1),
+    );
+    let (cw, ch) = (u1 + 1 - u0, v1 + 1 - v0);
+    let window = mask.crop(u0, v0, cw, ch);
+    let window = if sk.majority_filter {
+        majority_filter(&window)
+    } else {
+        window
+    };
+    if window.count() == 0 {
+        return None;
+    }
+    let mut skeleton = zhang_suen(&window);
+    if sk.prune_spurs_px > 0 {
+        skeleton = prune_spurs(&skeleton, sk.prune_spurs_px);
+    }
+    if sk.extend_ends {
+        skeleton = extend_ends_at(&skeleton, &window, END_LOOKBACK_PX, (u0, v0));
+    }
+    let mut full_mask = mask;
+    if sk.majority_filter {
+        // outside the window the filtered mask is background, as the input is
+        full_mask.paste(&window, u0, v0);
+    }
+    let mut full_skeleton = Mask::filled(w, h, false);
+    full_skeleton.paste(&skeleton, u0, v0);
+    let pixels = skeleton
+        .foreground()
+        .map(|(u, v)| (u + u0, v + v0))
+        .collect();
+    Some((full_mask, full_skeleton, pixels))
+}
+
 /// The method, set up for one camera and configuration.
 #[derive(Debug, Clone)]
 pub struct Reconstructor {
@@ -273,24 +336,9 @@ impl Reconstructor {
                 })?
         };
         let empty = |_| ReconstructError::EmptyMask { frame: index };
-        let sk = &self.config.skeleton;
-        let mask = if sk.majority_filter {
-            majority_filter(&mask)
-        } else {
-            mask
-        };
-        if mask.count() == 0 {
-            return Err(ReconstructError::EmptyMask { frame: index });
-        }
-        let mut skeleton = zhang_suen(&mask);
-        if sk.prune_spurs_px > 0 {
-            skeleton = prune_spurs(&skeleton, sk.prune_spurs_px);
-        }
-        if sk.extend_ends {
-            skeleton = extend_ends(&skeleton, &mask, END_LOOKBACK_PX);
-        }
+        let (mask, skeleton, pixels) = centreline_in_roi(mask, &self.config.skeleton)
+            .ok_or(ReconstructError::EmptyMask { frame: index })?;
         let skeleton_distance = distance_to_foreground(&skeleton).map_err(empty)?;
-        let pixels: Vec<(usize, usize)> = skeleton.foreground().collect();
         let stride = pixels.len().div_ceil(MAX_COVERAGE_PIXELS).max(1);
         let skeleton_pixels = pixels
             .iter()
@@ -498,4 +546,159 @@ pub fn reconstruct(
         },
     );
     Ok(r)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::skeleton::extend_ends;
+    use proptest::prelude::*;
+
+    /// The steps of [`centreline_in_roi`] on the full image, as `prepare` did them before.
+    fn centreline_full(mask: Mask, sk: &SkeletonConfig) -> Option<(Mask, Mask)> {
+        let mask = if sk.majority_filter {
+            majority_filter(&mask)
+        } else {
+            mask
+        };
+        if mask.count() == 0 {
+            return None;
+        }
+        let mut skeleton = zhang_suen(&mask);
+        if sk.prune_spurs_px > 0 {
+            skeleton = prune_spurs(&skeleton, sk.prune_spurs_px);
+        }
+        if sk.extend_ends {
+            skeleton = extend_ends(&skeleton, &mask, END_LOOKBACK_PX);
+        }
+        Some((mask, skeleton))
+    }
+
+    fn check(mask: &Mask, sk: &SkeletonConfig) {
+        let full = centreline_full(mask.clone(), sk);
+        let roi = centreline_in_roi(mask.clone(), sk);
+        match (full, roi) {
+            (None, None) => {}
+            (Some((m, s)), Some((rm, rs, rp))) => {
+                assert_eq!(m, rm, "filtered mask differs");
+                assert_eq!(s, rs, "skeleton differs");
+                assert_eq!(s.foreground().collect::<Vec<_>>(), rp, "pixel list differs");
+            }
+            (f, r) => panic!("full {:?} vs roi {:?}", f.is_some(), r.is_some()),
+        }
+    }
+
+    fn configs() -> Vec<SkeletonConfig> {
+        let mut out = vec![Config::thesis().skeleton, Config::default_config().skeleton];
+        let mut all = Config::default_config().skeleton;
+        all.majority_filter = true;
+        all.extend_ends = true;
+        all.prune_spurs_px = 6;
+        out.push(all);
+        let mut none = all;
+        none.majority_filter = false;
+        none.extend_ends = false;
+        none.prune_spurs_px = 0;
+        out.push(none);
+        out
+    }
+
+    /// A mask of `bands` thick random strokes (each a chain of discs) and speckle, placed anywhere
+    /// (touching the image border too).
+    fn stroke_mask(
+        w: usize,
+        h: usize,
+        strokes: &[(f64, f64, f64, f64, f64)],
+        speckle: &[(usize, usize)],
+    ) -> Mask {
+        let mut m = Mask::filled(w, h, false);
+        for &(x0, y0, x1, y1, r) in strokes {
+            let n = 40;
+            for k in 0..=n {
+                let t = k as f64 / n as f64;
+                // a bent stroke: a quadratic through a perpendicular offset
+                let bend = 4.0 * t * (1.0 - t) * 0.3;
+                let (x, y) = (
+                    x0 + (x1 - x0) * t - (y1 - y0) * bend,
+                    y0 + (y1 - y0) * t + (x1 - x0) * bend,
+                );
+                let ri = r.ceil() as i64;
+                for dv in -ri..=ri {
+                    for du in -ri..=ri {
+                        let (u, v) = (x.round() as i64 + du, y.round() as i64 + dv);
+                        if (du * du + dv * dv) as f64 <= r * r && m.contains(u, v) {
+                            m.set(u as usize, v as usize, true);
+                        }
+                    }
+                }
+            }
+        }
+        for &(u, v) in speckle {
+            if u < w && v < h {
+                let b = *m.at(u, v);
+                m.set(u, v, !b);
+            }
+        }
+        m
+    }
+
+    #[test]
+    fn roi_matches_the_full_image_on_fixed_masks() {
+        let (w, h) = (90, 70);
+        let cases = [
+            Mask::filled(w, h, false),
+            Mask::filled(w, h, true),
+            stroke_mask(w, h, &[(-5.0, 10.0, 95.0, 60.0, 4.0)], &[]),
+            stroke_mask(w, h, &[(10.0, 0.0, 80.0, 0.0, 3.0)], &[(45, 30)]),
+            stroke_mask(
+                w,
+                h,
+                &[(30.0, 30.0, 50.0, 40.0, 5.0), (0.0, 69.0, 89.0, 69.0, 2.0)],
+                &[],
+            ),
+            stroke_mask(w, h, &[], &[(0, 0), (89, 69), (40, 40)]),
+        ];
+        for m in &cases {
+            for sk in configs() {
+                check(m, &sk);
+            }
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(96))]
+        #[test]
+        fn roi_matches_the_full_image_on_random_masks(
+            w in 1usize..80,
+            h in 1usize..60,
+            strokes in prop::collection::vec(
+                (-10.0f64..90.0, -10.0f64..70.0, -10.0f64..90.0, -10.0f64..70.0, 0.5f64..7.0),
+                0..4,
+            ),
+            speckle in prop::collection::vec((0usize..80, 0usize..60), 0..30),
+            cfg in 0usize..4,
+        ) {
+            let m = stroke_mask(w, h, &strokes, &speckle);
+            check(&m, &configs()[cfg]);
+        }
+
+        #[test]
+        fn roi_matches_the_full_image_on_noise(
+            w in 1usize..40,
+            h in 1usize..30,
+            seed in any::<u64>(),
+            density in 1u64..9,
+            cfg in 0usize..4,
+        ) {
+            // dense random pixels: many ends, junctions and spurs, everywhere
+            let mut x = seed | 1;
+            let m = Mask::from_fn(w, h, |_, _| {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                x % 10 < density
+            });
+            check(&m, &configs()[cfg]);
+        }
+    }
 }

@@ -173,6 +173,20 @@ pub(crate) fn is_junction(code: u8) -> bool {
 /// then marches on along it, in half-pixel steps, for as long as the mask is set (at most
 /// `4 × lookback_px`), adding the pixels it crosses.
 pub fn extend_ends(skeleton: &Mask, mask: &Mask, lookback_px: usize) -> Mask {
+    extend_ends_at(skeleton, mask, lookback_px, (0, 0))
+}
+
+/// [`extend_ends`] on a window of a larger image whose top-left pixel is `origin` (in that
+/// image): the march's positions are rounded in the larger image's coordinates, so the result is
+/// bit for bit the window of the larger image's result whenever the window holds all of the
+/// mask's foreground (the march stops where the mask ends, and outside the window it is unset).
+pub(crate) fn extend_ends_at(
+    skeleton: &Mask,
+    mask: &Mask,
+    lookback_px: usize,
+    origin: (usize, usize),
+) -> Mask {
+    let (ou, ov) = (origin.0 as i64, origin.1 as i64);
     let mut out = skeleton.clone();
     let ends: Vec<(usize, usize)> = skeleton
         .foreground()
@@ -209,8 +223,8 @@ pub fn extend_ends(skeleton: &Mask, mask: &Mask, lookback_px: usize) -> Mask {
         for k in 1..=(8 * lookback_px) {
             let t = 0.5 * k as f64;
             let (x, y) = (
-                (eu as f64 + du * t).round() as i64,
-                (ev as f64 + dv * t).round() as i64,
+                ((ou + eu as i64) as f64 + du * t).round() as i64 - ou,
+                ((ov + ev as i64) as f64 + dv * t).round() as i64 - ov,
             );
             if !mask.contains(x, y) || !*mask.at(x as usize, y as usize) {
                 break;

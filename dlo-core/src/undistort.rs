@@ -75,6 +75,11 @@ pub struct UndistortMap {
     /// The bilinear neighbours of each source coordinate, computed once with the map so that a
     /// remap only reads and blends (8 bytes a tap, 32 a pixel).
     taps: Vec<[Tap; 4]>,
+    /// Per output row, the smallest and largest source row that any of its taps (of non-zero
+    /// weight, inside the source) reads; `(u32::MAX, 0)` when none.
+    source_rows: Vec<(u32, u32)>,
+    /// The same per output column, of source columns.
+    source_columns: Vec<(u32, u32)>,
 }
 
 /// One bilinear neighbour: its row-major index ([`OUTSIDE`] when it lies outside the source
@@ -156,8 +161,21 @@ impl UndistortMap {
                 }
             }
         }
-        let taps = source.iter().map(|&s| taps(s, width, height)).collect();
+        let taps: Vec<[Tap; 4]> = source.iter().map(|&s| taps(s, width, height)).collect();
+        let mut source_rows = vec![(u32::MAX, 0); height];
+        let mut source_columns = vec![(u32::MAX, 0); width];
+        for (i, pixel_taps) in taps.iter().enumerate() {
+            for t in pixel_taps.iter().filter(|t| t.weight > 0.0 && t.inside()) {
+                let (x, y) = (t.index as usize % width, t.index as usize / width);
+                let row = &mut source_rows[i / width];
+                *row = (row.0.min(y as u32), row.1.max(y as u32));
+                let column = &mut source_columns[i % width];
+                *column = (column.0.min(x as u32), column.1.max(x as u32));
+            }
+        }
         Self {
+            source_rows,
+            source_columns,
             width,
             height,
             source,
@@ -219,19 +237,37 @@ impl UndistortMap {
 
     /// Resampling of a mask: bilinear on 0/1, then foreground where the result is `>= 0.5`.
     /// Neighbours outside the source image count as background.
+    ///
+    /// Only the output pixels whose row and column read source rows and columns of the source
+    /// foreground's bounding box are computed: any other reads no foreground pixel, so its
+    /// blend is 0 and it is background — the same mask as computing every pixel.
     pub fn remap_mask(&self, src: &Mask) -> Result<Mask, RemapError> {
         self.check_grid(src)?;
         let data = src.data();
         let (w, h) = (self.width, self.height);
-        Ok(Grid::from_fn(w, h, |u, v| {
-            let mut acc = 0.0f32;
-            for t in self.taps[v * w + u] {
-                if t.weight > 0.0 && t.inside() && data[t.index as usize] {
-                    acc += t.weight;
+        let mut out = Mask::filled(w, h, false);
+        let Some((c0, r0, c1, r1)) = src.bounding_box() else {
+            return Ok(out);
+        };
+        let meets = |range: (u32, u32), lo: usize, hi: usize| {
+            range.0 as usize <= hi && range.1 as usize >= lo && range.0 <= range.1
+        };
+        let columns: Vec<usize> = (0..w)
+            .filter(|&u| meets(self.source_columns[u], c0, c1))
+            .collect();
+        let pixels = out.data_mut();
+        for v in (0..h).filter(|&v| meets(self.source_rows[v], r0, r1)) {
+            for &u in &columns {
+                let mut acc = 0.0f32;
+                for t in self.taps[v * w + u] {
+                    if t.weight > 0.0 && t.inside() && data[t.index as usize] {
+                        acc += t.weight;
+                    }
                 }
+                pixels[v * w + u] = acc >= 0.5;
             }
-            acc >= 0.5
-        }))
+        }
+        Ok(out)
     }
 
     /// Bilinear resampling of an interleaved 8-bit RGB image (`width · height · 3` bytes, row
@@ -535,8 +571,68 @@ mod tests {
         msg.contains("(64, 48)") && msg.contains("(48, 64)")
     }
 
+    /// Every output pixel blended, as `remap_mask` did before it skipped the pixels that read
+    /// outside the source foreground's bounding box.
+    fn remap_mask_every_pixel(map: &UndistortMap, src: &Mask) -> Mask {
+        let data = src.data();
+        Grid::from_fn(map.width, map.height, |u, v| {
+            let mut acc = 0.0f32;
+            for t in map.taps[v * map.width + u] {
+                if t.weight > 0.0 && t.inside() && data[t.index as usize] {
+                    acc += t.weight;
+                }
+            }
+            acc >= 0.5
+        })
+    }
+
+    #[test]
+    fn remap_mask_in_the_bounding_box_is_the_full_remap_on_fixed_masks() {
+        for (w, h) in [(64, 48), (7, 5), (1, 1)] {
+            let map = UndistortMap::new(&wide(w, h));
+            let mut masks = vec![
+                Mask::filled(w, h, false),
+                Mask::filled(w, h, true),
+                pattern_mask(w, h),
+            ];
+            for (u, v) in [(0, 0), (w - 1, h - 1), (w / 2, h / 2), (0, h - 1)] {
+                let mut m = Mask::filled(w, h, false);
+                m.set(u, v, true);
+                masks.push(m);
+            }
+            for m in &masks {
+                assert_eq!(map.remap_mask(m).unwrap(), remap_mask_every_pixel(&map, m));
+            }
+        }
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(64))]
+
+        #[test]
+        fn remap_mask_in_the_bounding_box_is_the_full_remap(
+            w in 1usize..70, h in 1usize..50,
+            blobs in prop::collection::vec((0.0f64..1.0, 0.0f64..1.0, 0usize..9), 0..5),
+            k1 in -0.3f64..0.05,
+        ) {
+            let d = Distortion::from_array([k1, 0.07, 1e-4, -2e-4, 0.0]);
+            let f = 0.8 * w as f64;
+            let cam = Camera::new(w, h, f, f, (w / 2) as f64, (h / 2) as f64, d).unwrap();
+            let map = UndistortMap::new(&cam);
+            let mut m = Mask::filled(w, h, false);
+            for (x, y, r) in blobs {
+                let (cu, cv) = ((x * w as f64) as i64, (y * h as f64) as i64);
+                let r = r as i64;
+                for v in cv - r..=cv + r {
+                    for u in cu - r..=cu + r {
+                        if m.contains(u, v) {
+                            m.set(u as usize, v as usize, true);
+                        }
+                    }
+                }
+            }
+            prop_assert_eq!(map.remap_mask(&m).unwrap(), remap_mask_every_pixel(&map, &m));
+        }
 
         #[test]
         fn any_undistorted_camera_gives_identity(
