@@ -44,6 +44,7 @@ pub mod pipeline;
 pub mod pose;
 pub mod quality;
 pub mod refine;
+pub mod rounding;
 pub mod sampling;
 pub mod skeleton;
 pub mod solver;

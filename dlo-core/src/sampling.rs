@@ -53,6 +53,7 @@ pub struct Sample {
 /// Degenerate grids do not panic: a grid one pixel wide (high) is constant along u (v); a grid
 /// with no pixel gives `value = f64::INFINITY` and a zero gradient (no distance is known). NaN
 /// coordinates give NaN values; non-finite grid values propagate.
+#[inline]
 pub fn sample_bilinear(grid: &Grid<f32>, u: f64, v: f64) -> Sample {
     let (w, h) = (grid.width(), grid.height());
     if w == 0 || h == 0 {
@@ -81,6 +82,7 @@ pub fn sample_bilinear(grid: &Grid<f32>, u: f64, v: f64) -> Sample {
 }
 
 /// Eq. 3.5 at a point of `[0, w−1]×[0, h−1]` of a non-empty grid.
+#[inline]
 fn sample_inside(grid: &Grid<f32>, u: f64, v: f64) -> Sample {
     let (u0, u1, g) = cell(u, grid.width());
     let (v0, v1, e) = cell(v, grid.height());
@@ -98,12 +100,13 @@ fn sample_inside(grid: &Grid<f32>, u: f64, v: f64) -> Sample {
 /// The interpolation cell along one axis of length `n ≥ 1` for `x ∈ [0, n−1]`: indices of its
 /// two ends and the fractional position in it. With `n = 1` both ends are pixel 0, which makes
 /// the interpolant constant along this axis.
+#[inline]
 fn cell(x: f64, n: usize) -> (usize, usize, f64) {
     if n < 2 {
         return (0, 0, 0.0);
     }
     // the float-to-int cast saturates (NaN → 0), so this cannot index out of bounds
-    let i0 = (x.floor() as usize).min(n - 2);
+    let i0 = (crate::rounding::floor(x) as usize).min(n - 2);
     (i0, i0 + 1, x - i0 as f64)
 }
 

@@ -30,6 +30,7 @@
 
 use crate::camera::Camera;
 use crate::grid::{Grid, Mask};
+use crate::rounding::{floor_f32, round};
 use nalgebra::Point2;
 
 /// Source coordinates this close to an integer (pixels) are snapped onto it, so that rounding
@@ -111,7 +112,7 @@ fn taps(s: [f32; 2], width: usize, height: usize) -> [Tap; 4] {
             weight: 1.0,
         }; 4];
     }
-    let (x0f, y0f) = (sx.floor(), sy.floor());
+    let (x0f, y0f) = (floor_f32(sx), floor_f32(sy));
     let (ax, ay) = (sx - x0f, sy - y0f);
     // Saturating casts: anything huge is simply outside.
     let (x0, y0) = (x0f as i64, y0f as i64);
@@ -137,7 +138,7 @@ fn taps(s: [f32; 2], width: usize, height: usize) -> [Tap; 4] {
 
 /// `x`, snapped to the nearest integer when within [`SNAP_PX`] of it.
 fn snap(x: f64) -> f64 {
-    let r = x.round();
+    let r = round(x);
     if (x - r).abs() < SNAP_PX {
         r
     } else {
