@@ -99,6 +99,67 @@ struct Scratch {
     projected: Vec<Option<(Vector2<f64>, Matrix2x3<f64>)>>,
     /// (index of the first sample, start, direction, squared length) of each coverage segment.
     segments: Vec<(usize, Vector2<f64>, Vector2<f64>, f64)>,
+    /// Per coverage segment, the box `[lo_u, lo_v, hi_u, hi_v]` of its points as the search
+    /// computes them (see [`nearest_on_polyline`]).
+    boxes: Vec<[f64; 4]>,
+    /// Per coverage segment, the lower bound of the current pixel's squared distance.
+    bounds: Vec<f64>,
+}
+
+/// The nearest point of the polyline `segments` to `q`: `(d², segment, t, point)` of the first
+/// segment (in order) with the smallest `d²`, or `None` without segments — bit for bit what the
+/// search over all segments gives, but computing the projection only on the segments that can
+/// win.
+///
+/// The point of segment `(a, ab)` at `t ∈ [0, 1]` is computed as `a + ab·t`; each coordinate of
+/// it lies between those of `a` and of `a + ab·1` (rounding is monotone), the segment's `box`.
+/// The squared distance from `q` to the box, rounded the same way (each difference, square and
+/// sum rounded, all monotone), is therefore a lower bound of the segment's computed `d²` in
+/// floating point. The segment with the smallest bound is evaluated first; its `d²` is an upper
+/// bound of the minimum, so a segment whose lower bound exceeds it cannot attain the minimum
+/// and is skipped. The remaining ones are evaluated in order with the strict `<` of the full
+/// search, which selects the same (first) minimal segment with the same computed values. A NaN
+/// bound skips nothing.
+#[allow(clippy::type_complexity)]
+fn nearest_on_polyline(
+    q: Vector2<f64>,
+    segments: &[(usize, Vector2<f64>, Vector2<f64>, f64)],
+    boxes: &[[f64; 4]],
+    bounds: &mut Vec<f64>,
+) -> Option<(f64, usize, f64, Vector2<f64>)> {
+    let point_on = |&(_, a, ab, len2): &(usize, Vector2<f64>, Vector2<f64>, f64)| {
+        let t = if len2 > 0.0 {
+            ((q - a).dot(&ab) / len2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let c = a + ab * t;
+        ((q - c).norm_squared(), t, c)
+    };
+    bounds.clear();
+    bounds.extend(boxes.iter().map(|b| {
+        let gu = (b[0] - q.x).max(q.x - b[2]).max(0.0);
+        let gv = (b[1] - q.y).max(q.y - b[3]).max(0.0);
+        gu * gu + gv * gv
+    }));
+    let (first, _) = bounds
+        .iter()
+        .enumerate()
+        .min_by(|x, y| x.1.total_cmp(y.1))?;
+    let (upper, _, _) = point_on(&segments[first]);
+    let mut best: Option<(f64, usize, f64, Vector2<f64>)> = None;
+    let mut best_d2 = f64::INFINITY;
+    for (seg, &bound) in segments.iter().zip(bounds.iter()) {
+        if bound > upper {
+            continue;
+        }
+        let (d2, t, c) = point_on(seg);
+        if d2 < best_d2 {
+            best_d2 = d2;
+            best = Some((d2, seg.0, t, c));
+        }
+    }
+    best
 }
 
 struct RefineCost<'a> {
@@ -241,31 +302,22 @@ impl Objective for RefineCost<'_> {
                 }));
                 // The polyline's segments between projected samples, once per view.
                 s.segments.clear();
+                s.boxes.clear();
                 for k in 0..s.projected.len().saturating_sub(1) {
                     if let (Some((a, _)), Some((b, _))) = (&s.projected[k], &s.projected[k + 1]) {
                         let ab = b - a;
                         s.segments.push((k, *a, ab, ab.norm_squared()));
+                        // the computed end a + ab·1, which need not be b
+                        let e = a + ab;
+                        s.boxes
+                            .push([a.x.min(e.x), a.y.min(e.y), a.x.max(e.x), a.y.max(e.y)]);
                     }
                 }
                 let coef = cfg.lambda_coverage * view.weight / view.skeleton.len() as f64;
                 for &(qu, qv) in view.skeleton {
                     let q = Vector2::new(qu, qv);
                     // Nearest point on the polyline.
-                    let mut best: Option<(f64, usize, f64, Vector2<f64>)> = None;
-                    let mut best_d2 = f64::INFINITY;
-                    for &(k, a, ab, len2) in &s.segments {
-                        let t = if len2 > 0.0 {
-                            ((q - a).dot(&ab) / len2).clamp(0.0, 1.0)
-                        } else {
-                            0.0
-                        };
-                        let c = a + ab * t;
-                        let d2 = (q - c).norm_squared();
-                        if d2 < best_d2 {
-                            best_d2 = d2;
-                            best = Some((d2, k, t, c));
-                        }
-                    }
+                    let best = nearest_on_polyline(q, &s.segments, &s.boxes, &mut s.bounds);
                     let Some((d2, k, t, c)) = best else { continue };
                     // Geman–McClure τ d²/(d² + τ²): a skeleton pixel far from the spline (another
                     // part of the DLO that the spline does not reach yet, a blob) pulls with a
@@ -416,6 +468,8 @@ fn build_cost<'a>(
             grad_ctrl: Vec::with_capacity(anchor.len()),
             projected: Vec::with_capacity(64),
             segments: Vec::with_capacity(64),
+            boxes: Vec::with_capacity(64),
+            bounds: Vec::with_capacity(64),
         }),
         bases,
     }
@@ -493,4 +547,96 @@ pub fn refine(
     );
     report.chamfer_after_px = cost.chamfer_px(current.control_points());
     (current, report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// The search over all segments, as the coverage term did it before.
+    fn nearest_brute(
+        q: Vector2<f64>,
+        segments: &[(usize, Vector2<f64>, Vector2<f64>, f64)],
+    ) -> Option<(f64, usize, f64, Vector2<f64>)> {
+        let mut best: Option<(f64, usize, f64, Vector2<f64>)> = None;
+        let mut best_d2 = f64::INFINITY;
+        for &(k, a, ab, len2) in segments {
+            let t = if len2 > 0.0 {
+                ((q - a).dot(&ab) / len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let c = a + ab * t;
+            let d2 = (q - c).norm_squared();
+            if d2 < best_d2 {
+                best_d2 = d2;
+                best = Some((d2, k, t, c));
+            }
+        }
+        best
+    }
+
+    fn bits(r: Option<(f64, usize, f64, Vector2<f64>)>) -> Option<(u64, usize, u64, u64, u64)> {
+        r.map(|(d2, k, t, c)| (d2.to_bits(), k, t.to_bits(), c.x.to_bits(), c.y.to_bits()))
+    }
+
+    fn check(points: &[(f64, f64)], queries: &[(f64, f64)]) {
+        let mut segments = Vec::new();
+        let mut boxes = Vec::new();
+        for (k, w) in points.windows(2).enumerate() {
+            let (a, b) = (Vector2::new(w[0].0, w[0].1), Vector2::new(w[1].0, w[1].1));
+            let ab = b - a;
+            segments.push((k, a, ab, ab.norm_squared()));
+            let e = a + ab;
+            boxes.push([a.x.min(e.x), a.y.min(e.y), a.x.max(e.x), a.y.max(e.y)]);
+        }
+        let mut bounds = Vec::new();
+        for &(u, v) in queries {
+            let q = Vector2::new(u, v);
+            assert_eq!(
+                bits(nearest_on_polyline(q, &segments, &boxes, &mut bounds)),
+                bits(nearest_brute(q, &segments)),
+                "q = {q:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn pruned_search_matches_the_full_search_on_ties() {
+        // a square traced twice, a repeated point, and queries on vertices, edges and centres
+        let points = [
+            (0.0, 0.0),
+            (10.0, 0.0),
+            (10.0, 10.0),
+            (0.0, 10.0),
+            (0.0, 0.0),
+            (0.0, 0.0),
+            (10.0, 0.0),
+            (10.0, 10.0),
+        ];
+        let queries: Vec<(f64, f64)> = (-3..=13)
+            .flat_map(|u| (-3..=13).map(move |v| (u as f64, v as f64)))
+            .chain([(5.0, 5.0), (0.1, 0.1), (f64::NAN, 1.0)])
+            .collect();
+        check(&points, &queries);
+        check(&[], &queries);
+        check(&[(3.0, 4.0)], &queries);
+    }
+
+    proptest! {
+        #[test]
+        fn pruned_search_matches_the_full_search(
+            points in prop::collection::vec((-50.0f64..700.0, -50.0f64..500.0), 0..45),
+            grid_points in prop::collection::vec((0i32..20, 0i32..20), 0..20),
+            queries in prop::collection::vec((-60.0f64..710.0, -60.0f64..510.0), 1..40),
+            grid_queries in prop::collection::vec((-2i32..22, -2i32..22), 1..40),
+        ) {
+            check(&points, &queries);
+            // on a coarse integer grid: many exact ties between segments
+            let gp: Vec<(f64, f64)> = grid_points.iter().map(|&(u, v)| (f64::from(u), f64::from(v))).collect();
+            let gq: Vec<(f64, f64)> = grid_queries.iter().map(|&(u, v)| (f64::from(u) * 0.5, f64::from(v) * 0.5)).collect();
+            check(&gp, &gq);
+        }
+    }
 }
