@@ -165,13 +165,24 @@ impl UndistortMap {
         let taps: Vec<[Tap; 4]> = source.iter().map(|&s| taps(s, width, height)).collect();
         let mut source_rows = vec![(u32::MAX, 0); height];
         let mut source_columns = vec![(u32::MAX, 0); width];
-        for (i, pixel_taps) in taps.iter().enumerate() {
-            for t in pixel_taps.iter().filter(|t| t.weight > 0.0 && t.inside()) {
-                let (x, y) = (t.index as usize % width, t.index as usize / width);
-                let row = &mut source_rows[i / width];
-                *row = (row.0.min(y as u32), row.1.max(y as u32));
-                let column = &mut source_columns[i % width];
-                *column = (column.0.min(x as u32), column.1.max(x as u32));
+        for v in 0..height {
+            for u in 0..width {
+                let i = v * width + u;
+                let [sx, sy] = source[i];
+                if !(sx.is_finite() && sy.is_finite()) {
+                    continue; // no tap inside
+                }
+                // the taps' corner as `taps` computes it (no division per tap)
+                let (x0, y0) = (floor_f32(sx) as i64, floor_f32(sy) as i64);
+                for (k, t) in taps[i].iter().enumerate() {
+                    if t.weight > 0.0 && t.inside() {
+                        let (x, y) = ((x0 + (k & 1) as i64) as u32, (y0 + (k >> 1) as i64) as u32);
+                        let row = &mut source_rows[v];
+                        *row = (row.0.min(y), row.1.max(y));
+                        let column = &mut source_columns[u];
+                        *column = (column.0.min(x), column.1.max(x));
+                    }
+                }
             }
         }
         Self {
