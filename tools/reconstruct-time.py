@@ -1,10 +1,14 @@
 #!/usr/bin/env python3
 """Whole-process time of `dlograsp reconstruct`: binaries alternated per round, N rounds.
+Also the medians of the stage timings that `reconstruct` writes (diagnostics.timings_ms):
+the undistortion map, the prepare of all views, the initialisation, the refinement cycles.
 usage: tools/reconstruct-time.py CAPTURE CONFIG N BIN [BIN...]"""
-import os, statistics, subprocess, sys, time
+import json, os, statistics, subprocess, sys, time
 cap, config, n, bins = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4:]
 times = {b: [] for b in bins}
 cpu = {b: [] for b in bins}
+stages = {b: {} for b in bins}
+os.makedirs("/tmp/perf14", exist_ok=True)
 for r in range(n):
     for b in (bins if r % 2 == 0 else bins[::-1]):
         out = f"/tmp/perf14/out-{os.getpid()}.json"
@@ -18,7 +22,19 @@ for r in range(n):
             sys.exit(f"{b}: exit {p.returncode}: {p.stderr.decode()}")
         times[b].append((t1 - t0) * 1e3)
         cpu[b].append(((ru1.children_user - ru0.children_user) + (ru1.children_system - ru0.children_system)) * 1e3)
+        try:
+            sums = {}
+            for t in json.load(open(out))["diagnostics"]["timings_ms"]:
+                key = t["stage"].split("[")[0]
+                sums[key] = sums.get(key, 0.0) + t["ms"]
+            for key, ms in sums.items():
+                stages[b].setdefault(key, []).append(ms)
+        except (OSError, KeyError, ValueError):
+            pass
 for b in bins:
     t = sorted(times[b])
     print(f"{b}: wall median {statistics.median(t):.1f} ms, min {t[0]:.1f}, max {t[-1]:.1f} (n={len(t)}); "
           f"cpu median {statistics.median(cpu[b]):.1f} ms")
+    if stages[b]:
+        print("    stage medians (ms, summed over views): " + ", ".join(
+            f"{k} {statistics.median(v):.1f}" for k, v in stages[b].items()))
