@@ -148,6 +148,8 @@ fn snap(x: f64) -> f64 {
 
 impl UndistortMap {
     /// Builds the map for `camera`: output size = camera size, output K = camera K.
+    // (u, v) index the source, the taps and both range tables alike
+    #[allow(clippy::needless_range_loop)]
     pub fn new(camera: &Camera) -> Self {
         let (width, height) = (camera.width(), camera.height());
         let identity = camera.distortion().is_zero();
