@@ -17,9 +17,9 @@ pub const HAND_OPEN_RAD: f64 = 1.2;
 pub const HAND_CLOSED_RAD: f64 = -0.8;
 
 /// The stiffness with which the table pushes back on the fingertips (N/m): the arm gives way
-/// ("light contact is permissible", thesis 4.4), so 5 mm of press (the simulated gripper's
-/// `compliance_m`, beyond which it counts a table collision) reads 10 N. The offline simulator's
-/// contact model ([`hsr_sim::contact`]) uses the same.
+/// ("light contact is permissible", thesis 4.4), so 10 mm of press (the simulated gripper's
+/// `compliance_m()`, beyond which it counts a table collision) reads 20 N. The offline
+/// simulator's contact model ([`hsr_sim::contact`]) uses the same.
 pub const CONTACT_STIFFNESS_N_M: f64 = hsr_sim::contact::CONTACT_STIFFNESS_N_PER_M;
 
 /// The hand's weight on the wrist sensor (N), along the world's −z: the raw wrench carries it.

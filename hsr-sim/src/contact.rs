@@ -19,7 +19,7 @@
 //!   weight is not compensated exactly. The descent takes its tare at rest before it moves, which
 //!   removes it;
 //! - 2000 N/m between fingertips and table ([`CONTACT_STIFFNESS_N_PER_M`]): 3 N, the default
-//!   contact threshold, is 1.5 mm of give, and the gripper model's 5 mm of allowed press is 10 N.
+//!   contact threshold, is 1.5 mm of give; the gripper model's limit of 20 N is 10 mm.
 //!
 //! # The descent
 //! The palm starts at rest with the fingertips above the surface, takes `tare_samples` samples,
@@ -204,7 +204,7 @@ pub fn guarded_grasp(
         .transform_point(&Point3::new(0.0, 0.0, gripper.fingertip_offset_m))
         .z;
     let gap = tip_z - gripper.surface_under_fingertips(&start, scene);
-    if gap < -gripper.compliance_m {
+    if gap < -gripper.compliance_m() {
         // The estimate lay further below the surface than the descent starts above it: the
         // unguarded approach to the start pressed the fingertips in.
         return Ok(Guarded {

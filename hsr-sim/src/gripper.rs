@@ -6,14 +6,17 @@
 //! - opening between the fingertips before closing: 100 mm (the HSR hand opens to about 135 mm;
 //!   the thesis does not say how far it was opened, 100 mm leaves room beside the table edge);
 //! - finger pad width along the palm x axis: 20 mm, 12 mm thick along palm y;
-//! - arm compliance: the fingertips may press up to 5 mm into the table (light contact is allowed,
-//!   thesis 5.5); deeper, the closure is aborted;
+//! - the arm's give: fingertips pressed `d` into the table push with `k·d`, k = 2000 N/m (the arm's
+//!   and the fingers' springs with the table, [`crate::contact::CONTACT_STIFFNESS_N_PER_M`]);
+//!   light contact is allowed (thesis 5.5), a force beyond 20 N is excessive and the closure is
+//!   aborted — 10 mm of give. 20 N is the ros-adapter's own contact limit
+//!   (`[ros] max_contact_force_n`), above the arm's rated payload (1.2 kg, 11.8 N);
 //! - the fingers straddle the DLO when its tangent is within 50° of the palm x axis (the fingers
 //!   close along palm y).
 //!
 //! # The rule
 //! At closure the fingertip centre `T` is `[0, 0, 83 mm]` in the palm frame. The grasp succeeds when
-//! 1. `T` is no more than 5 mm below the table top,
+//! 1. `T` is no more than [`Gripper::compliance_m`] (10 mm) below the table top,
 //! 2. some centreline point `P` of a strand lies between the fingers: `|x| ≤ 10 mm + r` and
 //!    `|y| ≤ 50 mm − r` in the palm frame (r the strand radius), with its height such that the
 //!    fingertips reach below its top (`T.z ≤ P.z + r`, world),
@@ -38,8 +41,10 @@ pub struct Gripper {
     /// Pad thickness along palm y (outwards from the opening), m: what the open fingertips land
     /// on in a contact-guarded descent.
     pub pad_thickness_m: f64,
-    /// How far the fingertips may press into the table, m.
-    pub compliance_m: f64,
+    /// The stiffness with which the table pushes back on pressed fingertips, N/m.
+    pub press_stiffness_n_per_m: f64,
+    /// The largest press force before the closure is aborted, N.
+    pub max_press_force_n: f64,
     /// Largest angle between the DLO tangent and the palm x axis, rad.
     pub max_yaw_error_rad: f64,
 }
@@ -51,7 +56,8 @@ impl Default for Gripper {
             opening_m: 0.100,
             pad_width_m: 0.020,
             pad_thickness_m: 0.012,
-            compliance_m: 0.005,
+            press_stiffness_n_per_m: crate::contact::CONTACT_STIFFNESS_N_PER_M,
+            max_press_force_n: 20.0,
             max_yaw_error_rad: 50f64.to_radians(),
         }
     }
@@ -128,6 +134,11 @@ impl GraspOutcome {
 }
 
 impl Gripper {
+    /// How far the fingertips may press into the table before the force is excessive, m.
+    pub fn compliance_m(&self) -> f64 {
+        self.max_press_force_n / self.press_stiffness_n_per_m
+    }
+
     /// The height (world z, m) of the first thing the open fingertips at `world_from_palm` meet
     /// when the palm descends straight down: the table top, or a strand's top under a finger pad
     /// (a DLO crossing under a fingertip stops a contact-guarded descent early).
@@ -194,7 +205,7 @@ impl Gripper {
             }
         }
         let (lateral_m, yaw_error_rad, reaches) = best.unwrap_or((f64::INFINITY, f64::NAN, false));
-        let failure = if tip_height_m < -self.compliance_m {
+        let failure = if tip_height_m < -self.compliance_m() {
             Some(GraspFailure::TableCollision)
         } else if !any_between {
             Some(GraspFailure::Missed)
@@ -253,12 +264,14 @@ mod tests {
         let ok = g.close(&palm_at(0.6, 0.0, top + 0.002, 0.0), &scene);
         assert!(ok.success(), "{ok:?}");
         assert!(ok.lateral_m < 1e-9);
-        // Heights: −5 mm is allowed, −6 mm collides; above the top of the cable (7.5 mm) misses.
+        // Heights: −10 mm (20 N at 2000 N/m) is allowed, −10.1 mm collides; above the top of the
+        // cable (7.5 mm) misses.
+        assert!((g.compliance_m() - 0.010).abs() < 1e-15);
         assert!(g
-            .close(&palm_at(0.6, 0.0, top - 0.0049, 0.0), &scene)
+            .close(&palm_at(0.6, 0.0, top - 0.0099, 0.0), &scene)
             .success());
         assert_eq!(
-            g.close(&palm_at(0.6, 0.0, top - 0.006, 0.0), &scene)
+            g.close(&palm_at(0.6, 0.0, top - 0.0101, 0.0), &scene)
                 .failure,
             Some(GraspFailure::TableCollision)
         );
