@@ -5,8 +5,10 @@
 //! intrinsics. The pixels are written straight into the loaned shared memory.
 //!
 //! Sources: [`SimSource`] renders the simulator's scene at the *true* camera pose (from the
-//! simulated robot's truth service) and publishes that true pose on the camera-truth service
-//! for the emulated segmenter. [`serve_recording`] feeds a recording's frames back, one per
+//! simulated robot's truth service and the episode's true hand–eye mounting) with the true
+//! intrinsics (`hsr_sim::episode::true_camera`), publishes the nominal intrinsics and the
+//! reported pose × the nominal mounting with the frame, as the robot would, and that true pose
+//! on the camera-truth service for the emulated segmenter. [`serve_recording`] feeds a recording's frames back, one per
 //! settled robot state, for replay. On the robot, frames come from the ros-adapter instead.
 
 use std::collections::VecDeque;
@@ -20,9 +22,11 @@ use dlo_ipc::convert::{camera_to_wire, pose_from_wire, pose_to_wire, ConvertErro
 use dlo_ipc::wake::TICK;
 use dlo_ipc::{monotonic_ns, GraphError, GraphNode, Notify, PortError, WakeError, WakeOn};
 use dlo_recorder::{DecodeError, RecordError};
+use hsr_sim::episode::true_camera;
 use hsr_sim::layout::{Scene, SceneSpec};
 use hsr_sim::render::Renderer;
 use hsr_sim::rig::{hand_camera_scaled, Rig};
+use hsr_sim::robot::RobotSpec;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::service::ipc;
@@ -60,6 +64,14 @@ pub enum CaptureError {
     NoFrames {
         /// The recording.
         path: std::path::PathBuf,
+    },
+    /// `[sim] robot` is not a robot model (`hsr`, `hsr-simple` or `exact`, with overrides).
+    #[error("sim.robot `{robot}`: {reason}")]
+    Robot {
+        /// The value.
+        robot: String,
+        /// Why it is not a robot.
+        reason: String,
     },
     /// The source could not capture a view.
     #[error(transparent)]
@@ -128,29 +140,42 @@ pub trait Source {
 /// The simulator's renderer.
 pub struct SimSource {
     scene: Scene,
+    /// The nominal camera (what frames say).
+    camera: Camera,
+    /// Renders with the true intrinsics.
     renderer: Renderer,
+    /// The true mounting.
     rig: Rig,
 }
 
 impl SimSource {
     /// The scene `scene_id` (e.g. `cable-black-s-curve-s1`) seen by the HSR's hand camera, its
-    /// resolution divided by `image_divisor`.
-    pub fn new(scene_id: &str, image_divisor: u32) -> Result<Self, CaptureError> {
+    /// resolution divided by `image_divisor`, with the calibration errors of the robot model
+    /// `robot` (`hsr`, `exact`, ... as `[sim] robot`).
+    pub fn new(scene_id: &str, robot: &str, image_divisor: u32) -> Result<Self, CaptureError> {
         let spec = SceneSpec::parse_id(scene_id).map_err(|reason| CaptureError::Scene {
             scene: scene_id.to_string(),
             reason,
         })?;
+        let robot_spec = RobotSpec::parse(robot).map_err(|reason| CaptureError::Robot {
+            robot: robot.to_string(),
+            reason,
+        })?;
+        let scene = Scene::generate(spec);
+        let truth = true_camera(&scene, &robot_spec);
+        let camera = hand_camera_scaled(image_divisor);
         Ok(SimSource {
-            scene: Scene::generate(spec),
-            renderer: Renderer::new(&hand_camera_scaled(image_divisor)),
-            rig: Rig::default(),
+            renderer: Renderer::new(&truth.render_camera(&camera)),
+            camera,
+            rig: truth.rig(),
+            scene,
         })
     }
 }
 
 impl Source for SimSource {
     fn camera(&self) -> &Camera {
-        self.renderer.camera()
+        &self.camera
     }
 
     fn capture(
@@ -188,7 +213,7 @@ pub fn run(config: &GraphConfig) -> Result<CaptureSummary, CaptureError> {
     match &config.camera {
         CameraSection::Sim => {
             let sim = config.sim("camera source `sim`")?;
-            let mut source = SimSource::new(&sim.scene, sim.image_divisor)?;
+            let mut source = SimSource::new(&sim.scene, &sim.robot, sim.image_divisor)?;
             serve(config, &mut source)
         }
         CameraSection::Recording { path } => {

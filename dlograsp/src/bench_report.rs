@@ -364,6 +364,8 @@ pub fn write(out: &Path, records: &[EpisodeRecord], opts: &BenchOptions) -> anyh
         match opts.settings.perception {
             Perception::Exact => "exact",
             Perception::Modelled => "modelled per DLO and texture",
+            Perception::ModelledDepth { .. } => "modelled, depth errors changed",
+            Perception::ModelledSimple => "modelled per DLO and texture (before issue 12)",
             Perception::Custom(_) => "custom",
         },
         if opts.settings.robot.drift_translation_per_m > 0.0 || opts.settings.robot.arm_sigma_m > 0.0 {

@@ -9,8 +9,8 @@
 //!
 //! | out | what |
 //! |---|---|
-//! | `[ros] image_topic`, `camera_info_topic` | the hand camera, rendered at the *true* camera pose of the instant, `rgb8`, at `camera_hz` (or as fast as it renders) |
-//! | `/tf`, `/tf_static` | `map → odom → base_footprint → hand_palm_link` at `tf_hz`: the pose the robot *believes* (drift and arm error); `hand_palm_link → hand_camera_frame` static |
+//! | `[ros] image_topic`, `camera_info_topic` | the hand camera, rendered at the *true* camera pose of the instant (true palm × the episode's true hand–eye mounting) with the true intrinsics (`hsr_sim::episode::true_camera`), `rgb8`, at `camera_hz` (or as fast as it renders); `camera_info` carries the nominal intrinsics |
+//! | `/tf`, `/tf_static` | `map → odom → base_footprint → hand_palm_link` at `tf_hz`: the pose the robot *believes* (drift and arm error); `hand_palm_link → hand_camera_frame` static, the nominal mounting |
 //! | `[ros] joint_states_topic` | the hand joint (`[ros] gripper_joint`), opening and closing with the gripper |
 //! | `[ros] wrench_topic` | the wrist force: the hand's weight, the table's push on the fingertips, sensor noise |
 //! | `[ros] runstop_topic` | the run-stop, 10 Hz; pressed (latched) by a `true` on [`RUNSTOP_PRESS_TOPIC`] |
@@ -41,7 +41,7 @@ use dlo_graph::config::{RobotSection, RosSimSection};
 use dlo_graph::{GraphConfig, MissingSim};
 use dlo_ipc::convert::{camera_to_wire, pose_to_wire};
 use dlo_ipc::{monotonic_ns, GraphError, GraphNode, Notify, PortError, WakeError};
-use hsr_sim::episode::{stream_seed, ROBOT_STREAM, WRENCH_STREAM};
+use hsr_sim::episode::{stream_seed, true_camera, ROBOT_STREAM, WRENCH_STREAM};
 use hsr_sim::gripper::Gripper;
 use hsr_sim::layout::Scene;
 use hsr_sim::render::Renderer;
@@ -283,12 +283,11 @@ impl Truths {
 fn camera_thread(
     kinematics: Arc<Mutex<Kinematics>>,
     scene: Scene,
-    renderer: Renderer,
+    (renderer, rig): (Renderer, Rig),
     hz: f64,
     out: Sender<Rendered>,
 ) -> Result<(), SimError> {
     let period_ns = (1e9 / hz) as u64;
-    let rig = Rig::default();
     std::thread::Builder::new()
         .name("camera".into())
         .spawn(move || {
@@ -385,13 +384,17 @@ pub fn run(config: &GraphConfig) -> Result<SimSummary, SimError> {
     let node = config.graph.node(NAME)?;
     let truths = Truths::open(&node)?;
     let ros = Ros::open(config)?;
-    let renderer = Renderer::new(&hand_camera_scaled(image_divisor));
-    let intrinsics = camera_to_wire(renderer.camera());
+    // The camera renders with its true calibration; camera_info and the static TF carry the
+    // nominal one, as on the robot.
+    let nominal = hand_camera_scaled(image_divisor);
+    let truth = true_camera(&scene, &spec);
+    let renderer = Renderer::new(&truth.render_camera(&nominal));
+    let intrinsics = camera_to_wire(&nominal);
     let (rendered_tx, rendered) = crossbeam_channel::bounded::<Rendered>(2);
     camera_thread(
         kinematics.clone(),
         scene.clone(),
-        renderer,
+        (renderer, truth.rig()),
         ros_sim.camera_hz,
         rendered_tx,
     )?;

@@ -24,6 +24,24 @@
 //! image whose amplitude is `lowfreq_rel` of the mean `a / Z`) and per-pixel noise of
 //! `noise_rel` of it. [`disparity`] returns the map and the true `(a, b)`.
 //!
+//! On thin and transparent objects the model errs in a way of its own: the DLO's pixels get a
+//! disparity pulled a fraction `thin_bias` of the way towards the background's around them (the
+//! nearest non-DLO pixels along the row and the column): a 4–7 px wide strand is a fraction of
+//! one 14 px ViT patch of the model (at its 518 px input), and a clear tube "takes on the
+//! colour of the background" (thesis 1.2), so the network sees mostly table there; monocular
+//! and stereo networks alike give transparent surfaces the depth of what lies behind them
+//! (Ramirez et al. 2022, the Booster benchmark; the motivation of ClearGrasp, Sajjan et al.
+//! 2020). The fractions, 0.3 for the opaque cable and 0.6 for the clear tubes, are estimates:
+//! no benchmark reports this bias for DLOs.
+//!
+//! # Calibrated and simple models
+//! [`PerceptionSpec::for_condition`] is the calibrated model (issue 12): the non-affine warp's
+//! amplitude `lowfreq_rel` = 0.12, so that the mean absolute residual after the true affine is
+//! about 4.5 % of the disparity — Depth Anything V2 (ViT-L)'s zero-shot AbsRel on NYU-D (Yang
+//! et al. 2024, Table 2: 0.045; KITTI 0.074) — and the thin-object bias above.
+//! [`PerceptionSpec::for_condition_simple`] is the model before issue 12 (`lowfreq_rel` = 0.03,
+//! no thin-object bias).
+//!
 //! # Defaults per condition
 //! [`PerceptionSpec::for_condition`] encodes what the thesis reports (5.6): the cable is found on
 //! every surface (the white pattern elements of the tablecloth give false positives); the tube is
@@ -65,6 +83,8 @@ pub struct PerceptionSpec {
     pub lowfreq_rel: f64,
     /// Per-pixel noise of the relative depth, relative to its mean.
     pub noise_rel: f64,
+    /// How far the DLO's disparity is pulled towards its background's (0: not, 1: all the way).
+    pub thin_bias: f64,
 }
 
 impl PerceptionSpec {
@@ -82,11 +102,25 @@ impl PerceptionSpec {
             miss_prob: 0.0,
             lowfreq_rel: 0.0,
             noise_rel: 0.0,
+            thin_bias: 0.0,
         }
     }
 
-    /// The defaults for a DLO on a texture (see the module docs).
+    /// The calibrated model for a DLO on a texture: [`PerceptionSpec::for_condition_simple`]'s
+    /// masks with the calibrated depth errors (see the module docs).
     pub fn for_condition(kind: DloKind, texture: Texture) -> Self {
+        Self {
+            lowfreq_rel: LOWFREQ_REL,
+            thin_bias: match kind {
+                DloKind::Cable => THIN_BIAS_CABLE,
+                _ => THIN_BIAS_TUBE,
+            },
+            ..Self::for_condition_simple(kind, texture)
+        }
+    }
+
+    /// The model before issue 12 for a DLO on a texture (see the module docs).
+    pub fn for_condition_simple(kind: DloKind, texture: Texture) -> Self {
         let base = Self {
             boundary_px: 1.0,
             gaps_per_m: 0.0,
@@ -99,6 +133,7 @@ impl PerceptionSpec {
             miss_prob: 0.0,
             lowfreq_rel: 0.03,
             noise_rel: 0.005,
+            thin_bias: 0.0,
         };
         match (kind, texture) {
             (DloKind::Cable, Texture::Black) => Self {
@@ -149,6 +184,15 @@ impl PerceptionSpec {
         }
     }
 }
+
+/// The calibrated amplitude of the disparity's non-affine warp (see the module docs).
+pub const LOWFREQ_REL: f64 = 0.12;
+/// The calibrated thin-object bias of the cable's disparity.
+pub const THIN_BIAS_CABLE: f64 = 0.3;
+/// The calibrated thin-object bias of the clear tubes' disparity.
+pub const THIN_BIAS_TUBE: f64 = 0.6;
+/// How far the background of a DLO pixel is searched for along its row and column, px.
+const BACKGROUND_SEARCH_PX: usize = 40;
 
 /// Lattice spacing of the boundary's noise field, px.
 const CELL_PX: usize = 12;
@@ -311,9 +355,46 @@ pub fn disparity(
     };
     let far = finite.iter().copied().fold(f64::INFINITY, f64::min);
     let far = if far.is_finite() { far } else { 0.0 };
-    let values = Grid::from_fn(w, h, |u, v| {
+    let inverse = |u: usize, v: usize| {
         let z = f64::from(*view.depth.at(u, v));
-        let inv = if z.is_finite() && z > 0.0 { a / z } else { far };
+        (z.is_finite() && z > 0.0).then(|| a / z)
+    };
+    let is_dlo = |u: usize, v: usize| {
+        matches!(
+            view.hits.at(u, v).surface,
+            Surface::Strand(_) | Surface::Attachment(_)
+        )
+    };
+    // The background's inverse depth around a DLO pixel: the mean of the nearest non-DLO pixels
+    // in the four directions.
+    let background = |u: usize, v: usize| -> Option<f64> {
+        let (mut sum, mut n) = (0.0, 0.0);
+        let steps: [(isize, isize); 4] = [(1, 0), (-1, 0), (0, 1), (0, -1)];
+        for (du, dv) in steps {
+            for k in 1..=BACKGROUND_SEARCH_PX as isize {
+                let (x, y) = (u as isize + du * k, v as isize + dv * k);
+                if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
+                    break;
+                }
+                let (x, y) = (x as usize, y as usize);
+                if !is_dlo(x, y) {
+                    if let Some(d) = inverse(x, y) {
+                        sum += d;
+                        n += 1.0;
+                    }
+                    break;
+                }
+            }
+        }
+        (n > 0.0).then(|| sum / n)
+    };
+    let values = Grid::from_fn(w, h, |u, v| {
+        let mut inv = inverse(u, v).unwrap_or(far);
+        if spec.thin_bias > 0.0 && is_dlo(u, v) {
+            if let Some(bg) = background(u, v) {
+                inv += spec.thin_bias * (bg - inv);
+            }
+        }
         let lowfreq: f64 = waves
             .iter()
             .map(|(kx, ky, ph)| (kx * u as f64 + ky * v as f64 + ph).sin())
@@ -368,7 +449,7 @@ mod tests {
     #[test]
     fn disparity_is_an_affine_of_inverse_depth_up_to_its_distortion() {
         let (_, view) = view(DloKind::Cable, Texture::Black);
-        let spec = PerceptionSpec::for_condition(DloKind::Cable, Texture::Black);
+        let spec = PerceptionSpec::for_condition_simple(DloKind::Cable, Texture::Black);
         let mut rng = ChaCha8Rng::seed_from_u64(9);
         let (d, (a, b)) = disparity(&view, &spec, &mut rng);
         // Least-squares affine of 1/Z onto d recovers (a, b) to within the distortion's size,
@@ -452,6 +533,65 @@ mod tests {
                 if (other.arc_m - arc).abs() < 1e-4 && other.surface == view.hits.at(u, v).surface {
                     assert!(!*m.at(x, y));
                 }
+            }
+        }
+    }
+
+    /// The calibrated warp leaves a mean absolute residual after the true affine of about
+    /// Depth Anything V2's AbsRel on NYU-D (0.045): within [0.03, 0.06] averaged over 8 draws.
+    #[test]
+    fn the_calibrated_warp_has_depth_anythings_relative_error() {
+        let (_, view) = view(DloKind::Cable, Texture::Wood);
+        let spec = PerceptionSpec::for_condition(DloKind::Cable, Texture::Wood);
+        let mut total = 0.0;
+        for seed in 0..8 {
+            let (d, (a, b)) = disparity(&view, &spec, &mut ChaCha8Rng::seed_from_u64(seed));
+            let (mut sum, mut n) = (0.0, 0.0);
+            for v in (0..480).step_by(4) {
+                for u in (0..640).step_by(4) {
+                    let z = f64::from(*view.depth.at(u, v));
+                    if z.is_finite() && z > 0.0 && !*view.mask.at(u, v) {
+                        let truth = a / z + b;
+                        sum += (f64::from(*d.at(u, v)) - truth).abs() / truth;
+                        n += 1.0;
+                    }
+                }
+            }
+            total += sum / n;
+        }
+        let abs_rel = total / 8.0;
+        assert!((0.03..=0.06).contains(&abs_rel), "{abs_rel}");
+    }
+
+    /// With no other depth error, a thin bias of 1 gives the DLO's pixels the background's
+    /// disparity, and 0.5 half way; the background itself is untouched.
+    #[test]
+    fn the_thin_bias_pulls_the_dlo_towards_its_background() {
+        let (_, view) = view(DloKind::Tube, Texture::Black);
+        let with = |bias: f64| {
+            let spec = PerceptionSpec {
+                thin_bias: bias,
+                ..PerceptionSpec::exact()
+            };
+            disparity(&view, &spec, &mut ChaCha8Rng::seed_from_u64(4))
+        };
+        let (exact, _) = with(0.0);
+        let (full, _) = with(1.0);
+        let (half, _) = with(0.5);
+        let (mut moved, mut mean) = (0.0, 0.0);
+        for (u, v) in view.mask.foreground() {
+            let (e, f, h) = (*exact.at(u, v), *full.at(u, v), *half.at(u, v));
+            assert!((h - (e + 0.5 * (f - e))).abs() < 1e-5);
+            moved += f64::from(e - f);
+            mean += f64::from(e);
+        }
+        // The strand lies on the table: on average its background is a little farther
+        // (smaller disparity), by about its diameter's worth (~1 % of the disparity at 0.5 m).
+        let rel = moved / mean;
+        assert!(rel > 0.0 && rel < 0.02, "{rel}");
+        for (u, v) in [(5, 5), (630, 470)] {
+            if !*view.mask.at(u, v) {
+                assert_eq!(exact.at(u, v), full.at(u, v));
             }
         }
     }

@@ -31,7 +31,7 @@ use crate::emulate::{disparity, segment, PerceptionSpec};
 use crate::gripper::{GraspOutcome, Gripper};
 use crate::layout::Scene;
 use crate::render::Renderer;
-use crate::rig::{hand_camera, Rig};
+use crate::rig::{hand_camera, Rig, TrueCamera};
 use crate::robot::{RobotSpec, SimRobot};
 use crate::synth::reference_spline;
 
@@ -40,20 +40,65 @@ use crate::synth::reference_spline;
 pub enum Perception {
     /// The exact masks and an exact affine of inverse depth.
     Exact,
-    /// The defaults of the scene's DLO and texture ([`PerceptionSpec::for_condition`]).
+    /// The calibrated defaults of the scene's DLO and texture
+    /// ([`PerceptionSpec::for_condition`]).
     Modelled,
+    /// The calibrated defaults with the depth model's errors changed: the thin-object bias
+    /// scaled by `thin`, the non-affine warp's amplitude set to `warp_rel`.
+    ModelledDepth {
+        /// Factor on the thin-object bias.
+        thin: f64,
+        /// The warp's amplitude ([`PerceptionSpec::lowfreq_rel`]).
+        warp_rel: f64,
+    },
+    /// The model before issue 12 ([`PerceptionSpec::for_condition_simple`]).
+    ModelledSimple,
     /// These errors.
     Custom(PerceptionSpec),
 }
 
 impl Perception {
-    /// Parses `modelled` or `exact`.
+    /// Parses `modelled`, `modelled-simple` or `exact`; `modelled` takes the overrides
+    /// `thin=` (a factor on the thin-object bias of the depth) and `warp_rel=` (the amplitude of
+    /// its non-affine warp), e.g. `modelled,thin=0,warp_rel=0.03` (= `modelled-simple`).
     pub fn parse(name: &str) -> Result<Perception, String> {
-        match name {
-            "modelled" => Ok(Perception::Modelled),
-            "exact" => Ok(Perception::Exact),
-            other => Err(format!("{other}: expected `modelled` or `exact`")),
+        let mut parts = name.split(',');
+        let base = match parts.next().unwrap_or_default() {
+            "modelled" => Perception::Modelled,
+            "modelled-simple" => Perception::ModelledSimple,
+            "exact" => Perception::Exact,
+            other => {
+                return Err(format!(
+                    "{other}: expected `modelled`, `modelled-simple` or `exact` (`modelled` with ,thin=..,warp_rel=..)"
+                ))
+            }
+        };
+        let (mut thin, mut warp_rel) = (1.0, crate::emulate::LOWFREQ_REL);
+        let mut any = false;
+        for part in parts {
+            if base != Perception::Modelled {
+                return Err(format!("{name}: only `modelled` takes overrides"));
+            }
+            let (key, value) = part
+                .split_once('=')
+                .ok_or_else(|| format!("{name}: `{part}` is not key=value"))?;
+            let v: f64 = value
+                .parse()
+                .ok()
+                .filter(|v: &f64| v.is_finite() && *v >= 0.0)
+                .ok_or_else(|| format!("{name}: {key}={value} is not a number >= 0"))?;
+            match key {
+                "thin" => thin = v,
+                "warp_rel" => warp_rel = v,
+                other => return Err(format!("{name}: unknown key `{other}` (thin, warp_rel)")),
+            }
+            any = true;
         }
+        Ok(if any {
+            Perception::ModelledDepth { thin, warp_rel }
+        } else {
+            base
+        })
     }
 }
 
@@ -77,6 +122,17 @@ impl EpisodeSettings {
             Perception::Exact => PerceptionSpec::exact(),
             Perception::Modelled => {
                 PerceptionSpec::for_condition(scene.spec.kind, scene.spec.texture)
+            }
+            Perception::ModelledDepth { thin, warp_rel } => {
+                let spec = PerceptionSpec::for_condition(scene.spec.kind, scene.spec.texture);
+                PerceptionSpec {
+                    thin_bias: spec.thin_bias * thin,
+                    lowfreq_rel: warp_rel,
+                    ..spec
+                }
+            }
+            Perception::ModelledSimple => {
+                PerceptionSpec::for_condition_simple(scene.spec.kind, scene.spec.texture)
             }
             Perception::Custom(spec) => spec,
         }
@@ -262,6 +318,17 @@ pub const ROBOT_STREAM: u64 = 1;
 pub const PERCEPTION_STREAM: u64 = 2;
 /// The random stream of the wrist force sensor's noise on ROS (`hsr-ros-sim`, [`stream_seed`]).
 pub const WRENCH_STREAM: u64 = 3;
+/// The random stream of the hand camera's calibration errors ([`stream_seed`],
+/// [`true_camera`]).
+pub const CAMERA_STREAM: u64 = 4;
+
+/// The hand camera as it truly is in an episode of `scene` under `robot`: the calibration
+/// errors drawn from the scene's camera stream. Every driver (this runner, the graph's camera
+/// and emulated perception, the ROS simulator) renders with it and hands the method the nominal
+/// camera.
+pub fn true_camera(scene: &Scene, robot: &RobotSpec) -> TrueCamera {
+    robot.camera.draw(stream_seed(scene, CAMERA_STREAM))
+}
 
 /// Seed of one of the episode's random streams, from the scene's seed and spec. The process
 /// graph draws from the same streams in the same order, so it reproduces the episode exactly.
@@ -283,6 +350,10 @@ struct Run<'a> {
     clock: &'a dyn Clock,
     perception: PerceptionSpec,
     robot: SimRobot,
+    /// Where the camera truly sits on the palm.
+    true_rig: Rig,
+    /// The renderer of the true intrinsics, when they differ from the nominal ones.
+    true_renderer: Option<Renderer>,
     /// The palm pose the robot reported when its last move settled (once per move, as the
     /// robot's state message): the pose of the frame captured there and the control law's start.
     reported: Pose<World, Palm>,
@@ -308,6 +379,7 @@ impl<'a> Run<'a> {
         let perception = settings.perception_spec(scene);
         let mut robot = SimRobot::new(settings.robot, start, stream_seed(scene, ROBOT_STREAM));
         let reported = robot.report_palm();
+        let truth = true_camera(scene, &settings.robot);
         Self {
             sim,
             scene,
@@ -316,6 +388,8 @@ impl<'a> Run<'a> {
             clock,
             perception,
             robot,
+            true_rig: truth.rig(),
+            true_renderer: truth.camera(sim.camera()).map(|c| Renderer::new(&c)),
             reported,
             perception_rng: ChaCha8Rng::seed_from_u64(stream_seed(scene, PERCEPTION_STREAM)),
             views: Vec::new(),
@@ -334,13 +408,15 @@ impl<'a> Run<'a> {
     /// Captures a view at the robot's current pose; returns frame 0's relative depth when asked.
     fn capture(&mut self, with_depth: bool) -> Option<(Grid<f32>, (f64, f64))> {
         let i = self.views.len();
-        let true_camera = self.sim.rig.camera(&self.robot.true_palm());
+        // The true camera, at the palm's pose when the image is exposed.
+        let true_camera = self.true_rig.camera(&self.robot.view_palm());
         let view = self.timed(format!("render[{i}]"), |r| {
+            let renderer = r.true_renderer.as_ref().unwrap_or(&r.sim.renderer);
             // Shading only when the images are kept: the method never sees them.
             if r.settings.keep_images {
-                r.sim.renderer.render_scene(&true_camera, r.scene)
+                renderer.render_scene(&true_camera, r.scene)
             } else {
-                r.sim.renderer.trace_scene(&true_camera, r.scene)
+                renderer.trace_scene(&true_camera, r.scene)
             }
         });
         let (mask, depth) = self.timed(format!("perceive[{i}]"), |r| {
@@ -640,5 +716,49 @@ mod tests {
             after < 0.5 * before,
             "correction leaves {after} of {before} m"
         );
+    }
+
+    /// The true-vs-reported split flows through the runner: with only the hand–eye error on,
+    /// every view's reported camera differs from its true one by the same mounting error,
+    /// the episode's draw ([`true_camera`]); under `exact` they agree bit for bit.
+    #[test]
+    fn the_hand_eye_error_is_the_same_in_every_view_of_an_episode() {
+        let sim = Simulator::default();
+        let method = Reconstructor::new(sim.camera().clone(), Config::thesis());
+        let scene = Scene::generate(SceneSpec {
+            kind: DloKind::Cable,
+            texture: Texture::Black,
+            layout: Layout::Arc,
+            seed: 3,
+        });
+        let robot = RobotSpec::parse("hsr,drift=0,arm=0,field=0,skew=0,intrinsics=0").unwrap();
+        let settings = EpisodeSettings {
+            perception: Perception::Exact,
+            robot,
+            ..EpisodeSettings::default()
+        };
+        let e = sim.run_episode(&scene, &method, &settings, &StepClock::new(1000));
+        assert!(e.views.len() >= 3);
+        let truth = true_camera(&scene, &robot);
+        // reported = palm · nominal, true = palm · true mounting.
+        let expected = crate::rig::palm_from_camera().inverse() * truth.palm_from_camera;
+        assert!(expected.translation().norm() > 1e-5);
+        for v in &e.views {
+            let d = v.frame.world_from_camera.inverse() * v.true_world_from_camera;
+            assert!((d.translation() - expected.translation()).norm() < 1e-9);
+            assert!(d.rotation().angle_to(&expected.rotation()) < 1e-9);
+        }
+        let exact = EpisodeSettings {
+            perception: Perception::Exact,
+            robot: RobotSpec::exact(),
+            ..EpisodeSettings::default()
+        };
+        let e = sim.run_episode(&scene, &method, &exact, &StepClock::new(1000));
+        for v in &e.views {
+            assert_eq!(
+                v.frame.world_from_camera,
+                v.true_world_from_camera.canonical()
+            );
+        }
     }
 }

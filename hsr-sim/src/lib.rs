@@ -13,7 +13,9 @@
 //!   texture (gaps, missed ends, wobbly edges, false positives, attachments; an unknown affine of
 //!   inverse depth with low-frequency distortion).
 //! - [`robot`]: the gripper goes where it is told within reach; reported poses carry odometry
-//!   drift that grows with motion and a small arm error. [`gripper`]: the grasp success model.
+//!   drift that grows with motion, the arm's correlated kinematic error ([`arm_error`]), encoder
+//!   noise and the skew between an image and its pose ([`skew`]); the camera's true calibration
+//!   differs from the nominal one ([`rig::CameraErrorSpec`]). [`gripper`]: the grasp success model.
 //! - [`episode`]: the closed loop driving the real pipeline; [`export`]: an episode as a capture
 //!   folder with its ground truth, which `reconstruct` replays to the identical spline.
 //! - [`synth`] and [`perception`]: the earlier open-loop captures (views approach the true
@@ -22,6 +24,7 @@
 //! Everything is reproducible from a seed (ChaCha8, whose stream is fixed across versions).
 
 pub mod appearance;
+pub mod arm_error;
 pub mod emulate;
 pub mod episode;
 pub mod export;
@@ -32,6 +35,7 @@ pub mod render;
 pub mod rig;
 pub mod robot;
 pub mod scene;
+pub mod skew;
 pub mod synth;
 
 pub use emulate::PerceptionSpec;
@@ -41,7 +45,7 @@ pub use gripper::{GraspFailure, GraspOutcome, Gripper};
 pub use layout::{Attachment, AttachmentKind, DloKind, Layout, Scene, SceneSpec, Texture};
 pub use perception::{disturb_mask, disturb_pose, NoiseSpec};
 pub use render::{render_view, RenderedView};
-pub use rig::{hand_camera, palm_from_camera, Rig};
+pub use rig::{hand_camera, palm_from_camera, CameraErrorSpec, Rig, TrueCamera};
 pub use robot::{RobotSpec, SimRobot};
 pub use scene::{generate_dlo, Dlo, DloSpec, Table};
 pub use synth::{synthesize, write_synthetic_capture, SynthOptions, SynthSummary, Synthetic};

@@ -10,6 +10,10 @@ use dlo_core::camera::{Camera, Distortion};
 use dlo_core::grasp::{control_step, downward_orientation};
 use dlo_core::pose::{look_at, CameraOptical, Palm, Pose, World};
 use nalgebra::{Point3, UnitQuaternion, Vector3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::perception::gaussian;
 
 /// The simulated hand camera: 640 × 480, f = 460 px (≈ 70° horizontal field of view), barrel
 /// distortion typical of a wide-angle board lens.
@@ -38,7 +42,11 @@ pub fn hand_camera() -> Camera {
 /// small recordings: focal lengths divided, the principal point moved so that the image covers
 /// the same field of view (pixel centres at integer coordinates), distortion unchanged.
 pub fn hand_camera_scaled(divisor: u32) -> Camera {
-    let full = hand_camera();
+    scale_camera(&hand_camera(), divisor)
+}
+
+/// `full` with its resolution divided by `divisor`, as [`hand_camera_scaled`] does it.
+pub fn scale_camera(full: &Camera, divisor: u32) -> Camera {
     let k = f64::from(divisor.max(1));
     // The full camera is valid and scaling keeps it so (sizes ≥ 1, positive focal lengths).
     #[allow(clippy::unwrap_used)]
@@ -58,6 +66,135 @@ pub fn hand_camera_scaled(divisor: u32) -> Camera {
 /// the palm's (optical z = palm z, the approach axis).
 pub fn palm_from_camera() -> Pose<Palm, CameraOptical> {
     Pose::from_parts(Vector3::new(0.0, 0.03, 0.0), UnitQuaternion::identity())
+}
+
+/// How wrong the hand camera's calibration is: the method uses the nominal intrinsics
+/// ([`hand_camera`]) and mounting ([`palm_from_camera`]); the true ones differ by an error drawn
+/// once per episode (a calibration does not change during a trial).
+///
+/// - **Extrinsic (hand–eye)**: a rigid perturbation of `palm_from_camera`, `extrinsic_sigma_m`
+///   per axis and `extrinsic_sigma_rad` per axis (a rotation vector in the camera frame).
+/// - **Intrinsic**: `fx`, `fy` each scaled by `1 + focal_sigma_rel · N(0, 1)`, `cx`, `cy` each
+///   moved by `principal_sigma_px · N(0, 1)` (full-resolution pixels); distortion unchanged.
+///
+/// The numbers and their sources are in [`crate::robot::RobotSpec::hsr`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraErrorSpec {
+    /// Standard deviation of the mounting's position per axis, m.
+    pub extrinsic_sigma_m: f64,
+    /// Standard deviation of the mounting's rotation per axis, rad.
+    pub extrinsic_sigma_rad: f64,
+    /// Relative standard deviation of each focal length.
+    pub focal_sigma_rel: f64,
+    /// Standard deviation of each principal-point coordinate, px (640 × 480).
+    pub principal_sigma_px: f64,
+}
+
+impl CameraErrorSpec {
+    /// A perfectly calibrated camera.
+    pub fn exact() -> Self {
+        Self {
+            extrinsic_sigma_m: 0.0,
+            extrinsic_sigma_rad: 0.0,
+            focal_sigma_rel: 0.0,
+            principal_sigma_px: 0.0,
+        }
+    }
+
+    /// The true camera of one episode, drawn from `seed` (the draws are made whatever the
+    /// sigmas, so that turning one error off leaves the others' draws unchanged).
+    pub fn draw(&self, seed: u64) -> TrueCamera {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut n = || gaussian(&mut rng);
+        let (dt, dr) = (
+            Vector3::new(n(), n(), n()) * self.extrinsic_sigma_m,
+            Vector3::new(n(), n(), n()) * self.extrinsic_sigma_rad,
+        );
+        let (dfx, dfy, dcx, dcy) = (n(), n(), n(), n());
+        let nominal = palm_from_camera();
+        let palm_from_camera = if dt == Vector3::zeros() && dr == Vector3::zeros() {
+            nominal
+        } else {
+            nominal * Pose::from_parts(dt, UnitQuaternion::from_scaled_axis(dr))
+        };
+        let intrinsics = if self.focal_sigma_rel == 0.0 && self.principal_sigma_px == 0.0 {
+            None
+        } else {
+            Some(IntrinsicsError {
+                fx_scale: 1.0 + self.focal_sigma_rel * dfx,
+                fy_scale: 1.0 + self.focal_sigma_rel * dfy,
+                cx_px: self.principal_sigma_px * dcx,
+                cy_px: self.principal_sigma_px * dcy,
+            })
+        };
+        TrueCamera {
+            palm_from_camera,
+            intrinsics,
+        }
+    }
+}
+
+/// How the true intrinsics differ from the nominal ones.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IntrinsicsError {
+    /// True `fx` over nominal.
+    pub fx_scale: f64,
+    /// True `fy` over nominal.
+    pub fy_scale: f64,
+    /// True `cx` minus nominal, px at 640 × 480.
+    pub cx_px: f64,
+    /// True `cy` minus nominal, px at 640 × 480.
+    pub cy_px: f64,
+}
+
+/// The hand camera as it truly is in one episode ([`CameraErrorSpec::draw`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrueCamera {
+    /// The true mounting.
+    pub palm_from_camera: Pose<Palm, CameraOptical>,
+    /// The intrinsics' error; `None`: the nominal ones exactly.
+    pub intrinsics: Option<IntrinsicsError>,
+}
+
+impl TrueCamera {
+    /// The nominal camera, exactly.
+    pub fn nominal() -> Self {
+        Self {
+            palm_from_camera: palm_from_camera(),
+            intrinsics: None,
+        }
+    }
+
+    /// The rig that places the camera truly.
+    pub fn rig(&self) -> Rig {
+        Rig {
+            palm_from_camera: self.palm_from_camera,
+        }
+    }
+
+    /// The camera that renders the images when the method assumes `nominal`: the true one, or
+    /// `nominal` itself when the intrinsics are exact.
+    pub fn render_camera(&self, nominal: &Camera) -> Camera {
+        self.camera(nominal).unwrap_or_else(|| nominal.clone())
+    }
+
+    /// The true camera whose nominal calibration is `nominal` (the hand camera at any
+    /// resolution: the principal point's error scales with the width over 640); `None` when the
+    /// intrinsics are exact (render with the nominal camera).
+    pub fn camera(&self, nominal: &Camera) -> Option<Camera> {
+        let e = self.intrinsics?;
+        let k = nominal.width() as f64 / 640.0;
+        Camera::new(
+            nominal.width(),
+            nominal.height(),
+            nominal.fx() * e.fx_scale,
+            nominal.fy() * e.fy_scale,
+            nominal.cx() + e.cx_px * k,
+            nominal.cy() + e.cy_px * k,
+            nominal.distortion(),
+        )
+        .ok()
+    }
 }
 
 /// The robot's camera rig: palm poses ↔ camera poses.

@@ -10,10 +10,11 @@ use dlo_core::pose::{CameraOptical, Pose, World};
 use dlo_ipc::convert::{pose_from_wire, ConvertError};
 use dlo_ipc::{GraphNode, PortError};
 use hsr_sim::emulate::{disparity, segment, PerceptionSpec};
-use hsr_sim::episode::{stream_seed, Perception as SimPerception, PERCEPTION_STREAM};
+use hsr_sim::episode::{stream_seed, true_camera, Perception as SimPerception, PERCEPTION_STREAM};
 use hsr_sim::layout::{Scene, SceneSpec};
 use hsr_sim::render::Renderer;
 use hsr_sim::rig::hand_camera_scaled;
+use hsr_sim::robot::RobotSpec;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::service::ipc;
 use rand::SeedableRng;
@@ -35,6 +36,14 @@ pub enum EmulatedError {
         /// The value.
         scene: String,
         /// Why it is not a scene.
+        reason: String,
+    },
+    /// `[sim] robot` is not a robot model (`hsr`, `hsr-simple` or `exact`, with overrides).
+    #[error("sim.robot `{robot}`: {reason}")]
+    Robot {
+        /// The value.
+        robot: String,
+        /// Why it is not a robot.
         reason: String,
     },
     /// `[sim] perception` is neither `modelled` nor `exact`.
@@ -82,11 +91,13 @@ pub struct Emulated {
 
 impl Emulated {
     /// The emulation of `[sim]` (`scene`, `perception` = `modelled`/`exact`, the camera's
-    /// `image_divisor`), reading the camera truths on `node`.
+    /// `image_divisor`; the robot model `robot` for the camera's true intrinsics, with which
+    /// it traces the views as the camera rendered them), reading the camera truths on `node`.
     pub fn new(
         node: &GraphNode,
         scene_id: &str,
         perception: &str,
+        robot: &str,
         image_divisor: u32,
     ) -> Result<Self, EmulatedError> {
         let spec = SceneSpec::parse_id(scene_id).map_err(|reason| EmulatedError::Scene {
@@ -98,6 +109,12 @@ impl Emulated {
             perception: perception.to_string(),
             reason,
         })?;
+        let robot_spec = RobotSpec::parse(robot).map_err(|reason| EmulatedError::Robot {
+            robot: robot.to_string(),
+            reason,
+        })?;
+        let camera =
+            true_camera(&scene, &robot_spec).render_camera(&hand_camera_scaled(image_divisor));
         let settings = hsr_sim::episode::EpisodeSettings {
             perception: mode,
             ..Default::default()
@@ -110,7 +127,7 @@ impl Emulated {
             spec: settings.perception_spec(&scene),
             rng: ChaCha8Rng::seed_from_u64(stream_seed(&scene, PERCEPTION_STREAM)),
             scene,
-            renderer: Renderer::new(&hand_camera_scaled(image_divisor)),
+            renderer: Renderer::new(&camera),
             truths_in,
             truths: VecDeque::with_capacity(TRUTHS_KEPT),
         })

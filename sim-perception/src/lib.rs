@@ -38,8 +38,14 @@ pub enum SimPerceptionError {
 pub fn run(config: &GraphConfig) -> Result<PerceptionSummary, SimPerceptionError> {
     let sim = config.sim("sim-perception")?;
     let node = config.graph.node(Role::SimPerception.name())?;
-    let backend = Emulated::new(&node, &sim.scene, &sim.perception, sim.image_divisor)
-        .map_err(SimPerceptionError::Setup)?;
+    let backend = Emulated::new(
+        &node,
+        &sim.scene,
+        &sim.perception,
+        &sim.robot,
+        sim.image_divisor,
+    )
+    .map_err(SimPerceptionError::Setup)?;
     Ok(perception_worker::serve(
         &node,
         backend,

@@ -3,9 +3,10 @@
 //! It owns the simulator's robot model ([`SimRobot`]: reach, odometry drift, arm error) and
 //! gripper, starts at the rig's initial pose in front of the scene's table, and then does what
 //! the real robot's adapter would: executes the rt-loop's motion commands and reports its
-//! state. Once a move settles it reports the pose *it believes* (drift and a fresh arm error
-//! included) on the robot-state service, and the true pose on the simulator's own truth service,
-//! which only the simulated camera and the recorder read. A grasp command moves and closes the
+//! state. Once a move settles it reports the pose *it believes* for the view there (drift, the
+//! arm's error and the image–pose skew included: `hsr_sim::robot`) on the robot-state service,
+//! and the true pose at that view's exposure on the simulator's own truth service, which only
+//! the simulated camera and the recorder read; a grasp's truth is the settled palm. A grasp command moves and closes the
 //! gripper; the gripper model's verdict goes out with the truth. A command out of reach or not
 //! finite is refused without motion and reported as a fault.
 //!
@@ -199,7 +200,7 @@ pub fn run(config: &GraphConfig) -> Result<RobotSummary, SimRobotError> {
     publish(
         0,
         &reported,
-        (TruthKind::Palm, &robot.true_palm(), 0),
+        (TruthKind::Palm, &robot.view_palm(), 0),
         false,
         0,
     )?;
@@ -216,7 +217,7 @@ pub fn run(config: &GraphConfig) -> Result<RobotSummary, SimRobotError> {
         summary.commands += 1;
         match execute(&mut robot, &command, closed, monotonic_ns()) {
             Done::Refused(fault) => {
-                let truth = robot.true_palm();
+                let truth = robot.view_palm();
                 publish(
                     command.seq,
                     &reported,
@@ -228,7 +229,11 @@ pub fn run(config: &GraphConfig) -> Result<RobotSummary, SimRobotError> {
             Done::Held => {
                 // The safe state: nothing moves, the gripper stays as it is, and the state
                 // still names the last executed motion (no new view is due).
-                let truth = robot.true_palm();
+                let truth = if closed {
+                    robot.true_palm()
+                } else {
+                    robot.view_palm()
+                };
                 publish(
                     last_done,
                     &reported,
@@ -241,7 +246,7 @@ pub fn run(config: &GraphConfig) -> Result<RobotSummary, SimRobotError> {
                 summary.moves += 1;
                 last_done = command.seq;
                 reported = robot.report_palm();
-                let truth = robot.true_palm();
+                let truth = robot.view_palm();
                 publish(
                     command.seq,
                     &reported,
