@@ -383,9 +383,10 @@ pub enum SegmentationStrategy {
 pub struct SimSection {
     /// Scene id, e.g. `cable-black-s-curve-s1`.
     pub scene: String,
-    /// `modelled` or `exact`.
+    /// `modelled`, `modelled-simple` or `exact` (with overrides: `hsr_sim::episode::Perception`).
     pub perception: String,
-    /// `hsr` or `exact`, with optional overrides (`hsr,arm_mm=0`).
+    /// `hsr`, `hsr-simple` or `exact`, with optional overrides (`hsr,field=0`:
+    /// `hsr_sim::robot::RobotSpec::parse`).
     pub robot: String,
     /// Divides the hand camera's resolution (1: 640 × 480), for small recordings.
     #[serde(default = "one_u32", skip_serializing_if = "is_one")]

@@ -358,7 +358,7 @@ pub fn write(out: &Path, records: &[EpisodeRecord], opts: &BenchOptions) -> anyh
     let _ = writeln!(s, "# Simulated benchmark: the thesis' 54-scene matrix\n");
     let _ = writeln!(
         s,
-        "{} scenes (3 DLOs × 3 textures × 6 configurations, seed {}), perception {}, robot drift {}, {} worker(s).\n",
+        "{} scenes (3 DLOs × 3 textures × 6 configurations, seed {}), perception {}, robot {}, {} worker(s).\n",
         records.len() / names.len().max(1),
         opts.seed,
         match opts.settings.perception {
@@ -368,17 +368,7 @@ pub fn write(out: &Path, records: &[EpisodeRecord], opts: &BenchOptions) -> anyh
             Perception::ModelledSimple => "modelled per DLO and texture (before issue 12)",
             Perception::Custom(_) => "custom",
         },
-        if opts.settings.robot.drift_translation_per_m > 0.0 || opts.settings.robot.arm_sigma_m > 0.0 {
-            format!(
-                "{:.1} %/m + {:.2}°/m, arm {:.1} mm / {:.2}°",
-                opts.settings.robot.drift_translation_per_m * 100.0,
-                opts.settings.robot.drift_yaw_per_m.to_degrees(),
-                opts.settings.robot.arm_sigma_m * 1e3,
-                opts.settings.robot.arm_sigma_rad.to_degrees()
-            )
-        } else {
-            "none (exact poses)".into()
-        },
+        robot_line(&opts.settings.robot),
         opts.jobs
     );
     let _ = writeln!(
@@ -509,4 +499,59 @@ pub fn write(out: &Path, records: &[EpisodeRecord], opts: &BenchOptions) -> anyh
     );
     write_atomic(&out.join("summary.md"), s.as_bytes())?;
     Ok(())
+}
+
+/// The robot model's error sources in one line of the report.
+fn robot_line(r: &hsr_sim::robot::RobotSpec) -> String {
+    let mut parts = Vec::new();
+    if r.drift_translation_per_m > 0.0 || r.drift_yaw_per_m > 0.0 {
+        parts.push(format!(
+            "drift {:.1} %/m + {:.2}°/m",
+            r.drift_translation_per_m * 100.0,
+            r.drift_yaw_per_m.to_degrees()
+        ));
+    }
+    if !r.arm_field.is_off() {
+        parts.push(format!(
+            "arm field {:.1} mm / {:.2}° (ℓ {:.2} m)",
+            r.arm_field.sigma_m * 1e3,
+            r.arm_field.sigma_rad.to_degrees(),
+            r.arm_field.length_m
+        ));
+    }
+    if r.arm_sigma_m > 0.0 || r.arm_sigma_rad > 0.0 {
+        parts.push(format!(
+            "arm {:.1} mm / {:.2}° per report",
+            r.arm_sigma_m * 1e3,
+            r.arm_sigma_rad.to_degrees()
+        ));
+    }
+    let c = r.camera;
+    if c.extrinsic_sigma_m > 0.0 || c.extrinsic_sigma_rad > 0.0 {
+        parts.push(format!(
+            "hand–eye {:.1} mm / {:.2}°",
+            c.extrinsic_sigma_m * 1e3,
+            c.extrinsic_sigma_rad.to_degrees()
+        ));
+    }
+    if c.focal_sigma_rel > 0.0 || c.principal_sigma_px > 0.0 {
+        parts.push(format!(
+            "intrinsics {:.1} % / {:.1} px",
+            c.focal_sigma_rel * 100.0,
+            c.principal_sigma_px
+        ));
+    }
+    if r.skew.residual > 0.0 {
+        parts.push(format!(
+            "skew {:.0} % left, τ {:.0} ms, stamp +{:.0} ms",
+            r.skew.residual * 100.0,
+            r.skew.settle_tau_s * 1e3,
+            r.skew.stamp_latency_s * 1e3
+        ));
+    }
+    if parts.is_empty() {
+        "exact (no pose or camera error)".into()
+    } else {
+        parts.join(", ")
+    }
 }

@@ -55,10 +55,11 @@ pub struct EpisodeOptions {
     /// `thesis`, `default` or a TOML file.
     #[arg(long, default_value = "default")]
     pub config: String,
-    /// `modelled` or `exact` masks.
+    /// `modelled`, `modelled-simple` or `exact` masks and depth (see `bench --help`).
     #[arg(long, default_value = "modelled")]
     pub perception: String,
-    /// `hsr` or `exact` poses, optionally with overrides (see `bench --help`).
+    /// `hsr`, `hsr-simple` or `exact` poses and camera, optionally with overrides (see
+    /// `bench --help`).
     #[arg(long, default_value = "hsr")]
     pub robot: String,
 }
@@ -178,11 +179,14 @@ pub enum Command {
         /// Worker threads (default: all cores).
         #[arg(long)]
         jobs: Option<usize>,
-        /// `modelled` (per DLO and texture) or `exact` masks.
+        /// `modelled` (calibrated, per DLO and texture; overrides `modelled,thin=0,warp_rel=0.03`),
+        /// `modelled-simple` (before issue 12) or `exact` masks and depth.
         #[arg(long, default_value = "modelled")]
         perception: String,
-        /// `hsr` (odometry drift and arm error) or `exact` poses, optionally with overrides:
-        /// `hsr,drift_per_m=0.02,yaw_deg_per_m=1,arm_mm=1,arm_deg=0.1`.
+        /// `hsr` (the calibrated HSR: drift, correlated arm error, encoder noise, hand–eye and
+        /// intrinsic error, image–pose skew), `hsr-simple` (before issue 12) or `exact`,
+        /// optionally with overrides: a factor per source `hsr,field=0,eye=2` (drift, arm,
+        /// field, eye, intrinsics, skew) or values `hsr,drift_per_m=0.02,arm_mm=1`.
         #[arg(long, default_value = "hsr")]
         robot: String,
         /// Only scenes whose id contains this (e.g. `cable-black`).

@@ -761,4 +761,34 @@ mod tests {
             );
         }
     }
+
+    #[test]
+    fn the_depth_overrides_switch_the_calibrated_depth_model_back() {
+        let simple = EpisodeSettings {
+            perception: Perception::parse("modelled-simple").unwrap(),
+            ..EpisodeSettings::default()
+        };
+        let off = EpisodeSettings {
+            perception: Perception::parse("modelled,thin=0,warp_rel=0.03").unwrap(),
+            ..EpisodeSettings::default()
+        };
+        let calibrated = EpisodeSettings::default();
+        for kind in [DloKind::Cable, DloKind::Tube, DloKind::DoubleTube] {
+            for texture in [Texture::Black, Texture::Wood, Texture::Tablecloth] {
+                let scene = Scene::generate(SceneSpec {
+                    kind,
+                    texture,
+                    layout: Layout::Arc,
+                    seed: 1,
+                });
+                assert_eq!(simple.perception_spec(&scene), off.perception_spec(&scene));
+                let c = calibrated.perception_spec(&scene);
+                assert!(
+                    c.thin_bias > 0.0 && c.lowfreq_rel > simple.perception_spec(&scene).lowfreq_rel
+                );
+            }
+        }
+        assert!(Perception::parse("modelled-simple,thin=0").is_err());
+        assert!(Perception::parse("modelled,depth=1").is_err());
+    }
 }
