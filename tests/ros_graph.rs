@@ -70,6 +70,11 @@ fn dlograsp_run(master: &Master, out: &Path, through_ros: bool) -> Proc {
         SCENE,
         "--image-divisor",
         "4",
+        // The simulator behind ROS images the palm where its own motion has it at the exposure,
+        // without the calibrated profile's modelled image–pose skew (hsr_sim::skew), which
+        // sim-robot applies: the two runs agree without it.
+        "--robot",
+        "hsr,skew=0",
         "--out",
         out.to_str().unwrap(),
     ];
