@@ -197,7 +197,7 @@ pub struct Episode {
     pub references: Vec<BSpline>,
     /// The spline after each stage: the initial one, then one per cycle.
     pub splines: Vec<BSpline>,
-    /// The planned grasp.
+    /// The planned grasp (also when executing it stopped the episode).
     pub grasp: Option<Grasp>,
     /// The true palm pose at closure.
     pub true_grasp_palm: Option<Pose<World, Palm>>,
@@ -367,6 +367,8 @@ struct Run<'a> {
     views: Vec<EpisodeView>,
     timings: Vec<StageTiming>,
     descent: Option<Descent>,
+    /// The planned grasp, once planned (kept when the grasp's execution stops the episode).
+    planned: Option<Grasp>,
 }
 
 impl<'a> Run<'a> {
@@ -402,6 +404,7 @@ impl<'a> Run<'a> {
             views: Vec::new(),
             timings: Vec::new(),
             descent: None,
+            planned: None,
         }
     }
 
@@ -507,7 +510,9 @@ impl<'a> Run<'a> {
         let skipped = self.estimator.skipped().map(ToString::to_string).collect();
         let (grasp, true_grasp_palm, end) = match end {
             Ok((grasp, palm, outcome)) => (Some(grasp), Some(palm), EpisodeEnd::Grasped(outcome)),
-            Err(stopped) => (None, None, stopped),
+            // Stopped while executing the grasp (refused, or a descent that felt nothing): the
+            // plan stands in the record, as the graph's last spline state carries it.
+            Err(stopped) => (self.planned.take(), None, stopped),
         };
         let (metrics, matched_strand) = splines
             .last()
@@ -591,6 +596,7 @@ impl<'a> Run<'a> {
             ns: self.clock.now_ns().saturating_sub(t),
         });
         let grasp = grasp.ok_or_else(|| stop("grasp", "no spline".into()))?;
+        self.planned = Some(grasp.clone());
         let Some(plan) = config.grasp.descent else {
             self.robot
                 .move_to(&grasp.world_from_palm)
