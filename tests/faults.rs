@@ -544,13 +544,6 @@ fn a_guarded_descent_that_feels_nothing_ends_in_the_safe_state_with_the_gripper_
         [MotionKind::Grasp, MotionKind::Stop],
         "{lines:?}"
     );
-    // The robot's truth never reports a closure.
-    assert!(
-        run.seen
-            .truths
-            .iter()
-            .all(|t| t.kind() != Ok(TruthKind::Grasp)),
-        "the gripper never closed"
-    );
-    assert!(run.leftovers.is_empty(), "{:?}", run.leftovers);
+    // The Stop last, the gripper never closed, nothing left in shared memory.
+    assert_no_motion_after(&run, stop, "no contact");
 }

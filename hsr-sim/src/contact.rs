@@ -122,10 +122,14 @@ pub fn descend(sensor: &ForceSensor, plan: &DescentPlan, gap_m: f64, seed: u64) 
     // The tare: at rest, the force on the fingertips is that of where they start.
     let at_rest = force_at(-gap_m);
     let n = sensor.tare_samples.max(1);
-    let tare = (0..n)
-        .map(|_| bias + at_rest + gaussian(&mut rng) * sensor.noise_n)
-        .sum::<f64>()
-        / n as f64;
+    // The mean of `n` samples at rest under the true force `f`.
+    let read_at_rest = |f: f64, rng: &mut ChaCha8Rng| {
+        (0..n)
+            .map(|_| bias + f + gaussian(rng) * sensor.noise_n)
+            .sum::<f64>()
+            / n as f64
+    };
+    let tare = read_at_rest(at_rest, &mut rng);
     let dt = 1.0 / sensor.rate_hz;
     let v = plan.speed_m_s;
     let max_t = plan.max_travel_m / v;
@@ -141,11 +145,7 @@ pub fn descend(sensor: &ForceSensor, plan: &DescentPlan, gap_m: f64, seed: u64) 
             let travel = (v * t).min(plan.max_travel_m);
             // At rest where it stopped, the force of that depth, averaged as the tare was.
             let rest = force_at(travel - gap_m);
-            let felt = (0..n)
-                .map(|_| bias + rest + gaussian(&mut rng) * sensor.noise_n)
-                .sum::<f64>()
-                / n as f64
-                - tare;
+            let felt = read_at_rest(rest, &mut rng) - tare;
             return Descent {
                 travel_m: travel,
                 contact,

@@ -641,6 +641,25 @@ mod tests {
 
     use dlo_core::clock::StepClock;
 
+    /// Exact masks and poses: what the method is told is the truth.
+    fn exact() -> EpisodeSettings {
+        EpisodeSettings {
+            perception: Perception::Exact,
+            robot: RobotSpec::exact(),
+            ..EpisodeSettings::default()
+        }
+    }
+
+    /// The scene of `kind`, `texture`, `layout` and `seed`.
+    fn scene(kind: DloKind, texture: Texture, layout: Layout, seed: u64) -> Scene {
+        Scene::generate(SceneSpec {
+            kind,
+            texture,
+            layout,
+            seed,
+        })
+    }
+
     #[test]
     fn an_exact_episode_grasps_and_is_deterministic() {
         let sim = Simulator::default();
@@ -674,17 +693,8 @@ mod tests {
     #[test]
     fn the_contact_guarded_descent_grasps_where_the_plan_is_20_mm_too_high_or_too_low() {
         let sim = Simulator::default();
-        let scene = Scene::generate(SceneSpec {
-            kind: DloKind::Cable,
-            texture: Texture::Black,
-            layout: Layout::SCurve,
-            seed: 1,
-        });
-        let settings = EpisodeSettings {
-            perception: Perception::Exact,
-            robot: RobotSpec::exact(),
-            ..EpisodeSettings::default()
-        };
+        let scene = scene(DloKind::Cable, Texture::Black, Layout::SCurve, 1);
+        let settings = exact();
         let run = |tip_below_centre_m: f64, guarded: bool| {
             let mut config = Config::default_config();
             config.grasp.tip_below_centre_m = tip_below_centre_m;
@@ -729,17 +739,8 @@ mod tests {
     #[test]
     fn a_descent_that_feels_nothing_stops_with_the_gripper_open() {
         let sim = Simulator::default();
-        let scene = Scene::generate(SceneSpec {
-            kind: DloKind::Cable,
-            texture: Texture::Wood,
-            layout: Layout::Arc,
-            seed: 2,
-        });
-        let settings = EpisodeSettings {
-            perception: Perception::Exact,
-            robot: RobotSpec::exact(),
-            ..EpisodeSettings::default()
-        };
+        let scene = scene(DloKind::Cable, Texture::Wood, Layout::Arc, 2);
+        let settings = exact();
         let mut config = Config::default_config();
         // Aimed 20 mm high, allowed 5 mm below the plan: the table is 16 mm further.
         config.grasp.tip_below_centre_m = -0.02;
