@@ -221,6 +221,10 @@ fn check(ok: bool, key: &'static str, reason: &'static str) -> Result<(), Config
     }
 }
 
+fn positive(x: f64) -> bool {
+    x.is_finite() && x > 0.0
+}
+
 fn non_negative(x: f64) -> bool {
     x.is_finite() && x >= 0.0
 }
@@ -356,7 +360,6 @@ impl Config {
             "a finite value within ±0.02 (m)",
         )?;
         if let Some(d) = &self.grasp.descent {
-            let positive = |x: f64| x.is_finite() && x > 0.0;
             check(
                 positive(d.start_above_m) && d.start_above_m <= 0.2,
                 "grasp.descent.start_above_m",
@@ -396,7 +399,6 @@ impl Config {
         )?;
         check(c.cycles >= 1, "control.cycles", "at least 1")?;
         let q = &self.quality;
-        let positive = |x: f64| x.is_finite() && x > 0.0;
         check(
             non_negative(q.min_parallax_deg) && q.min_parallax_deg < 90.0,
             "quality.min_parallax_deg",
