@@ -482,57 +482,42 @@ mod tests {
         assert_eq!(c.wake_spin(), MAX_SPIN);
     }
 
-    #[test]
-    fn a_spinning_wait_sees_a_notification_from_another_thread() {
-        let p = prefix("spin_thread");
+    /// A waiter on `name`'s node spinning `spin`, notified from another thread `delay` after
+    /// the notifier's node exists: whether the wait ever returned woken.
+    fn woken_from_another_thread(name: &str, spin: Duration, delay: Duration) -> bool {
+        let p = prefix(name);
         let b = GraphNode::new(&p, "b").unwrap();
-        let wake = WakeOn::new(&b, &SPLINE_STATES).unwrap().with_spin(MAX_SPIN);
+        let wake = WakeOn::new(&b, &SPLINE_STATES).unwrap().with_spin(spin);
         let (tx, rx) = std::sync::mpsc::channel::<()>();
         let p2 = p.clone();
         let notifier = std::thread::spawn(move || {
             let a = GraphNode::new(&p2, "a").unwrap();
             let notify = Notify::new(&a, &SPLINE_STATES).unwrap();
             tx.send(()).unwrap();
-            // Within the waiter's spin, most of the time (and woken by the kernel otherwise).
-            std::thread::sleep(Duration::from_micros(200));
+            std::thread::sleep(delay);
             notify.notify();
         });
         rx.recv().unwrap();
-        let mut woken = false;
-        for _ in 0..100 {
-            if wake.wait(Duration::from_secs(1)).unwrap() {
-                woken = true;
-                break;
-            }
-        }
+        let woken = (0..100).any(|_| wake.wait(Duration::from_secs(1)).unwrap());
         notifier.join().unwrap();
-        assert!(woken, "the notification never arrived");
+        woken
+    }
+
+    #[test]
+    fn a_spinning_wait_sees_a_notification_from_another_thread() {
+        // Within the waiter's spin, most of the time (and woken by the kernel otherwise).
+        assert!(
+            woken_from_another_thread("spin_thread", MAX_SPIN, Duration::from_micros(200)),
+            "the notification never arrived"
+        );
     }
 
     #[test]
     fn a_notification_from_another_thread_wakes_a_blocked_wait() {
-        let p = prefix("thread");
-        let b = GraphNode::new(&p, "b").unwrap();
-        let wake = WakeOn::new(&b, &SPLINE_STATES).unwrap();
-        let (tx, rx) = std::sync::mpsc::channel::<()>();
-        let p2 = p.clone();
-        let notifier = std::thread::spawn(move || {
-            let a = GraphNode::new(&p2, "a").unwrap();
-            let notify = Notify::new(&a, &SPLINE_STATES).unwrap();
-            tx.send(()).unwrap();
-            // Give the listener time to block, then wake it.
-            std::thread::sleep(Duration::from_millis(3));
-            notify.notify();
-        });
-        rx.recv().unwrap();
-        let mut woken = false;
-        for _ in 0..100 {
-            if wake.wait(Duration::from_secs(1)).unwrap() {
-                woken = true;
-                break;
-            }
-        }
-        notifier.join().unwrap();
-        assert!(woken, "the notification never arrived");
+        // Time for the listener to block, then the wake-up.
+        assert!(
+            woken_from_another_thread("thread", Duration::ZERO, Duration::from_millis(3)),
+            "the notification never arrived"
+        );
     }
 }
