@@ -136,6 +136,10 @@ fn the_onnx_perception_serves_the_graph_to_a_grasp() {
         let dir = tempfile::tempdir().unwrap();
         let mut run_args = args("cable-black-s-curve-s1", "default", dir.path());
         run_args.record = true;
+        // The robot of before issue 12: under the calibrated errors the estimate's projection
+        // misses the stand-in's thin cable once and tracking re-detects, which is right but not
+        // what this test counts (tests/perceive.rs and perception-worker test tracking).
+        run_args.robot = "hsr-simple".into();
         let mut config = sim_graph_config(&run_args, &fresh_prefix()).unwrap();
         config.perception = dlo_graph::config::PerceptionSection::Onnx {
             models: models.clone(),

@@ -72,6 +72,9 @@ fn images_only_capture(dir: &Path) -> (PathBuf, Vec<Vec<bool>>) {
         "s-curve",
         "--seed",
         "1",
+        // Exact poses: this is about the perception; the robot's errors have their own tests.
+        "--robot",
+        "exact",
     ]));
     let frames_path = capture.join("frames.json");
     let mut frames = json(&frames_path);

@@ -19,7 +19,7 @@
 //!   weight is not compensated exactly. The descent takes its tare at rest before it moves, which
 //!   removes it;
 //! - 2000 N/m between fingertips and table ([`CONTACT_STIFFNESS_N_PER_M`]): 3 N, the default
-//!   contact threshold, is 1.5 mm of give, and the gripper model's 5 mm of allowed press is 10 N.
+//!   contact threshold, is 1.5 mm of give; the gripper model's limit of 20 N is 10 mm.
 //!
 //! # The descent
 //! The palm starts at rest with the fingertips above the surface, takes `tare_samples` samples,
@@ -122,10 +122,14 @@ pub fn descend(sensor: &ForceSensor, plan: &DescentPlan, gap_m: f64, seed: u64) 
     // The tare: at rest, the force on the fingertips is that of where they start.
     let at_rest = force_at(-gap_m);
     let n = sensor.tare_samples.max(1);
-    let tare = (0..n)
-        .map(|_| bias + at_rest + gaussian(&mut rng) * sensor.noise_n)
-        .sum::<f64>()
-        / n as f64;
+    // The mean of `n` samples at rest under the true force `f`.
+    let read_at_rest = |f: f64, rng: &mut ChaCha8Rng| {
+        (0..n)
+            .map(|_| bias + f + gaussian(rng) * sensor.noise_n)
+            .sum::<f64>()
+            / n as f64
+    };
+    let tare = read_at_rest(at_rest, &mut rng);
     let dt = 1.0 / sensor.rate_hz;
     let v = plan.speed_m_s;
     let max_t = plan.max_travel_m / v;
@@ -141,11 +145,7 @@ pub fn descend(sensor: &ForceSensor, plan: &DescentPlan, gap_m: f64, seed: u64) 
             let travel = (v * t).min(plan.max_travel_m);
             // At rest where it stopped, the force of that depth, averaged as the tare was.
             let rest = force_at(travel - gap_m);
-            let felt = (0..n)
-                .map(|_| bias + rest + gaussian(&mut rng) * sensor.noise_n)
-                .sum::<f64>()
-                / n as f64
-                - tare;
+            let felt = read_at_rest(rest, &mut rng) - tare;
             return Descent {
                 travel_m: travel,
                 contact,
@@ -204,7 +204,7 @@ pub fn guarded_grasp(
         .transform_point(&Point3::new(0.0, 0.0, gripper.fingertip_offset_m))
         .z;
     let gap = tip_z - gripper.surface_under_fingertips(&start, scene);
-    if gap < -gripper.compliance_m {
+    if gap < -gripper.compliance_m() {
         // The estimate lay further below the surface than the descent starts above it: the
         // unguarded approach to the start pressed the fingertips in.
         return Ok(Guarded {

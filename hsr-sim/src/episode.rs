@@ -32,7 +32,7 @@ use crate::emulate::{disparity, segment, PerceptionSpec};
 use crate::gripper::{GraspOutcome, Gripper};
 use crate::layout::Scene;
 use crate::render::Renderer;
-use crate::rig::{hand_camera, Rig};
+use crate::rig::{hand_camera, Rig, TrueCamera};
 use crate::robot::{RobotSpec, SimRobot};
 use crate::synth::reference_spline;
 
@@ -41,20 +41,65 @@ use crate::synth::reference_spline;
 pub enum Perception {
     /// The exact masks and an exact affine of inverse depth.
     Exact,
-    /// The defaults of the scene's DLO and texture ([`PerceptionSpec::for_condition`]).
+    /// The calibrated defaults of the scene's DLO and texture
+    /// ([`PerceptionSpec::for_condition`]).
     Modelled,
+    /// The calibrated defaults with the depth model's errors changed: the thin-object bias
+    /// scaled by `thin`, the non-affine warp's amplitude set to `warp_rel`.
+    ModelledDepth {
+        /// Factor on the thin-object bias.
+        thin: f64,
+        /// The warp's amplitude ([`PerceptionSpec::lowfreq_rel`]).
+        warp_rel: f64,
+    },
+    /// The model before issue 12 ([`PerceptionSpec::for_condition_simple`]).
+    ModelledSimple,
     /// These errors.
     Custom(PerceptionSpec),
 }
 
 impl Perception {
-    /// Parses `modelled` or `exact`.
+    /// Parses `modelled`, `modelled-simple` or `exact`; `modelled` takes the overrides
+    /// `thin=` (a factor on the thin-object bias of the depth) and `warp_rel=` (the amplitude of
+    /// its non-affine warp), e.g. `modelled,thin=0,warp_rel=0.03` (= `modelled-simple`).
     pub fn parse(name: &str) -> Result<Perception, String> {
-        match name {
-            "modelled" => Ok(Perception::Modelled),
-            "exact" => Ok(Perception::Exact),
-            other => Err(format!("{other}: expected `modelled` or `exact`")),
+        let mut parts = name.split(',');
+        let base = match parts.next().unwrap_or_default() {
+            "modelled" => Perception::Modelled,
+            "modelled-simple" => Perception::ModelledSimple,
+            "exact" => Perception::Exact,
+            other => {
+                return Err(format!(
+                    "{other}: expected `modelled`, `modelled-simple` or `exact` (`modelled` with ,thin=..,warp_rel=..)"
+                ))
+            }
+        };
+        let (mut thin, mut warp_rel) = (1.0, crate::emulate::LOWFREQ_REL);
+        let mut any = false;
+        for part in parts {
+            if base != Perception::Modelled {
+                return Err(format!("{name}: only `modelled` takes overrides"));
+            }
+            let (key, value) = part
+                .split_once('=')
+                .ok_or_else(|| format!("{name}: `{part}` is not key=value"))?;
+            let v: f64 = value
+                .parse()
+                .ok()
+                .filter(|v: &f64| v.is_finite() && *v >= 0.0)
+                .ok_or_else(|| format!("{name}: {key}={value} is not a number >= 0"))?;
+            match key {
+                "thin" => thin = v,
+                "warp_rel" => warp_rel = v,
+                other => return Err(format!("{name}: unknown key `{other}` (thin, warp_rel)")),
+            }
+            any = true;
         }
+        Ok(if any {
+            Perception::ModelledDepth { thin, warp_rel }
+        } else {
+            base
+        })
     }
 }
 
@@ -80,6 +125,17 @@ impl EpisodeSettings {
             Perception::Exact => PerceptionSpec::exact(),
             Perception::Modelled => {
                 PerceptionSpec::for_condition(scene.spec.kind, scene.spec.texture)
+            }
+            Perception::ModelledDepth { thin, warp_rel } => {
+                let spec = PerceptionSpec::for_condition(scene.spec.kind, scene.spec.texture);
+                PerceptionSpec {
+                    thin_bias: spec.thin_bias * thin,
+                    lowfreq_rel: warp_rel,
+                    ..spec
+                }
+            }
+            Perception::ModelledSimple => {
+                PerceptionSpec::for_condition_simple(scene.spec.kind, scene.spec.texture)
             }
             Perception::Custom(spec) => spec,
         }
@@ -141,7 +197,7 @@ pub struct Episode {
     pub references: Vec<BSpline>,
     /// The spline after each stage: the initial one, then one per cycle.
     pub splines: Vec<BSpline>,
-    /// The planned grasp.
+    /// The planned grasp (also when executing it stopped the episode).
     pub grasp: Option<Grasp>,
     /// The true palm pose at closure.
     pub true_grasp_palm: Option<Pose<World, Palm>>,
@@ -268,6 +324,17 @@ pub const ROBOT_STREAM: u64 = 1;
 pub const PERCEPTION_STREAM: u64 = 2;
 /// The random stream of the wrist force sensor's noise on ROS (`hsr-ros-sim`, [`stream_seed`]).
 pub const WRENCH_STREAM: u64 = 3;
+/// The random stream of the hand camera's calibration errors ([`stream_seed`],
+/// [`true_camera`]).
+pub const CAMERA_STREAM: u64 = 4;
+
+/// The hand camera as it truly is in an episode of `scene` under `robot`: the calibration
+/// errors drawn from the scene's camera stream. Every driver (this runner, the graph's camera
+/// and emulated perception, the ROS simulator) renders with it and hands the method the nominal
+/// camera.
+pub fn true_camera(scene: &Scene, robot: &RobotSpec) -> TrueCamera {
+    robot.camera.draw(stream_seed(scene, CAMERA_STREAM))
+}
 
 /// Seed of one of the episode's random streams, from the scene's seed and spec. The process
 /// graph draws from the same streams in the same order, so it reproduces the episode exactly.
@@ -289,6 +356,10 @@ struct Run<'a> {
     clock: &'a dyn Clock,
     perception: PerceptionSpec,
     robot: SimRobot,
+    /// Where the camera truly sits on the palm.
+    true_rig: Rig,
+    /// The renderer of the true intrinsics, when they differ from the nominal ones.
+    true_renderer: Option<Renderer>,
     /// The palm pose the robot reported when its last move settled (once per move, as the
     /// robot's state message): the pose of the frame captured there and the control law's start.
     reported: Pose<World, Palm>,
@@ -296,6 +367,8 @@ struct Run<'a> {
     views: Vec<EpisodeView>,
     timings: Vec<StageTiming>,
     descent: Option<Descent>,
+    /// The planned grasp, once planned (kept when the grasp's execution stops the episode).
+    planned: Option<Grasp>,
 }
 
 impl<'a> Run<'a> {
@@ -315,6 +388,7 @@ impl<'a> Run<'a> {
         let perception = settings.perception_spec(scene);
         let mut robot = SimRobot::new(settings.robot, start, stream_seed(scene, ROBOT_STREAM));
         let reported = robot.report_palm();
+        let truth = true_camera(scene, &settings.robot);
         Self {
             sim,
             scene,
@@ -323,11 +397,14 @@ impl<'a> Run<'a> {
             clock,
             perception,
             robot,
+            true_rig: truth.rig(),
+            true_renderer: truth.camera(sim.camera()).map(|c| Renderer::new(&c)),
             reported,
             perception_rng: ChaCha8Rng::seed_from_u64(stream_seed(scene, PERCEPTION_STREAM)),
             views: Vec::new(),
             timings: Vec::new(),
             descent: None,
+            planned: None,
         }
     }
 
@@ -342,13 +419,15 @@ impl<'a> Run<'a> {
     /// Captures a view at the robot's current pose; returns frame 0's relative depth when asked.
     fn capture(&mut self, with_depth: bool) -> Option<(Grid<f32>, (f64, f64))> {
         let i = self.views.len();
-        let true_camera = self.sim.rig.camera(&self.robot.true_palm());
+        // The true camera, at the palm's pose when the image is exposed.
+        let true_camera = self.true_rig.camera(&self.robot.view_palm());
         let view = self.timed(format!("render[{i}]"), |r| {
+            let renderer = r.true_renderer.as_ref().unwrap_or(&r.sim.renderer);
             // Shading only when the images are kept: the method never sees them.
             if r.settings.keep_images {
-                r.sim.renderer.render_scene(&true_camera, r.scene)
+                renderer.render_scene(&true_camera, r.scene)
             } else {
-                r.sim.renderer.trace_scene(&true_camera, r.scene)
+                renderer.trace_scene(&true_camera, r.scene)
             }
         });
         let (mask, depth) = self.timed(format!("perceive[{i}]"), |r| {
@@ -431,7 +510,9 @@ impl<'a> Run<'a> {
         let skipped = self.estimator.skipped().map(ToString::to_string).collect();
         let (grasp, true_grasp_palm, end) = match end {
             Ok((grasp, palm, outcome)) => (Some(grasp), Some(palm), EpisodeEnd::Grasped(outcome)),
-            Err(stopped) => (None, None, stopped),
+            // Stopped while executing the grasp (refused, or a descent that felt nothing): the
+            // plan stands in the record, as the graph's last spline state carries it.
+            Err(stopped) => (self.planned.take(), None, stopped),
         };
         let (metrics, matched_strand) = splines
             .last()
@@ -515,6 +596,7 @@ impl<'a> Run<'a> {
             ns: self.clock.now_ns().saturating_sub(t),
         });
         let grasp = grasp.ok_or_else(|| stop("grasp", "no spline".into()))?;
+        self.planned = Some(grasp.clone());
         let Some(plan) = config.grasp.descent else {
             self.robot
                 .move_to(&grasp.world_from_palm)
@@ -559,6 +641,25 @@ mod tests {
 
     use dlo_core::clock::StepClock;
 
+    /// Exact masks and poses: what the method is told is the truth.
+    fn exact() -> EpisodeSettings {
+        EpisodeSettings {
+            perception: Perception::Exact,
+            robot: RobotSpec::exact(),
+            ..EpisodeSettings::default()
+        }
+    }
+
+    /// The scene of `kind`, `texture`, `layout` and `seed`.
+    fn scene(kind: DloKind, texture: Texture, layout: Layout, seed: u64) -> Scene {
+        Scene::generate(SceneSpec {
+            kind,
+            texture,
+            layout,
+            seed,
+        })
+    }
+
     #[test]
     fn an_exact_episode_grasps_and_is_deterministic() {
         let sim = Simulator::default();
@@ -592,17 +693,8 @@ mod tests {
     #[test]
     fn the_contact_guarded_descent_grasps_where_the_plan_is_20_mm_too_high_or_too_low() {
         let sim = Simulator::default();
-        let scene = Scene::generate(SceneSpec {
-            kind: DloKind::Cable,
-            texture: Texture::Black,
-            layout: Layout::SCurve,
-            seed: 1,
-        });
-        let settings = EpisodeSettings {
-            perception: Perception::Exact,
-            robot: RobotSpec::exact(),
-            ..EpisodeSettings::default()
-        };
+        let scene = scene(DloKind::Cable, Texture::Black, Layout::SCurve, 1);
+        let settings = exact();
         let run = |tip_below_centre_m: f64, guarded: bool| {
             let mut config = Config::default_config();
             config.grasp.tip_below_centre_m = tip_below_centre_m;
@@ -647,17 +739,8 @@ mod tests {
     #[test]
     fn a_descent_that_feels_nothing_stops_with_the_gripper_open() {
         let sim = Simulator::default();
-        let scene = Scene::generate(SceneSpec {
-            kind: DloKind::Cable,
-            texture: Texture::Wood,
-            layout: Layout::Arc,
-            seed: 2,
-        });
-        let settings = EpisodeSettings {
-            perception: Perception::Exact,
-            robot: RobotSpec::exact(),
-            ..EpisodeSettings::default()
-        };
+        let scene = scene(DloKind::Cable, Texture::Wood, Layout::Arc, 2);
+        let settings = exact();
         let mut config = Config::default_config();
         // Aimed 20 mm high, allowed 5 mm below the plan: the table is 16 mm further.
         config.grasp.tip_below_centre_m = -0.02;
@@ -763,5 +846,79 @@ mod tests {
             after < 0.5 * before,
             "correction leaves {after} of {before} m"
         );
+    }
+
+    /// The true-vs-reported split flows through the runner: with only the hand–eye error on,
+    /// every view's reported camera differs from its true one by the same mounting error,
+    /// the episode's draw ([`true_camera`]); under `exact` they agree bit for bit.
+    #[test]
+    fn the_hand_eye_error_is_the_same_in_every_view_of_an_episode() {
+        let sim = Simulator::default();
+        let method = Reconstructor::new(sim.camera().clone(), Config::thesis());
+        let scene = Scene::generate(SceneSpec {
+            kind: DloKind::Cable,
+            texture: Texture::Black,
+            layout: Layout::Arc,
+            seed: 3,
+        });
+        let robot = RobotSpec::parse("hsr,drift=0,arm=0,field=0,skew=0,intrinsics=0").unwrap();
+        let settings = EpisodeSettings {
+            perception: Perception::Exact,
+            robot,
+            ..EpisodeSettings::default()
+        };
+        let e = sim.run_episode(&scene, &method, &settings, &StepClock::new(1000));
+        assert!(e.views.len() >= 3);
+        let truth = true_camera(&scene, &robot);
+        // reported = palm · nominal, true = palm · true mounting.
+        let expected = crate::rig::palm_from_camera().inverse() * truth.palm_from_camera;
+        assert!(expected.translation().norm() > 1e-5);
+        for v in &e.views {
+            let d = v.frame.world_from_camera.inverse() * v.true_world_from_camera;
+            assert!((d.translation() - expected.translation()).norm() < 1e-9);
+            assert!(d.rotation().angle_to(&expected.rotation()) < 1e-9);
+        }
+        let exact = EpisodeSettings {
+            perception: Perception::Exact,
+            robot: RobotSpec::exact(),
+            ..EpisodeSettings::default()
+        };
+        let e = sim.run_episode(&scene, &method, &exact, &StepClock::new(1000));
+        for v in &e.views {
+            assert_eq!(
+                v.frame.world_from_camera,
+                v.true_world_from_camera.canonical()
+            );
+        }
+    }
+
+    #[test]
+    fn the_depth_overrides_switch_the_calibrated_depth_model_back() {
+        let simple = EpisodeSettings {
+            perception: Perception::parse("modelled-simple").unwrap(),
+            ..EpisodeSettings::default()
+        };
+        let off = EpisodeSettings {
+            perception: Perception::parse("modelled,thin=0,warp_rel=0.03").unwrap(),
+            ..EpisodeSettings::default()
+        };
+        let calibrated = EpisodeSettings::default();
+        for kind in [DloKind::Cable, DloKind::Tube, DloKind::DoubleTube] {
+            for texture in [Texture::Black, Texture::Wood, Texture::Tablecloth] {
+                let scene = Scene::generate(SceneSpec {
+                    kind,
+                    texture,
+                    layout: Layout::Arc,
+                    seed: 1,
+                });
+                assert_eq!(simple.perception_spec(&scene), off.perception_spec(&scene));
+                let c = calibrated.perception_spec(&scene);
+                assert!(
+                    c.thin_bias > 0.0 && c.lowfreq_rel > simple.perception_spec(&scene).lowfreq_rel
+                );
+            }
+        }
+        assert!(Perception::parse("modelled-simple,thin=0").is_err());
+        assert!(Perception::parse("modelled,depth=1").is_err());
     }
 }
