@@ -76,11 +76,26 @@ pub struct UndistortMap {
     /// The bilinear neighbours of each source coordinate, computed once with the map so that a
     /// remap only reads and blends (8 bytes a tap, 32 a pixel).
     taps: Vec<[Tap; 4]>,
-    /// Per output row, the smallest and largest source row that any of its taps (of non-zero
-    /// weight, inside the source) reads; `(u32::MAX, 0)` when none.
-    source_rows: Vec<(u32, u32)>,
+    /// Per output row, a range `(first, last)` of source rows that holds every source row its
+    /// taps read: the rows of its bilinear corners and the rows below them, whether or not those
+    /// neighbours have non-zero weight or lie inside the source ([`NO_SOURCE`] when no pixel of
+    /// the row has a finite source). A superset is all [`UndistortMap::remap_mask`] needs, and
+    /// it costs two `min`/`max` per pixel in the taps' own pass, where the exact range cost a
+    /// second pass over the taps that made the map's build slower (issue 14).
+    source_rows: Vec<(i64, i64)>,
     /// The same per output column, of source columns.
-    source_columns: Vec<(u32, u32)>,
+    source_columns: Vec<(i64, i64)>,
+}
+
+/// The range of a row or column of the map none of whose pixels has a finite source: it meets
+/// no range of the source image.
+const NO_SOURCE: (i64, i64) = (i64::MAX, i64::MIN);
+
+/// `range` widened to hold `lo` and `lo + 1`.
+#[inline]
+fn widen(range: &mut (i64, i64), lo: i64) {
+    range.0 = range.0.min(lo);
+    range.1 = range.1.max(lo.saturating_add(1));
 }
 
 /// One bilinear neighbour: its row-major index ([`OUTSIDE`] when it lies outside the source
@@ -101,16 +116,19 @@ impl Tap {
     }
 }
 
-/// The four bilinear neighbours of source coordinate `s` in a `width` × `height` image. A
-/// non-finite coordinate gives four outside taps of weight 1 (so every remap treats the pixel as
-/// having no source). Taps of zero weight must be ignored by the caller.
-fn taps(s: [f32; 2], width: usize, height: usize) -> [Tap; 4] {
+/// The four bilinear neighbours of source coordinate `s` in a `width` × `height` image, and
+/// their corner (the top-left neighbour's column and row; the others are at `+1`). A non-finite
+/// coordinate gives four outside taps of weight 1 (so every remap treats the pixel as having no
+/// source) and no corner. Taps of zero weight must be ignored by the caller.
+#[inline]
+fn taps(s: [f32; 2], width: usize, height: usize) -> ([Tap; 4], Option<(i64, i64)>) {
     let [sx, sy] = s;
     if !(sx.is_finite() && sy.is_finite()) {
-        return [Tap {
+        let none = Tap {
             index: OUTSIDE,
             weight: 1.0,
-        }; 4];
+        };
+        return ([none; 4], None);
     }
     let (x0f, y0f) = (floor_f32(sx), floor_f32(sy));
     let (ax, ay) = (sx - x0f, sy - y0f);
@@ -128,12 +146,13 @@ fn taps(s: [f32; 2], width: usize, height: usize) -> [Tap; 4] {
             weight,
         }
     };
-    [
+    let taps = [
         tap(0, 0, (1.0 - ax) * (1.0 - ay)),
         tap(1, 0, ax * (1.0 - ay)),
         tap(0, 1, (1.0 - ax) * ay),
         tap(1, 1, ax * ay),
-    ]
+    ];
+    (taps, Some((x0, y0)))
 }
 
 /// `x`, snapped to the nearest integer when within [`SNAP_PX`] of it.
@@ -148,52 +167,40 @@ fn snap(x: f64) -> f64 {
 
 impl UndistortMap {
     /// Builds the map for `camera`: output size = camera size, output K = camera K.
-    // (u, v) index the source, the taps and both range tables alike
-    #[allow(clippy::needless_range_loop)]
+    ///
+    /// One pass over the pixels computes each source coordinate, its taps and the row and
+    /// column ranges, so that nothing is stored and then read back.
     pub fn new(camera: &Camera) -> Self {
         let (width, height) = (camera.width(), camera.height());
         let identity = camera.distortion().is_zero();
         let mut source = Vec::with_capacity(width * height);
-        for v in 0..height {
-            for u in 0..width {
-                if identity {
-                    source.push([u as f32, v as f32]);
+        let mut all_taps = Vec::with_capacity(width * height);
+        let mut source_rows = vec![NO_SOURCE; height];
+        let mut source_columns = vec![NO_SOURCE; width];
+        for (v, row) in source_rows.iter_mut().enumerate() {
+            for (u, column) in source_columns.iter_mut().enumerate() {
+                let s = if identity {
+                    [u as f32, v as f32]
                 } else {
                     let raw = camera.distort_pixel(Point2::new(u as f64, v as f64));
-                    source.push([snap(raw.x) as f32, snap(raw.y) as f32]);
+                    [snap(raw.x) as f32, snap(raw.y) as f32]
+                };
+                let (t, corner) = taps(s, width, height);
+                if let Some((x0, y0)) = corner {
+                    widen(row, y0);
+                    widen(column, x0);
                 }
-            }
-        }
-        let taps: Vec<[Tap; 4]> = source.iter().map(|&s| taps(s, width, height)).collect();
-        let mut source_rows = vec![(u32::MAX, 0); height];
-        let mut source_columns = vec![(u32::MAX, 0); width];
-        for v in 0..height {
-            for u in 0..width {
-                let i = v * width + u;
-                let [sx, sy] = source[i];
-                if !(sx.is_finite() && sy.is_finite()) {
-                    continue; // no tap inside
-                }
-                // the taps' corner as `taps` computes it (no division per tap)
-                let (x0, y0) = (floor_f32(sx) as i64, floor_f32(sy) as i64);
-                for (k, t) in taps[i].iter().enumerate() {
-                    if t.weight > 0.0 && t.inside() {
-                        let (x, y) = ((x0 + (k & 1) as i64) as u32, (y0 + (k >> 1) as i64) as u32);
-                        let row = &mut source_rows[v];
-                        *row = (row.0.min(y), row.1.max(y));
-                        let column = &mut source_columns[u];
-                        *column = (column.0.min(x), column.1.max(x));
-                    }
-                }
+                source.push(s);
+                all_taps.push(t);
             }
         }
         Self {
-            source_rows,
-            source_columns,
             width,
             height,
             source,
-            taps,
+            taps: all_taps,
+            source_rows,
+            source_columns,
         }
     }
 
@@ -252,9 +259,10 @@ impl UndistortMap {
     /// Resampling of a mask: bilinear on 0/1, then foreground where the result is `>= 0.5`.
     /// Neighbours outside the source image count as background.
     ///
-    /// Only the output pixels whose row and column read source rows and columns of the source
-    /// foreground's bounding box are computed: any other reads no foreground pixel, so its
-    /// blend is 0 and it is background — the same mask as computing every pixel.
+    /// Only the output pixels whose row's source rows and column's source columns (the map's
+    /// ranges, which hold every neighbour a pixel reads) meet the source foreground's bounding
+    /// box are computed: any other reads no foreground pixel, so its blend is 0 and it is
+    /// background — the same mask as computing every pixel.
     pub fn remap_mask(&self, src: &Mask) -> Result<Mask, RemapError> {
         self.check_grid(src)?;
         let data = src.data();
@@ -263,9 +271,9 @@ impl UndistortMap {
         let Some((c0, r0, c1, r1)) = src.bounding_box() else {
             return Ok(out);
         };
-        let meets = |range: (u32, u32), lo: usize, hi: usize| {
-            range.0 as usize <= hi && range.1 as usize >= lo && range.0 <= range.1
-        };
+        // `NO_SOURCE` meets nothing: its start is above any `hi`
+        let meets =
+            |range: (i64, i64), lo: usize, hi: usize| range.0 <= hi as i64 && range.1 >= lo as i64;
         let columns: Vec<usize> = (0..w)
             .filter(|&u| meets(self.source_columns[u], c0, c1))
             .collect();
@@ -620,6 +628,51 @@ mod tests {
         }
     }
 
+    /// Every tap that a remap reads (non-zero weight, inside the source) lies in its row's and
+    /// column's source ranges.
+    fn assert_ranges_hold_the_taps(map: &UndistortMap) {
+        let w = map.width;
+        for (i, pixel_taps) in map.taps.iter().enumerate() {
+            let (u, v) = (i % w, i / w);
+            for t in pixel_taps.iter().filter(|t| t.weight > 0.0 && t.inside()) {
+                let (x, y) = ((t.index as usize % w) as i64, (t.index as usize / w) as i64);
+                let (rows, columns) = (map.source_rows[v], map.source_columns[u]);
+                assert!(
+                    rows.0 <= y && y <= rows.1,
+                    "({u}, {v}) reads row {y}: {rows:?}"
+                );
+                assert!(
+                    columns.0 <= x && x <= columns.1,
+                    "({u}, {v}) reads column {x}: {columns:?}"
+                );
+            }
+        }
+    }
+
+    /// The simulator's capture camera (`dlograsp simulate`'s `camera.json`).
+    fn capture() -> Camera {
+        let d = Distortion::from_array([-0.28, 0.08, 0.0004, -0.0003, -0.01]);
+        Camera::new(640, 480, 460.0, 460.0, 321.5, 238.5, d).unwrap()
+    }
+
+    /// A pincushion lens, whose rectified corners read outside the raw image.
+    fn pincushion() -> Camera {
+        let d = Distortion::from_array([0.3, 0.0, 0.0, 0.0, 0.0]);
+        Camera::new(160, 120, 130.0, 130.0, 80.0, 60.0, d).unwrap()
+    }
+
+    #[test]
+    fn source_ranges_hold_every_tap_read() {
+        for cam in [
+            capture(),
+            wide(64, 48),
+            pincushion(),
+            wide(64, 48).rectified(),
+        ] {
+            assert_ranges_hold_the_taps(&UndistortMap::new(&cam));
+        }
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(64))]
 
@@ -645,6 +698,7 @@ mod tests {
                     }
                 }
             }
+            assert_ranges_hold_the_taps(&map);
             prop_assert_eq!(map.remap_mask(&m).unwrap(), remap_mask_every_pixel(&map, &m));
         }
 
