@@ -357,7 +357,12 @@ impl Camera {
 
     /// Pixel of the rectified image → raw (distorted) pixel, by Eq. 3.1 directly.
     pub fn distort_pixel(&self, rectified: Point2<f64>) -> Point2<f64> {
-        let xu = self.pixel_to_normalized(rectified);
+        self.distort_normalized_to_pixel(self.pixel_to_normalized(rectified))
+    }
+
+    /// The second half of [`Camera::distort_pixel`]: Eq. 3.1 at the rectified pixel's normalised
+    /// coordinates `xu` (as [`Camera::pixel_to_normalized`] gives them), then K.
+    pub(crate) fn distort_normalized_to_pixel(&self, xu: Vector2<f64>) -> Point2<f64> {
         self.normalized_to_pixel(self.distort_normalized(xu))
     }
 
@@ -375,7 +380,7 @@ impl Camera {
     }
 
     /// Pixel → normalised coordinates with K⁻¹.
-    fn pixel_to_normalized(&self, px: Point2<f64>) -> Vector2<f64> {
+    pub(crate) fn pixel_to_normalized(&self, px: Point2<f64>) -> Vector2<f64> {
         Vector2::new((px.x - self.cx) / self.fx, (px.y - self.cy) / self.fy)
     }
 

@@ -31,7 +31,7 @@
 use crate::camera::Camera;
 use crate::grid::{Grid, Mask};
 use crate::rounding::{floor_f32, round};
-use nalgebra::Point2;
+use nalgebra::{Point2, Vector2};
 
 /// Source coordinates this close to an integer (pixels) are snapped onto it, so that rounding
 /// in `K · K⁻¹` does not turn an exact pixel centre into a blend with a neighbour.
@@ -169,7 +169,10 @@ impl UndistortMap {
     /// Builds the map for `camera`: output size = camera size, output K = camera K.
     ///
     /// One pass over the pixels computes each source coordinate, its taps and the row and
-    /// column ranges, so that nothing is stored and then read back.
+    /// column ranges, so that nothing is stored and then read back. The source coordinate is
+    /// [`Camera::distort_pixel`]'s, bit for bit, with K⁻¹ taken once per column and once per row
+    /// (a coordinate of K⁻¹ depends only on the same coordinate of the pixel) instead of two
+    /// divisions per pixel.
     pub fn new(camera: &Camera) -> Self {
         let (width, height) = (camera.width(), camera.height());
         let identity = camera.distortion().is_zero();
@@ -177,12 +180,16 @@ impl UndistortMap {
         let mut all_taps = Vec::with_capacity(width * height);
         let mut source_rows = vec![NO_SOURCE; height];
         let mut source_columns = vec![NO_SOURCE; width];
+        let xs: Vec<f64> = (0..width)
+            .map(|u| camera.pixel_to_normalized(Point2::new(u as f64, 0.0)).x)
+            .collect();
         for (v, row) in source_rows.iter_mut().enumerate() {
-            for (u, column) in source_columns.iter_mut().enumerate() {
+            let y = camera.pixel_to_normalized(Point2::new(0.0, v as f64)).y;
+            for ((u, column), &x) in source_columns.iter_mut().enumerate().zip(&xs) {
                 let s = if identity {
                     [u as f32, v as f32]
                 } else {
-                    let raw = camera.distort_pixel(Point2::new(u as f64, v as f64));
+                    let raw = camera.distort_normalized_to_pixel(Vector2::new(x, y));
                     [snap(raw.x) as f32, snap(raw.y) as f32]
                 };
                 let (t, corner) = taps(s, width, height);
@@ -659,6 +666,35 @@ mod tests {
     fn pincushion() -> Camera {
         let d = Distortion::from_array([0.3, 0.0, 0.0, 0.0, 0.0]);
         Camera::new(160, 120, 130.0, 130.0, 80.0, 60.0, d).unwrap()
+    }
+
+    #[test]
+    fn source_is_the_snapped_distort_pixel_bit_for_bit() {
+        // the build takes K⁻¹ once per column and once per row; `distort_pixel` per pixel
+        for cam in [
+            capture(),
+            wide(640, 480),
+            pincushion(),
+            wide(64, 48).rectified(),
+        ] {
+            let map = UndistortMap::new(&cam);
+            for v in 0..cam.height() {
+                for u in 0..cam.width() {
+                    let raw = cam.distort_pixel(Point2::new(u as f64, v as f64));
+                    let expected = if cam.distortion().is_zero() {
+                        [u as f32, v as f32]
+                    } else {
+                        [snap(raw.x) as f32, snap(raw.y) as f32]
+                    };
+                    let got = map.source(u, v).unwrap();
+                    assert_eq!(
+                        got.map(f32::to_bits),
+                        expected.map(f32::to_bits),
+                        "({u}, {v})"
+                    );
+                }
+            }
+        }
     }
 
     #[test]
