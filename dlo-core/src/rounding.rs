@@ -11,7 +11,7 @@
 //! `round(-0.3) = -0.0`), as the standard library's.
 
 /// 2^52: from here on every `f64` is an integer.
-const F64_INTEGRAL: f64 = 4_503_599_627_370_496.0;
+pub(crate) const F64_INTEGRAL: f64 = 4_503_599_627_370_496.0;
 /// 2^23: from here on every `f32` is an integer.
 const F32_INTEGRAL: f32 = 8_388_608.0;
 

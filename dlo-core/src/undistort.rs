@@ -30,7 +30,7 @@
 
 use crate::camera::Camera;
 use crate::grid::{Grid, Mask};
-use crate::rounding::{floor_f32, round};
+use crate::rounding::{floor_f32, F64_INTEGRAL};
 use nalgebra::{Point2, Vector2};
 
 /// Source coordinates this close to an integer (pixels) are snapped onto it, so that rounding
@@ -156,10 +156,29 @@ fn taps(s: [f32; 2], width: usize, height: usize) -> ([Tap; 4], Option<(i64, i64
 }
 
 /// `x`, snapped to the nearest integer when within [`SNAP_PX`] of it.
+///
+/// Bit for bit `r = x.round(); if (x - r).abs() < SNAP_PX { r } else { x }`, without the
+/// rounding: `round` chooses between `t`, `t + 1` and `t - 1` (`t` the truncation) on the
+/// fraction, which is random from one pixel to the next, and the map's build is about a tenth
+/// faster without it (`cargo bench -p dlo-core --bench undistort`). Here the three candidates are
+/// tested in turn and only the rare snap is taken. Below 2^52 the fraction `x - t` is exact, and
+/// so are `frac - 1` and `frac + 1` wherever the old test could pass (they are `x - r` for
+/// `r = t ± 1`, which is what `round` gives there, with `x`'s sign). From 2^52 on, and for NaN
+/// and ±∞, the old form gave `x` itself.
+#[inline]
 fn snap(x: f64) -> f64 {
-    let r = round(x);
-    if (x - r).abs() < SNAP_PX {
-        r
+    if !(x.abs() < F64_INTEGRAL) {
+        return x;
+    }
+    let t = (x as i64) as f64;
+    let frac = x - t;
+    if frac.abs() < SNAP_PX {
+        // `round`'s sign of a zero: the argument's
+        t.copysign(x)
+    } else if (frac - 1.0).abs() < SNAP_PX {
+        t + 1.0
+    } else if (frac + 1.0).abs() < SNAP_PX {
+        t - 1.0
     } else {
         x
     }
@@ -697,6 +716,60 @@ mod tests {
         }
     }
 
+    /// [`snap`] as it was written, with `round`.
+    fn snap_by_round(x: f64) -> f64 {
+        let r = x.round();
+        if (x - r).abs() < SNAP_PX {
+            r
+        } else {
+            x
+        }
+    }
+
+    #[test]
+    fn snap_is_the_round_based_snap_bit_for_bit() {
+        let mut xs = vec![
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            f64::MAX,
+            f64::MIN,
+            f64::MIN_POSITIVE,
+            5e-324,
+        ];
+        let integers = [
+            0.0,
+            1.0,
+            2.0,
+            320.0,
+            639.0,
+            1e6,
+            2f64.powi(51),
+            F64_INTEGRAL - 1.0,
+        ];
+        let offsets = [
+            0.0, 1e-12, 5e-10, 9.99e-10, SNAP_PX, 1.01e-9, 3e-9, 0.25, 0.5, 0.75,
+        ];
+        for n in integers
+            .into_iter()
+            .chain([F64_INTEGRAL, 2.0 * F64_INTEGRAL])
+        {
+            for d in offsets {
+                for x in [n + d, n - d, 0.5 + d, 0.5 - d] {
+                    xs.extend([x, -x]);
+                }
+            }
+        }
+        let neighbours: Vec<f64> = xs
+            .iter()
+            .flat_map(|&x| [x.next_up(), x.next_down(), x.next_up().next_up()])
+            .collect();
+        xs.extend(neighbours);
+        for x in xs {
+            assert_eq!(snap(x).to_bits(), snap_by_round(x).to_bits(), "{x:e}");
+        }
+    }
+
     #[test]
     fn source_ranges_hold_every_tap_read() {
         for cam in [
@@ -711,6 +784,25 @@ mod tests {
 
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(64))]
+
+        #[test]
+        fn snap_is_the_round_based_snap_for_any_bits(bits in any::<u64>()) {
+            let x = f64::from_bits(bits);
+            prop_assert_eq!(snap(x).to_bits(), snap_by_round(x).to_bits(), "{:e}", x);
+        }
+
+        #[test]
+        fn snap_is_the_round_based_snap_near_integers(
+            n in -2_000_000i64..2_000_000, d in -3e-9f64..3e-9,
+        ) {
+            let x = n as f64 + d;
+            prop_assert_eq!(snap(x).to_bits(), snap_by_round(x).to_bits(), "{:e}", x);
+        }
+
+        #[test]
+        fn snap_is_the_round_based_snap_on_pixel_coordinates(x in -1e4f64..1e4) {
+            prop_assert_eq!(snap(x).to_bits(), snap_by_round(x).to_bits(), "{:e}", x);
+        }
 
         #[test]
         fn remap_mask_in_the_bounding_box_is_the_full_remap(
