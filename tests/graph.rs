@@ -41,9 +41,14 @@ fn the_graph_and_the_in_process_runner_agree_exactly() {
     let _one = ONE_GRAPH_AT_A_TIME
         .lock()
         .unwrap_or_else(|e| e.into_inner());
+    // The tablecloth tubes: views that see nothing, taken again from the same pose — frame 0
+    // (`tube-tablecloth-coil-s1`: the anchor is its retry), and a cycle whose view and retry
+    // both see nothing and is skipped (`double-tube-tablecloth-arc-s1`).
     for (scene_id, config_name) in [
         ("cable-black-s-curve-s1", "default"),
         ("tube-wood-coil-s2", "thesis"),
+        ("tube-tablecloth-coil-s1", "default"),
+        ("double-tube-tablecloth-arc-s1", "default"),
     ] {
         let dir = tempfile::tempdir().unwrap();
         let config =
@@ -60,12 +65,32 @@ fn the_graph_and_the_in_process_runner_agree_exactly() {
         };
         let episode = sim.run_episode(&scene, &method, &settings, &StepClock::new(0));
 
+        // The states the rt-loop planned from: those answering the frames it optimised on (a
+        // retried view is answered too, but not waited for).
+        let optimised: Vec<u64> = run
+            .seen
+            .events
+            .iter()
+            .filter(|e| e.phase() == Ok(CyclePhase::Optimise))
+            .map(|e| e.frame_id)
+            .collect();
+        let used: Vec<&SplineState> = optimised
+            .iter()
+            .filter_map(|&f| run.seen.splines.iter().find(|s| s.answers_frame == f))
+            .collect();
         assert_eq!(
-            run.seen.splines.len(),
+            used.len(),
             episode.splines.len(),
             "{scene_id}: one state per spline"
         );
-        for (k, (state, spline)) in run.seen.splines.iter().zip(&episode.splines).enumerate() {
+        let views = run
+            .seen
+            .events
+            .iter()
+            .filter(|e| e.phase() == Ok(CyclePhase::Perceive))
+            .count();
+        assert_eq!(views, episode.views.len(), "{scene_id}: the same views");
+        for (k, (state, spline)) in used.iter().zip(&episode.splines).enumerate() {
             assert_eq!(
                 state.knots(),
                 spline.knots(),

@@ -116,6 +116,9 @@ pub struct EpisodeSettings {
     pub force_sensor: ForceSensor,
     /// Keep every view's RGB image and true mask (for exporting the episode).
     pub keep_images: bool,
+    /// How often a view in which the perception finds no DLO is taken again from the same pose,
+    /// as the graph's `[rt_loop] perception_retries` (whose default, 1, is this default).
+    pub perception_retries: u32,
 }
 
 impl EpisodeSettings {
@@ -151,6 +154,7 @@ impl Default for EpisodeSettings {
             gripper: Gripper::default(),
             force_sensor: ForceSensor::hsr(),
             keep_images: false,
+            perception_retries: 1,
         }
     }
 }
@@ -189,13 +193,15 @@ pub struct Episode {
     pub camera: Camera,
     /// The views, in capture order.
     pub views: Vec<EpisodeView>,
-    /// Frame 0's relative depth.
+    /// The relative depth of the first view in which the perception found the DLO (the
+    /// estimator's anchor; `depth.frame` names it), or of the last view when none did.
     pub depth: RelativeDepth,
     /// The true affine of the relative depth, (a, b).
     pub affine: (f64, f64),
     /// The ground truth, one spline per strand (the main strand first).
     pub references: Vec<BSpline>,
-    /// The spline after each stage: the initial one, then one per cycle.
+    /// The spline after each stage: the initial one, then one per cycle (the estimate the loop
+    /// plans from; a cycle whose view saw nothing repeats it).
     pub splines: Vec<BSpline>,
     /// The planned grasp (also when executing it stopped the episode).
     pub grasp: Option<Grasp>,
@@ -233,6 +239,18 @@ impl Episode {
             EpisodeEnd::Grasped(o) => o.failure.map_or("success", |f| f.name()),
             EpisodeEnd::Stopped { .. } => "stopped",
         }
+    }
+
+    /// The median reconstruction error (m) of each spline of [`Episode::splines`] — after the
+    /// initialisation, then after each cycle — against the strand the final spline matches.
+    pub fn stage_errors(&self) -> Vec<f64> {
+        let Some(reference) = self.references.get(self.matched_strand) else {
+            return Vec::new();
+        };
+        self.splines
+            .iter()
+            .map(|s| evaluate(s, reference, None).error.median)
+            .collect()
     }
 
     /// Nanoseconds of the method's stages (what the robot's PC computes).
@@ -369,6 +387,23 @@ struct Run<'a> {
     descent: Option<Descent>,
     /// The planned grasp, once planned (kept when the grasp's execution stops the episode).
     planned: Option<Grasp>,
+    /// The relative depth and its true affine of the first view with a detection; until then,
+    /// of the last view (the perception computes it for every view until it finds the DLO).
+    depth: Option<(RelativeDepth, (f64, f64))>,
+    /// Whether the perception has found the DLO in any view yet.
+    detected: bool,
+}
+
+/// What became of one look (a view and its retries).
+enum Look {
+    /// The estimator used the view.
+    Used,
+    /// The perception found the DLO, but the estimator could not use the view: the stage and
+    /// the reason.
+    Unusable(String, String),
+    /// The perception found nothing, in the view and every retry from the same pose: the stage
+    /// and the reason.
+    NoDetection(String, String),
 }
 
 impl<'a> Run<'a> {
@@ -405,6 +440,8 @@ impl<'a> Run<'a> {
             timings: Vec::new(),
             descent: None,
             planned: None,
+            depth: None,
+            detected: false,
         }
     }
 
@@ -416,7 +453,8 @@ impl<'a> Run<'a> {
         out
     }
 
-    /// Captures a view at the robot's current pose; returns frame 0's relative depth when asked.
+    /// Captures a view at the robot's current pose; returns its relative depth and the depth's
+    /// true affine when asked.
     fn capture(&mut self, with_depth: bool) -> Option<(Grid<f32>, (f64, f64))> {
         let i = self.views.len();
         // The true camera, at the palm's pose when the image is exposed.
@@ -456,7 +494,52 @@ impl<'a> Run<'a> {
         Ok(())
     }
 
-    /// Gives the newest view (and frame 0's depth) to the estimator; `Err` with the stage and the
+    /// Captures the next view at the robot's current pose and gives it to the estimator. While the
+    /// perception finds no DLO, the view is taken again from the same pose (a move to the pose
+    /// the robot reported, then a new frame), at most `perception_retries` times: the rt-loop's
+    /// rule, drawn in the graph's order. The relative depth is computed for every view until the
+    /// first detection, as the perception-worker does, and goes to the estimator with its view.
+    fn look(&mut self) -> Result<Look, EpisodeEnd> {
+        let retries = self.settings.perception_retries;
+        let mut left = retries;
+        loop {
+            let i = self.views.len();
+            let depth = self.capture(!self.detected).map(|(values, affine)| {
+                let depth = RelativeDepth {
+                    frame: i,
+                    kind: DepthKind::Disparity,
+                    values,
+                };
+                (depth, affine)
+            });
+            let found = self.views[i].frame.mask.count() > 0;
+            let pushed = self.push_last(depth.as_ref().map(|(d, _)| d));
+            if depth.is_some() {
+                self.depth = depth;
+            }
+            if found {
+                self.detected = true;
+                return Ok(match pushed {
+                    Ok(()) => Look::Used,
+                    Err((stage, reason)) => Look::Unusable(stage, reason),
+                });
+            }
+            if left == 0 {
+                return Ok(Look::NoDetection(
+                    format!("perceive[{i}]"),
+                    format!("no DLO found in frame {i} (retries from the same pose: {retries})"),
+                ));
+            }
+            left -= 1;
+            let here = self.reported;
+            self.move_to(&here).map_err(|e| EpisodeEnd::Stopped {
+                stage: format!("move[{}]", i + 1),
+                reason: e,
+            })?;
+        }
+    }
+
+    /// Gives the newest view (and its depth) to the estimator; `Err` with the stage and the
     /// reason when the estimator could not use it.
     fn push_last(&mut self, depth: Option<&RelativeDepth>) -> Result<(), (String, String)> {
         let i = self.views.len() - 1;
@@ -497,15 +580,16 @@ impl<'a> Run<'a> {
     fn go(mut self) -> Episode {
         let mut splines = Vec::new();
         let references = references(self.scene);
-        let (values, affine) = self
-            .capture(true)
-            .unwrap_or_else(|| (Grid::filled(1, 1, 0.0), (0.0, 0.0)));
-        let depth = RelativeDepth {
-            frame: 0,
-            kind: DepthKind::Disparity,
-            values,
-        };
-        let end = self.episode(&depth, &mut splines);
+        let end = self.episode(&mut splines);
+        // The first look always computes a depth; the fallback is for the type's sake.
+        let (depth, affine) = self.depth.take().unwrap_or_else(|| {
+            let depth = RelativeDepth {
+                frame: 0,
+                kind: DepthKind::Disparity,
+                values: Grid::filled(1, 1, 0.0),
+            };
+            (depth, (0.0, 0.0))
+        });
         self.timings.extend_from_slice(self.estimator.timings());
         let skipped = self.estimator.skipped().map(ToString::to_string).collect();
         let (grasp, true_grasp_palm, end) = match end {
@@ -539,7 +623,6 @@ impl<'a> Run<'a> {
     #[allow(clippy::type_complexity)]
     fn episode(
         &mut self,
-        depth: &RelativeDepth,
         splines: &mut Vec<BSpline>,
     ) -> Result<(Grasp, Pose<World, Palm>, GraspOutcome), EpisodeEnd> {
         let stop = |stage: &str, reason: String| EpisodeEnd::Stopped {
@@ -551,13 +634,19 @@ impl<'a> Run<'a> {
             self.scene.table.centre.y,
             self.scene.table.height_m,
         );
-        let stopped = |(stage, reason): (String, String)| stop(&stage, reason);
-        // Frame 0 carries the depth: without it usable, nothing can initialise.
-        self.push_last(Some(depth)).map_err(stopped)?;
+        // The anchor (it carries the depth) and the second view: without both, nothing can
+        // initialise.
+        let needed = |look: Look| match look {
+            Look::Used => Ok(()),
+            Look::Unusable(stage, reason) | Look::NoDetection(stage, reason) => {
+                Err(stop(&stage, reason))
+            }
+        };
+        needed(self.look()?)?;
+        let i = self.views.len();
         self.move_to(&self.sim.rig.second_palm(centre))
-            .map_err(|e| stop("move[1]", e))?;
-        self.capture(false);
-        self.push_last(None).map_err(stopped)?;
+            .map_err(|e| stop(&format!("move[{i}]"), e))?;
+        needed(self.look()?)?;
         let Some(spline) = self.estimator.spline() else {
             return Err(stop(
                 "initialise",
@@ -567,7 +656,7 @@ impl<'a> Run<'a> {
         splines.push(spline.clone());
         let config = self.estimator.method().config().clone();
         let mut recoveries = config.quality.recovery_views;
-        let mut rejected = self.gate(1, &mut recoveries)?;
+        let mut rejected = self.gate(self.views.len() - 1, &mut recoveries)?;
         // The cycles, and a recovery view after the last when its estimate was refused.
         let mut cycle = 0;
         while cycle < config.control.cycles || rejected {
@@ -581,13 +670,13 @@ impl<'a> Run<'a> {
             let command = control_step(&self.reported, &target, config.control.gamma);
             self.move_to(&command)
                 .map_err(|e| stop(&format!("move[{i}]"), e))?;
-            self.capture(false);
-            // A view the estimator cannot use is skipped: the spline stands.
-            let _ = self.push_last(None);
+            // A view that saw nothing in every try, or that the estimator cannot use, is
+            // skipped: the spline stands (the estimator keeps the reason).
+            let _ = self.look()?;
             if let Some(spline) = self.estimator.spline() {
                 splines.push(spline.clone());
             }
-            rejected = self.gate(i, &mut recoveries)?;
+            rejected = self.gate(self.views.len() - 1, &mut recoveries)?;
         }
         let t = self.clock.now_ns();
         let grasp = self.estimator.grasp();
@@ -782,12 +871,105 @@ mod tests {
         assert!(e.grasp.is_none() && e.true_grasp_palm.is_none());
         match &e.end {
             EpisodeEnd::Stopped { stage, reason } => {
-                assert_eq!(stage, "prepare[0]");
-                assert!(reason.contains("no DLO pixel"), "{reason}");
+                assert_eq!(stage, "perceive[1]");
+                assert!(
+                    reason.contains("no DLO found in frame 1 (retries from the same pose: 1)"),
+                    "{reason}"
+                );
             }
             other => panic!("{other:?}"),
         }
-        assert_eq!(e.views.len(), 1, "no further view after the stop");
+        assert_eq!(
+            e.views.len(),
+            2,
+            "view 0, its retry, and no further view after the stop"
+        );
+        // The retry was taken from where the robot reported the first view.
+        let poses: Vec<_> = e.views.iter().map(|v| v.frame.world_from_camera).collect();
+        assert!(
+            (poses[0].translation() - poses[1].translation()).norm() < 0.01,
+            "{poses:?}"
+        );
+        assert_eq!(e.skipped.len(), 2, "{:?}", e.skipped);
+    }
+
+    #[test]
+    fn a_view_that_sees_nothing_is_taken_again_from_the_same_pose() {
+        // Half the views see nothing; exact masks otherwise, the calibrated robot. Every empty
+        // view is taken again once from the pose the robot reported; the depth comes with every
+        // view until the first detection and the estimator anchors on that one; a cycle whose
+        // view and retry both see nothing is skipped and the episode goes on.
+        let sim = Simulator::default();
+        let method = Reconstructor::new(sim.camera().clone(), Config::default_config());
+        let settings = EpisodeSettings {
+            perception: Perception::Custom(PerceptionSpec {
+                miss_prob: 0.5,
+                ..PerceptionSpec::exact()
+            }),
+            ..EpisodeSettings::default()
+        };
+        let (mut late_anchor, mut skipped_cycle) = (0, 0);
+        for seed in 13..=24 {
+            let scene = scene(DloKind::Cable, Texture::Black, Layout::Arc, seed);
+            let e = sim.run_episode(&scene, &method, &settings, &StepClock::new(1000));
+            let empty: Vec<bool> = e.views.iter().map(|v| v.frame.mask.count() == 0).collect();
+            // An empty view is followed by its retry from the same pose; a retry that sees
+            // nothing either ends the tries of that view.
+            let mut double_misses = Vec::new();
+            let mut k = 0;
+            while k + 1 < empty.len() {
+                if !empty[k] {
+                    k += 1;
+                    continue;
+                }
+                let (a, b) = (&e.views[k].frame, &e.views[k + 1].frame);
+                let moved =
+                    (a.world_from_camera.translation() - b.world_from_camera.translation()).norm();
+                assert!(
+                    moved < 0.005,
+                    "seed {seed}: the retry of view {k} moved {moved} m"
+                );
+                if empty[k + 1] {
+                    double_misses.push(k);
+                }
+                k += 2;
+            }
+            match empty.iter().position(|&m| !m) {
+                Some(first) => {
+                    assert_eq!(e.depth.frame, first, "seed {seed}: the anchor's depth");
+                    late_anchor += usize::from(first > 0);
+                }
+                None => assert!(
+                    matches!(&e.end, EpisodeEnd::Stopped { stage, .. }
+                    if stage.starts_with("perceive")),
+                    "seed {seed}: {:?}",
+                    e.end
+                ),
+            }
+            match &e.end {
+                EpisodeEnd::Stopped { stage, .. } => {
+                    // Only the first two views (and their retries) stop it for seeing nothing.
+                    if let Some(i) = stage.strip_prefix("perceive[") {
+                        let i: usize = i.trim_end_matches(']').parse().unwrap();
+                        assert!(i <= 3, "seed {seed}: stopped at {stage}");
+                    }
+                }
+                EpisodeEnd::Grasped(_) => {
+                    assert!(
+                        e.splines.len() >= 5,
+                        "seed {seed}: the initial spline, 4 cycles"
+                    );
+                    let first = empty.iter().position(|&m| !m).unwrap();
+                    // A double miss after the initialisation's two views: a cycle skipped.
+                    skipped_cycle += usize::from(double_misses.iter().any(|&k| k > first + 1));
+                }
+            }
+        }
+        assert!(late_anchor >= 1, "no episode anchored on a retried view");
+        assert!(
+            skipped_cycle >= 1,
+            "no episode went on after a cycle that saw nothing"
+        );
     }
 
     #[test]

@@ -52,7 +52,11 @@ pub fn write_episode(dir: &Path, scene: &Scene, episode: &Episode) -> Result<(),
     CaptureWriter::new(dir).write(
         &episode.camera,
         &records,
-        Some((0, &episode.depth.values, episode.depth.kind)),
+        Some((
+            episode.depth.frame,
+            &episode.depth.values,
+            episode.depth.kind,
+        )),
         Some(scene.spec.kind.prompt()),
     )?;
     for (k, reference) in episode.references.iter().enumerate() {

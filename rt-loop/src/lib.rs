@@ -341,13 +341,13 @@ impl<'a> Scheduler<'a> {
         self.event(CyclePhase::Move, t0, t1, 0);
         // View 0.
         self.capture()?;
-        self.perceive_or_retry()?;
+        self.perceive_or_retry(true)?;
         // View 1: the predefined second view.
         let second = self.cfg.second_view.into();
         self.check_workspace(CyclePhase::Move, &second)?;
         self.command(MotionKind::Move, second, d.move_ms)?;
         self.capture()?;
-        self.perceive_or_retry()?;
+        self.perceive_or_retry(true)?;
         self.optimise()?;
         // The cycles, and a recovery view after the last when its estimate was refused.
         let mut cycle = 0;
@@ -369,7 +369,7 @@ impl<'a> Scheduler<'a> {
                 self.capture()?;
                 capture_ns = monotonic_ns() - t;
                 let t = monotonic_ns();
-                self.perceive_or_retry()?;
+                self.perceive_or_retry(false)?;
                 perceive_ns = monotonic_ns() - t;
                 let t = monotonic_ns();
                 self.optimise()?;
@@ -599,8 +599,11 @@ impl<'a> Scheduler<'a> {
 
     /// Perceive, taking the view again from the same pose (a move to the robot's reported
     /// pose, then a new frame) while the perception finds no DLO, at most
-    /// `[rt_loop] perception_retries` times; then the safe state, with the reason.
-    fn perceive_or_retry(&mut self) -> Result<(), SafeStop> {
+    /// `[rt_loop] perception_retries` times. Then, for the two views of the initialisation
+    /// (`needed`), the safe state with the reason; for a cycle's view, the view is skipped: the
+    /// spline-optimiser answers it with the estimate of the views before, which the quality gate
+    /// judges as always (the estimator's rule for a view it cannot use).
+    fn perceive_or_retry(&mut self, needed: bool) -> Result<(), SafeStop> {
         let retries = self.cfg.perception_retries;
         let mut left = retries;
         loop {
@@ -608,6 +611,15 @@ impl<'a> Scheduler<'a> {
                 return Ok(());
             }
             let id = self.frame_id();
+            if left == 0 && !needed {
+                let mut line: heapless::String<200> = heapless::String::new();
+                let _ = write!(
+                    line,
+                    "perceive: no DLO found in frame {id} (retries from the same pose: {retries}); the view is skipped, the estimate stands"
+                );
+                print_line(&line);
+                return Ok(());
+            }
             if left == 0 {
                 return Err(self.stop(
                     CyclePhase::Perceive,
