@@ -61,6 +61,9 @@ pub struct EpisodeRecord {
     pub stopped: Option<String>,
     /// Reconstruction error statistics (mm): min, Q25, median, Q75, max.
     pub error_mm: Option<[f64; 5]>,
+    /// Median reconstruction error (mm) after the initialisation, then after each cycle,
+    /// against the strand the final estimate matches.
+    pub stage_error_mm: Vec<f64>,
     /// Coverage of the matched reference.
     pub coverage: Option<f64>,
     /// Length ratio estimate / matched reference.
@@ -108,6 +111,7 @@ impl EpisodeRecord {
                 let e = &m.error;
                 [e.min, e.q25, e.median, e.q75, e.max].map(|v| v * 1e3)
             }),
+            stage_error_mm: episode.stage_errors().iter().map(|e| e * 1e3).collect(),
             coverage: m.map(|m| m.coverage),
             length_ratio: m.map(|m| m.length_ratio),
             grasp_error_mm: m

@@ -268,6 +268,56 @@ fn csv(records: &[EpisodeRecord]) -> String {
     s
 }
 
+/// The median over episodes of the reconstruction error after the initialisation and after
+/// each cycle, per configuration. A configuration's stages are those of its usual episode (the
+/// most common count; a recovery view after the last cycle is left out), over the episodes that
+/// reached them all, so that every column has the same episodes.
+pub fn stage_error_table(records: &[EpisodeRecord]) -> String {
+    let names = configs(records);
+    let usual = |c: &str| {
+        let mut counts: BTreeMap<usize, usize> = BTreeMap::new();
+        for r in records.iter().filter(|r| r.config == c) {
+            *counts.entry(r.stage_error_mm.len()).or_insert(0) += 1;
+        }
+        // The most common count; the larger one on a tie.
+        counts
+            .into_iter()
+            .filter(|&(n, _)| n > 0)
+            .max_by_key(|&(n, k)| (k, n))
+            .map_or(0, |(n, _)| n)
+    };
+    let widest = names.iter().map(|c| usual(c)).max().unwrap_or(0);
+    let mut s = String::from("| configuration | episodes |");
+    for k in 0..widest {
+        let _ = if k == 0 {
+            write!(s, " initial |")
+        } else {
+            write!(s, " cycle {k} |")
+        };
+    }
+    s.push_str("\n|---|---|");
+    s.push_str(&"---|".repeat(widest));
+    s.push('\n');
+    for c in &names {
+        let stages = usual(c);
+        let full: Vec<&EpisodeRecord> = records
+            .iter()
+            .filter(|r| &r.config == c && r.stage_error_mm.len() >= stages)
+            .collect();
+        let _ = write!(s, "| {c} | {} |", full.len());
+        for k in 0..widest {
+            if k < stages {
+                let m = median(full.iter().map(|r| r.stage_error_mm[k]).collect());
+                let _ = write!(s, " {m:.1} |");
+            } else {
+                s.push_str(" |");
+            }
+        }
+        s.push('\n');
+    }
+    s
+}
+
 /// Writes the report folder (see the module docs).
 pub fn write(out: &Path, records: &[EpisodeRecord], opts: &BenchOptions) -> anyhow::Result<()> {
     let names = configs(records);
@@ -395,7 +445,9 @@ pub fn write(out: &Path, records: &[EpisodeRecord], opts: &BenchOptions) -> anyh
         "| thesis, real HSR | 27 / 42 (64 %) | 15–22 mm | ≈ 16 mm | a few cm | — | — | — |\n"
     );
     let _ = writeln!(s, "The thesis: {THESIS_FIGURES}.\n");
-    let _ = writeln!(s, "Targets for `default`: ≥ 95 % success, median error ≤ 3 mm, median |z| ≤ 3 mm, coverage ≥ 90 %.\n");
+    let _ = writeln!(s, "Targets for `default`: ≥ 95 % success, median error ≤ 3 mm, median |z| ≤ 2 mm, coverage ≥ 90 %, the error after each cycle no worse than after the one before.\n");
+    let _ = writeln!(s, "## Median reconstruction error after each stage (mm)\n");
+    let _ = writeln!(s, "{}", stage_error_table(records));
     let _ = writeln!(s, "## Grasp success (Table 5.1 layout)\n");
     for c in &names {
         let _ = writeln!(s, "{}", success_table(records, c));
@@ -553,5 +605,58 @@ fn robot_line(r: &hsr_sim::robot::RobotSpec) -> String {
         "exact (no pose or camera error)".into()
     } else {
         parts.join(", ")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record(config: &str, stage_error_mm: &[f64]) -> EpisodeRecord {
+        EpisodeRecord {
+            config: config.into(),
+            scene: "cable-black-arc-s1".into(),
+            dlo: "cable".into(),
+            texture: "black".into(),
+            layout: "arc".into(),
+            seed: 1,
+            outcome: "success".into(),
+            success: true,
+            stopped: None,
+            error_mm: None,
+            stage_error_mm: stage_error_mm.to_vec(),
+            coverage: None,
+            length_ratio: None,
+            grasp_error_mm: None,
+            tip_height_mm: None,
+            descent_mm: None,
+            contact_force_n: None,
+            matched_strand: 0,
+            compute_ms: 0.0,
+            stage_ms: BTreeMap::new(),
+        }
+    }
+
+    #[test]
+    fn the_stage_table_takes_the_medians_over_the_episodes_that_reached_every_stage() {
+        let records = [
+            record("a", &[1.0, 2.0, 3.0]),
+            record("a", &[3.0, 4.0, 5.0]),
+            record("a", &[5.0, 6.0, 7.0]),
+            // A recovery view after the last cycle: its extra stage is left out.
+            record("a", &[7.0, 8.0, 9.0, 100.0]),
+            // Stopped after the initialisation: not in the columns' episodes.
+            record("a", &[50.0]),
+            record("b", &[2.0, 1.0]),
+            record("b", &[4.0, 3.0]),
+        ];
+        let table = stage_error_table(&records);
+        let lines: Vec<&str> = table.lines().collect();
+        assert_eq!(
+            lines[0],
+            "| configuration | episodes | initial | cycle 1 | cycle 2 |"
+        );
+        assert_eq!(lines[2], "| a | 4 | 4.0 | 5.0 | 6.0 |");
+        assert_eq!(lines[3], "| b | 2 | 3.0 | 2.0 | |");
     }
 }
