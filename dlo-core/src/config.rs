@@ -104,6 +104,10 @@ pub struct DepthConfig {
     /// Move back-projected points from the DLO's surface to its centreline by the radius the
     /// mask width gives (the thesis back-projects the surface).
     pub centreline_offset: bool,
+    /// Search only affines that keep the relative depth's order (`α > 0`; see
+    /// [`crate::init`]). Off in the thesis, whose bounds leave the sign free.
+    #[serde(default)]
+    pub order_preserving: bool,
 }
 
 /// Budget of one refinement stage (thesis 4.4: rigid → coarse → fine).
@@ -463,6 +467,8 @@ mod tests {
         assert_eq!(c.grasp.fingertip_offset_m, 0.083);
         assert_eq!(c.depth.affine, AffineModel::Depth);
         assert!(!c.depth.centreline_offset);
+        // The thesis' bounds leave the affine's sign free.
+        assert!(!c.depth.order_preserving);
         assert!(!c.skeleton.extend_ends);
     }
 
@@ -474,6 +480,7 @@ mod tests {
         assert!(d.refine.lambda_length > 0.0);
         assert_eq!(d.grasp.point, GraspPoint::ArcLengthMidpoint);
         assert_eq!(d.depth.affine, AffineModel::Capture);
+        assert!(d.depth.order_preserving);
         assert_eq!(d.refine.fine, t.refine.fine);
         assert_eq!(d.refine.coarse, t.refine.coarse);
         assert_eq!(d.refine.rigid, t.refine.rigid);

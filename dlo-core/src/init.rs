@@ -12,6 +12,14 @@
 //! affine family; the logarithm keeps the scale positive (the bound of L-BFGS-B), and both
 //! parameters are of order one, which conditions L-BFGS. A coarse grid over `(ln m, s)` seeds the
 //! solver, since the Chamfer cost has many local minima over a depth range of 0.1–4 m.
+//!
+//! **Order.** A relative depth model orders the pixels correctly even where its scale is wrong:
+//! Depth Anything V2's inverse depth is larger for the nearer pixel. Only an affine with `α > 0`
+//! (`s > 0`) keeps that order; one with `α < 0` turns the scene inside out (the far end of the
+//! DLO near the camera), and on the two views' masks such a mirror can fit the Chamfer cost as
+//! well as the truth. With `order_preserving` the search optimises `(ln m, ln s)`, so only
+//! order-keeping affines exist for it (`depth.order_preserving`; the thesis' bounds leave the
+//! sign free, and so does `thesis`).
 
 use nalgebra::{Point2, Point3, Vector3};
 
@@ -88,6 +96,8 @@ const INVALID_COST_PX: f64 = 200.0;
 
 struct AffineCost<'a> {
     kind: DepthKind,
+    /// The second parameter is `ln s` (order-preserving), not `s`.
+    log_slope: bool,
     /// Rays (x, y, 1) of the frame-0 pixels in camera 0, rotated into camera 1.
     rays_in_1: Vec<Vector3<f64>>,
     /// Normalised relative values r.
@@ -115,7 +125,7 @@ impl AffineCost<'_> {
 
 impl Objective for AffineCost<'_> {
     fn evaluate(&self, x: &[f64], grad: &mut [f64]) -> f64 {
-        let (ln_m, s) = (x[0], x[1]);
+        let (ln_m, s) = (x[0], if self.log_slope { x[1].exp() } else { x[1] });
         grad[0] = 0.0;
         grad[1] = 0.0;
         let mut total = 0.0;
@@ -144,6 +154,10 @@ impl Objective for AffineCost<'_> {
         let n = self.r.len().max(1) as f64;
         grad[0] /= n;
         grad[1] /= n;
+        if self.log_slope {
+            // d/d(ln s) = s · d/ds
+            grad[1] *= s;
+        }
         total / n
     }
 }
@@ -166,7 +180,8 @@ fn quantile_sorted(sorted: &[f64], q: f64) -> f64 {
 ///
 /// `camera` is the rectified camera; `relative` (frame 0), `mask0` and `dt1` (the distance to
 /// frame 1's mask foreground) are rectified images of its size. At most `max_points` masked pixels,
-/// evenly subsampled, enter the cost.
+/// evenly subsampled, enter the cost. With `order_preserving` only affines with `α > 0` are
+/// searched (see the module docs).
 #[allow(clippy::too_many_arguments)]
 pub fn estimate_affine(
     camera: &Camera,
@@ -177,6 +192,7 @@ pub fn estimate_affine(
     world_from_camera1: &Pose<World, CameraOptical>,
     kind: DepthKind,
     max_points: usize,
+    order_preserving: bool,
 ) -> Result<AffineEstimate, AffineError> {
     let pixels: Vec<(usize, usize, f64)> = mask0
         .foreground()
@@ -210,6 +226,7 @@ pub fn estimate_affine(
     let r: Vec<f64> = chosen.iter().map(|p| (p.2 - d_med) / d_spread).collect();
     let cost = AffineCost {
         kind,
+        log_slope: order_preserving,
         rays_in_1,
         r,
         t_10: camera1_from_camera0.translation(),
@@ -220,6 +237,7 @@ pub fn estimate_affine(
     // Coarse grid over the median depth (0.08–4 m) and the relative slope, on a subsample.
     let coarse = AffineCost {
         kind,
+        log_slope: order_preserving,
         rays_in_1: cost
             .rays_in_1
             .iter()
@@ -245,8 +263,18 @@ pub fn estimate_affine(
             DepthKind::Depth => z_med.ln(),
             DepthKind::Disparity => -z_med.ln(),
         };
-        for k in -6..=6 {
-            let s = k as f64 * 0.15;
+        // The relative slope over -0.9..0.9 in steps of 0.15; order-preserving, its positive
+        // half and 0.05 for a nearly flat map.
+        let slopes = (-6..=6).map(|k| k as f64 * 0.15);
+        let slopes: Vec<f64> = if order_preserving {
+            std::iter::once(0.05)
+                .chain(slopes.filter(|&s| s > 0.0))
+                .map(f64::ln)
+                .collect()
+        } else {
+            slopes.collect()
+        };
+        for &s in &slopes {
             let x = [ln_m, s];
             let c = coarse.evaluate(&x, &mut scratch);
             if c.is_finite() {
@@ -264,7 +292,14 @@ pub fn estimate_affine(
     if best.cost.is_nan() || best.cost >= INVALID_COST_PX {
         return Err(AffineError::NoValidAffine);
     }
-    let (m, s) = (best.x[0].exp(), best.x[1]);
+    let (m, s) = (
+        best.x[0].exp(),
+        if order_preserving {
+            best.x[1].exp()
+        } else {
+            best.x[1]
+        },
+    );
     // value = m (1 + s (d - d_med)/d_spread) = α d + β
     let alpha = m * s / d_spread;
     let beta = m - alpha * d_med;

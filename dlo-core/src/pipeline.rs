@@ -351,6 +351,7 @@ impl Reconstructor {
             &view1.world_from_camera,
             kind,
             self.config.depth.max_points,
+            self.config.depth.order_preserving,
         )?;
         let sk = &self.config.skeleton;
         let params = SkeletonParams {

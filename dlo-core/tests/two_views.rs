@@ -83,7 +83,8 @@ fn disparity_affine_is_recovered_from_two_views() {
     // Worst relative error of the corrected depths over the frame-0 mask (pixels the affine maps
     // to no valid depth count as 100 %).
     let worst_error = |kind: DepthKind| -> f64 {
-        let est = estimate_affine(&cam, &rel, &mask0, &pose0, &dt1, &pose1, kind, 1500).unwrap();
+        let est =
+            estimate_affine(&cam, &rel, &mask0, &pose0, &dt1, &pose1, kind, 1500, false).unwrap();
         assert!(est.chamfer_px.is_finite());
         mask0
             .foreground()
@@ -105,6 +106,69 @@ fn disparity_affine_is_recovered_from_two_views() {
         worst_d > 2.0 * worst,
         "depth model {worst_d} vs disparity model {worst}"
     );
+}
+
+#[test]
+fn the_order_preserving_search_recovers_the_disparity_and_never_mirrors_it() {
+    let cam = camera();
+    let pts = truth();
+    let pose0 = look_at(Point3::new(0.2, 0.0, 0.85), Point3::new(0.6, 0.0, 0.45));
+    let pose1 = look_at(Point3::new(0.3, 0.08, 1.0), Point3::new(0.6, 0.0, 0.45));
+    let (mask0, depth0) = render(&cam, &pose0, &pts, 3);
+    let (mask1, _) = render(&cam, &pose1, &pts, 3);
+    let dt1 = distance_to_foreground(&mask1).unwrap();
+    let estimate = |rel: &Grid<f32>, order_preserving: bool| {
+        let kind = DepthKind::Disparity;
+        estimate_affine(
+            &cam,
+            rel,
+            &mask0,
+            &pose0,
+            &dt1,
+            &pose1,
+            kind,
+            1500,
+            order_preserving,
+        )
+        .unwrap()
+    };
+    let worst = |rel: &Grid<f32>, est: &dlo_core::init::AffineEstimate| -> f64 {
+        mask0
+            .foreground()
+            .step_by(7)
+            .map(|(u, v)| {
+                let z_true = f64::from(*depth0.at(u, v));
+                est.affine
+                    .depth(f64::from(*rel.at(u, v)))
+                    .map_or(1.0, |z| (z - z_true).abs() / z_true)
+            })
+            .fold(0.0, f64::max)
+    };
+    let disparity = |sign: f32| {
+        depth0.map(|&z| {
+            if z.is_finite() {
+                sign * (2.0 / z) + 5.0
+            } else {
+                f32::NAN
+            }
+        })
+    };
+    // Depth Anything's order (nearer is larger): recovered within 1.5 %, α = 1/2.
+    let rel = disparity(1.0);
+    let est = estimate(&rel, true);
+    assert!(worst(&rel, &est) < 0.015, "{est:?}");
+    assert!((est.affine.alpha - 0.5).abs() < 0.01, "{est:?}");
+    // A map in the reverse order (nearer is smaller): the free search fits it with α < 0, the
+    // order-preserving one cannot, whatever the Chamfer cost says.
+    let reversed = disparity(-1.0);
+    let free = estimate(&reversed, false);
+    assert!(
+        free.affine.alpha < 0.0 && worst(&reversed, &free) < 0.015,
+        "{free:?}"
+    );
+    let kept = estimate(&reversed, true);
+    assert!(kept.affine.alpha > 0.0, "{kept:?}");
+    assert!(worst(&reversed, &kept) > 0.05, "{kept:?}");
 }
 
 /// A view's pose, skeleton distance map and subsampled skeleton pixels.
