@@ -8,7 +8,7 @@ use dlo_core::camera::{Camera, Distortion};
 use dlo_core::config::Config;
 use dlo_core::edt::distance_to_foreground;
 use dlo_core::grid::{Grid, Mask};
-use dlo_core::init::{estimate_affine, DepthKind};
+use dlo_core::init::{estimate_affine, AffineEstimate, DepthKind};
 use dlo_core::metrics::evaluate;
 use dlo_core::pose::{look_at, CameraOptical, Pose, World};
 use dlo_core::refine::{refine, RefineView};
@@ -63,6 +63,26 @@ fn render(
     (mask, depth)
 }
 
+/// The worst relative error of the depths `est` gives `rel` over the frame-0 mask, against the
+/// true depths (pixels the affine maps to no valid depth count as 100 %).
+fn worst_relative_error(
+    depth0: &Grid<f32>,
+    mask0: &Mask,
+    rel: &Grid<f32>,
+    est: &AffineEstimate,
+) -> f64 {
+    mask0
+        .foreground()
+        .step_by(7)
+        .map(|(u, v)| {
+            let z_true = f64::from(*depth0.at(u, v));
+            est.affine
+                .depth(f64::from(*rel.at(u, v)))
+                .map_or(1.0, |z| (z - z_true).abs() / z_true)
+        })
+        .fold(0.0, f64::max)
+}
+
 #[test]
 fn disparity_affine_is_recovered_from_two_views() {
     let cam = camera();
@@ -80,22 +100,11 @@ fn disparity_affine_is_recovered_from_two_views() {
         }
     });
     let dt1 = distance_to_foreground(&mask1).unwrap();
-    // Worst relative error of the corrected depths over the frame-0 mask (pixels the affine maps
-    // to no valid depth count as 100 %).
     let worst_error = |kind: DepthKind| -> f64 {
         let est =
             estimate_affine(&cam, &rel, &mask0, &pose0, &dt1, &pose1, kind, 1500, false).unwrap();
         assert!(est.chamfer_px.is_finite());
-        mask0
-            .foreground()
-            .step_by(7)
-            .map(|(u, v)| {
-                let z_true = f64::from(*depth0.at(u, v));
-                est.affine
-                    .depth(f64::from(*rel.at(u, v)))
-                    .map_or(1.0, |z| (z - z_true).abs() / z_true)
-            })
-            .fold(0.0, f64::max)
+        worst_relative_error(&depth0, &mask0, &rel, &est)
     };
     // The disparity model recovers the depths within 1.5 %.
     let worst = worst_error(DepthKind::Disparity);
@@ -132,18 +141,8 @@ fn the_order_preserving_search_recovers_the_disparity_and_never_mirrors_it() {
         )
         .unwrap()
     };
-    let worst = |rel: &Grid<f32>, est: &dlo_core::init::AffineEstimate| -> f64 {
-        mask0
-            .foreground()
-            .step_by(7)
-            .map(|(u, v)| {
-                let z_true = f64::from(*depth0.at(u, v));
-                est.affine
-                    .depth(f64::from(*rel.at(u, v)))
-                    .map_or(1.0, |z| (z - z_true).abs() / z_true)
-            })
-            .fold(0.0, f64::max)
-    };
+    let worst =
+        |rel: &Grid<f32>, est: &AffineEstimate| worst_relative_error(&depth0, &mask0, rel, est);
     let disparity = |sign: f32| {
         depth0.map(|&z| {
             if z.is_finite() {

@@ -731,10 +731,25 @@ impl Machine {
         };
     }
 
-    /// A motion command (call only when [`Machine::accepts_commands`]).
-    pub fn on_command(&mut self, command: &MotionCommand, out: &mut Vec<Action>) {
+    /// A motion command, taken up at `now_mono_ns` (call only when
+    /// [`Machine::accepts_commands`]).
+    ///
+    /// A command already past its deadline is refused without a goal (`GoalFailed`), as the
+    /// simulated robot refuses it: the rt-loop gave up waiting at that deadline and is in the
+    /// safe state, so a command held up on the way (a stalled process, a full queue) must not
+    /// move the robot late — its `Stop` may not have been sent yet.
+    pub fn on_command(&mut self, command: &MotionCommand, now_mono_ns: u64, out: &mut Vec<Action>) {
         if let Some((fault, _)) = &self.safe {
             out.push(Action::State(self.state(fault.as_u32())));
+            return;
+        }
+        if command.deadline_ns != 0 && now_mono_ns > command.deadline_ns {
+            let late_ms = (now_mono_ns - command.deadline_ns) as f64 * 1e-6;
+            let reason = format!(
+                "command {} arrived {late_ms:.1} ms past its deadline: not executed",
+                command.seq
+            );
+            self.enter_safe(RobotFault::GoalFailed, reason, out);
             return;
         }
         let palm = self.palm.map_or([f64::NAN; 3], |p| p.translation);
@@ -1206,6 +1221,7 @@ mod tests {
         let mut out = Vec::new();
         m.on_command(
             &command(1, MotionKind::Grasp, [0.5, 0.0, planned_z], 0),
+            0,
             &mut out,
         );
         let mut zs = goal_z(&out);
@@ -1286,6 +1302,7 @@ mod tests {
         // 1.33 m is inside the box (1.35), its start 40 mm higher is not.
         m.on_command(
             &command(1, MotionKind::Grasp, [0.5, 0.0, 1.33], 0),
+            0,
             &mut out,
         );
         let (fault, reason) = fault_of(&out).expect("the safe state");
@@ -1321,7 +1338,11 @@ mod tests {
         m.on_image(image(100 * MS as i64, 100 * MS)).unwrap();
         step(&mut m, 100 * MS);
         let mut out = Vec::new();
-        m.on_command(&command(1, MotionKind::Move, [0.5, 0.0, 0.8], 0), &mut out);
+        m.on_command(
+            &command(1, MotionKind::Move, [0.5, 0.0, 0.8], 0),
+            0,
+            &mut out,
+        );
         assert_eq!(
             out,
             [Action::Goal {
@@ -1351,7 +1372,11 @@ mod tests {
         m.on_image(image(100 * MS as i64, 100 * MS)).unwrap();
         step(&mut m, 100 * MS);
         let mut out = Vec::new();
-        m.on_command(&command(1, MotionKind::Grasp, [0.4, 0.0, 0.7], 0), &mut out);
+        m.on_command(
+            &command(1, MotionKind::Grasp, [0.4, 0.0, 0.7], 0),
+            0,
+            &mut out,
+        );
         m.on_goal_result(true, 300 * MS as i64, &mut out);
         assert_eq!(
             out[1],
@@ -1402,6 +1427,7 @@ mod tests {
             let mut out = Vec::new();
             m.on_command(
                 &command(1, MotionKind::Move, [0.5, 0.0, 0.8], 900 * MS),
+                0,
                 &mut out,
             );
             out.clear();
@@ -1413,7 +1439,11 @@ mod tests {
             assert_eq!(fault_of(&out), Some(RobotFault::GoalFailed), "{result:?}");
             // Latched: the next command is answered with the fault, nothing is sent.
             let mut out = Vec::new();
-            m.on_command(&command(2, MotionKind::Move, [0.5, 0.0, 0.8], 0), &mut out);
+            m.on_command(
+                &command(2, MotionKind::Move, [0.5, 0.0, 0.8], 0),
+                0,
+                &mut out,
+            );
             assert!(
                 matches!(out.as_slice(), [Action::State(s)] if s.fault == RobotFault::GoalFailed.as_u32()),
                 "{out:?}"
@@ -1422,10 +1452,47 @@ mod tests {
     }
 
     #[test]
+    fn a_command_taken_up_past_its_deadline_sends_no_goal() {
+        // The state published at 100 ms; the command's deadline at 900 ms. Taken up at 901 ms
+        // (held up on the way), it is refused, latched, and no goal goes out.
+        let mut m = machine([0.4, 0.0, 0.9], 2_000 * MS as i64);
+        m.on_image(image(100 * MS as i64, 100 * MS)).unwrap();
+        step(&mut m, 100 * MS);
+        let late = command(1, MotionKind::Move, [0.5, 0.0, 0.8], 900 * MS);
+        let mut out = Vec::new();
+        m.on_command(&late, 901 * MS, &mut out);
+        assert!(
+            !out.iter().any(|a| matches!(a, Action::Goal { .. })),
+            "{out:?}"
+        );
+        match out.last() {
+            Some(Action::SafeState { fault, reason }) => {
+                assert_eq!(*fault, RobotFault::GoalFailed);
+                assert!(reason.contains("past its deadline"), "{reason}");
+            }
+            other => panic!("{other:?}"),
+        }
+        // The same command in time goes out.
+        let mut m = machine([0.4, 0.0, 0.9], 2_000 * MS as i64);
+        m.on_image(image(100 * MS as i64, 100 * MS)).unwrap();
+        step(&mut m, 100 * MS);
+        let mut out = Vec::new();
+        m.on_command(&late, 899 * MS, &mut out);
+        assert!(
+            matches!(out.as_slice(), [Action::Goal { seq: 1, .. }]),
+            "{out:?}"
+        );
+    }
+
+    #[test]
     fn a_command_before_the_first_state_cannot_pass_the_step_check() {
         let mut m = machine([0.4, 0.0, 0.9], 1_000 * MS as i64);
         let mut out = Vec::new();
-        m.on_command(&command(1, MotionKind::Move, [0.5, 0.0, 0.8], 0), &mut out);
+        m.on_command(
+            &command(1, MotionKind::Move, [0.5, 0.0, 0.8], 0),
+            0,
+            &mut out,
+        );
         assert!(
             matches!(
                 out.last(),
@@ -1445,7 +1512,11 @@ mod tests {
         assert_eq!(push(&mut m, [0.0, 0.0, 40.0], 110 * MS), []);
         push(&mut m, [0.0; 3], 120 * MS);
         let mut out = Vec::new();
-        m.on_command(&command(1, MotionKind::Move, [0.5, 0.0, 0.8], 0), &mut out);
+        m.on_command(
+            &command(1, MotionKind::Move, [0.5, 0.0, 0.8], 0),
+            0,
+            &mut out,
+        );
         assert!(matches!(out.as_slice(), [Action::Goal { seq: 1, .. }]));
         // 12 N, 16 N from the bias (the raw magnitude is far beyond 20 N all along): allowed.
         assert_eq!(push(&mut m, [0.0, 0.0, 12.0], 130 * MS), []);
@@ -1463,7 +1534,11 @@ mod tests {
         // Latched: the result and the next command send nothing.
         let mut out = Vec::new();
         m.on_goal_result(true, 200 * MS as i64, &mut out);
-        m.on_command(&command(2, MotionKind::Move, [0.5, 0.0, 0.8], 0), &mut out);
+        m.on_command(
+            &command(2, MotionKind::Move, [0.5, 0.0, 0.8], 0),
+            0,
+            &mut out,
+        );
         assert!(
             matches!(out.as_slice(), [Action::State(s)] if s.fault == RobotFault::ContactForce.as_u32()),
             "{out:?}"
@@ -1474,7 +1549,11 @@ mod tests {
     fn the_gripper_close_is_checked_against_the_force_at_the_grasp_pose() {
         let mut m = started([0.4, 0.0, 0.9], 2_000 * MS as i64);
         let mut out = Vec::new();
-        m.on_command(&command(1, MotionKind::Grasp, [0.4, 0.0, 0.7], 0), &mut out);
+        m.on_command(
+            &command(1, MotionKind::Grasp, [0.4, 0.0, 0.7], 0),
+            0,
+            &mut out,
+        );
         // At the grasp pose the hand's weight reads differently (13.4 N from the first bias,
         // allowed); the arm is at rest there when the gripper command goes out.
         assert_eq!(push(&mut m, [6.0, 0.0, 12.0], 150 * MS), []);
@@ -1550,7 +1629,11 @@ mod tests {
     fn joint_states_going_silent_during_a_goal_end_in_the_safe_state() {
         let mut m = started([0.4, 0.0, 0.9], 3_000 * MS as i64);
         let mut out = Vec::new();
-        m.on_command(&command(1, MotionKind::Move, [0.5, 0.0, 0.8], 0), &mut out);
+        m.on_command(
+            &command(1, MotionKind::Move, [0.5, 0.0, 0.8], 0),
+            0,
+            &mut out,
+        );
         // The wrench keeps coming, the joint states stopped at 0 ms.
         for t in [500, 900] {
             push(&mut m, [0.0; 3], t * MS);

@@ -452,7 +452,7 @@ pub fn run(config: &GraphConfig) -> Result<Summary, AdapterError> {
             let command = *sample.payload();
             drop(sample);
             command_received_ns = monotonic_ns();
-            machine.on_command(&command, &mut actions);
+            machine.on_command(&command, command_received_ns, &mut actions);
             if !actions.is_empty() {
                 break;
             }

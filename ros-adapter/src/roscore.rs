@@ -124,7 +124,8 @@ impl Master {
 
 impl Drop for Master {
     /// Stops a `roscore` started here, with the master and rosout it started (its process
-    /// group): SIGINT as Ctrl-C would, then SIGKILL after 5 s.
+    /// group): SIGINT as Ctrl-C would, then SIGKILL after 5 s; returns once the master's port
+    /// no longer answers (at most 5 s more).
     fn drop(&mut self) {
         let Some(mut core) = self.core.take() else {
             return;
@@ -142,6 +143,15 @@ impl Drop for Master {
         // SAFETY: as above; the group may be gone already.
         unsafe { libc::kill(-group, libc::SIGKILL) };
         let _ = core.wait();
+        // `roscore` is reaped, but the master it started dies on its own time (on a loaded
+        // machine, milliseconds later): wait until its port is free, so that a run started
+        // next finds no master, not a dying one.
+        if let Ok((host, port)) = host_port(&self.uri) {
+            let end = Instant::now() + Duration::from_secs(5);
+            while answers(&host, port) && Instant::now() < end {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
     }
 }
 

@@ -458,6 +458,13 @@ fn a_guarded_grasp_steps_down_through_ros_until_the_wrist_feels_the_table() {
     let close_tips = zs.last().unwrap() - 0.083;
     assert!((close_tips - 0.609).abs() < 1e-6, "{zs:?}");
     let state = graph.state();
-    assert_eq!((state.last_done_seq, state.fault), (seq, 0));
+    if (state.last_done_seq, state.fault) != (seq, 0) {
+        // Which fault, in the adapter's words (a load-dependent failure once, not reproduced).
+        let status = master.rostopic_echo("/dlograsp/status");
+        panic!(
+            "state after the grasp: done {} fault {} (want {seq}, 0); {status}",
+            state.last_done_seq, state.fault
+        );
+    }
     assert!(state.is_gripper_closed());
 }
