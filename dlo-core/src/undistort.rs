@@ -167,7 +167,7 @@ fn taps(s: [f32; 2], width: usize, height: usize) -> ([Tap; 4], Option<(i64, i64
 /// and ±∞, the old form gave `x` itself.
 #[inline]
 fn snap(x: f64) -> f64 {
-    if !(x.abs() < F64_INTEGRAL) {
+    if x.is_nan() || x.abs() >= F64_INTEGRAL {
         return x;
     }
     let t = (x as i64) as f64;

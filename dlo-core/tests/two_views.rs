@@ -83,14 +83,44 @@ fn worst_relative_error(
         .fold(0.0, f64::max)
 }
 
-#[test]
-fn disparity_affine_is_recovered_from_two_views() {
+/// The two views of the affine tests: frame 0's mask and true depths, frame 1's skeleton distance.
+struct TwoViews {
+    cam: Camera,
+    pose0: Pose<World, CameraOptical>,
+    pose1: Pose<World, CameraOptical>,
+    mask0: Mask,
+    depth0: Grid<f32>,
+    dt1: Grid<f32>,
+}
+
+fn two_views() -> TwoViews {
     let cam = camera();
     let pts = truth();
     let pose0 = look_at(Point3::new(0.2, 0.0, 0.85), Point3::new(0.6, 0.0, 0.45));
     let pose1 = look_at(Point3::new(0.3, 0.08, 1.0), Point3::new(0.6, 0.0, 0.45));
     let (mask0, depth0) = render(&cam, &pose0, &pts, 3);
     let (mask1, _) = render(&cam, &pose1, &pts, 3);
+    let dt1 = distance_to_foreground(&mask1).unwrap();
+    TwoViews {
+        cam,
+        pose0,
+        pose1,
+        mask0,
+        depth0,
+        dt1,
+    }
+}
+
+#[test]
+fn disparity_affine_is_recovered_from_two_views() {
+    let TwoViews {
+        cam,
+        pose0,
+        pose1,
+        mask0,
+        depth0,
+        dt1,
+    } = two_views();
     // Disparity with an unknown affine: d = 2 / Z + 0.3.
     let rel = depth0.map(|&z| {
         if z.is_finite() {
@@ -99,7 +129,6 @@ fn disparity_affine_is_recovered_from_two_views() {
             f32::NAN
         }
     });
-    let dt1 = distance_to_foreground(&mask1).unwrap();
     let worst_error = |kind: DepthKind| -> f64 {
         let est =
             estimate_affine(&cam, &rel, &mask0, &pose0, &dt1, &pose1, kind, 1500, false).unwrap();
@@ -119,13 +148,14 @@ fn disparity_affine_is_recovered_from_two_views() {
 
 #[test]
 fn the_order_preserving_search_recovers_the_disparity_and_never_mirrors_it() {
-    let cam = camera();
-    let pts = truth();
-    let pose0 = look_at(Point3::new(0.2, 0.0, 0.85), Point3::new(0.6, 0.0, 0.45));
-    let pose1 = look_at(Point3::new(0.3, 0.08, 1.0), Point3::new(0.6, 0.0, 0.45));
-    let (mask0, depth0) = render(&cam, &pose0, &pts, 3);
-    let (mask1, _) = render(&cam, &pose1, &pts, 3);
-    let dt1 = distance_to_foreground(&mask1).unwrap();
+    let TwoViews {
+        cam,
+        pose0,
+        pose1,
+        mask0,
+        depth0,
+        dt1,
+    } = two_views();
     let estimate = |rel: &Grid<f32>, order_preserving: bool| {
         let kind = DepthKind::Disparity;
         estimate_affine(
