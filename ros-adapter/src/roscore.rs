@@ -123,14 +123,17 @@ impl Master {
 }
 
 impl Drop for Master {
-    /// Stops a `roscore` started here, with the master and rosout it started (its process
-    /// group): SIGINT as Ctrl-C would, then SIGKILL after 5 s; returns once the master's port
-    /// no longer answers (at most 5 s more).
+    /// Stops a `roscore` started here, with the master and rosout it started: SIGINT to its
+    /// process group as Ctrl-C would, then after 5 s SIGKILL to the group and to the children
+    /// it started (roslaunch puts the master and rosout in sessions of their own, outside the
+    /// group, and a roslaunch killed before it stopped them would leave them running); returns
+    /// once the master's port no longer answers (at most 5 s more).
     fn drop(&mut self) {
         let Some(mut core) = self.core.take() else {
             return;
         };
         let group = core.id() as i32;
+        let started = children(core.id());
         // SAFETY: signalling our own child's process group; no memory is involved.
         unsafe { libc::kill(-group, libc::SIGINT) };
         let end = Instant::now() + Duration::from_secs(5);
@@ -143,6 +146,13 @@ impl Drop for Master {
         // SAFETY: as above; the group may be gone already.
         unsafe { libc::kill(-group, libc::SIGKILL) };
         let _ = core.wait();
+        for child in started {
+            // Only the very process seen above (its start time), not a later one given its pid.
+            if process_start(child.pid) == Some(child.start) {
+                // SAFETY: a plain kill(2) of a process roscore started; no memory is involved.
+                unsafe { libc::kill(child.pid, libc::SIGKILL) };
+            }
+        }
         // `roscore` is reaped, but the master it started dies on its own time (on a loaded
         // machine, milliseconds later): wait until its port is free, so that a run started
         // next finds no master, not a dying one.
@@ -155,9 +165,90 @@ impl Drop for Master {
     }
 }
 
+/// A process, named by its pid and its start time (clock ticks after boot), which together
+/// name one process even when the pid is reused later.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Process {
+    pid: i32,
+    start: u64,
+}
+
+/// The parent pid and start time of `pid`, from `/proc/PID/stat`; `None` when it is gone.
+fn parent_and_start(pid: i32) -> Option<(u32, u64)> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // "pid (comm) state ppid pgrp ... starttime ...": comm may hold spaces and parentheses, so
+    // the fields are counted after its closing one; starttime is the 22nd field of the line.
+    let fields: Vec<&str> = stat
+        .get(stat.rfind(')')? + 1..)?
+        .split_whitespace()
+        .collect();
+    let ppid = fields.get(1)?.parse().ok()?;
+    let start = fields.get(19)?.parse().ok()?;
+    Some((ppid, start))
+}
+
+/// The start time of `pid`; `None` when it is gone.
+fn process_start(pid: i32) -> Option<u64> {
+    parent_and_start(pid).map(|(_, start)| start)
+}
+
+/// The living children of `parent`, from `/proc` (empty where `/proc` cannot be read).
+fn children(parent: u32) -> Vec<Process> {
+    let Ok(entries) = std::fs::read_dir("/proc") else {
+        return Vec::new();
+    };
+    entries
+        .filter_map(|entry| {
+            let pid: i32 = entry.ok()?.file_name().to_str()?.parse().ok()?;
+            let (ppid, start) = parent_and_start(pid)?;
+            (ppid == parent).then_some(Process { pid, start })
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_children_of_a_process_are_found_and_named_by_their_start() {
+        // A shell whose child sleeps in a session of its own, as roslaunch starts the master.
+        let mut shell = Command::new("sh")
+            .args(["-c", "setsid sleep 30 & echo started; wait"])
+            .stdout(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        std::io::BufRead::read_line(
+            &mut std::io::BufReader::new(shell.stdout.as_mut().unwrap()),
+            &mut line,
+        )
+        .unwrap();
+        // The child is the shell's fork until `setsid` has exec'd `sleep` in it (no second
+        // fork: a background job of a shell without job control leads no group).
+        let comm = |pid: i32| std::fs::read_to_string(format!("/proc/{pid}/comm")).ok();
+        let end = Instant::now() + Duration::from_secs(5);
+        let found = loop {
+            let found = children(shell.id());
+            let slept = found.len() == 1 && comm(found[0].pid).as_deref() == Some("sleep\n");
+            if slept || Instant::now() > end {
+                break found;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        };
+        assert_eq!(found.len(), 1, "{found:?}");
+        let child = found[0];
+        assert_eq!(comm(child.pid).as_deref(), Some("sleep\n"));
+        assert_eq!(process_start(child.pid), Some(child.start));
+        // SAFETY: the sleep this test started.
+        unsafe { libc::kill(child.pid, libc::SIGKILL) };
+        shell.wait().unwrap();
+        // Gone, and its shell reaped it: nothing of it is left under the pid.
+        assert_eq!(process_start(child.pid), None);
+        assert!(children(std::process::id())
+            .iter()
+            .all(|c| c.pid != shell.id() as i32));
+    }
 
     #[test]
     fn a_master_uri_gives_host_and_port_or_names_what_is_wrong() {
