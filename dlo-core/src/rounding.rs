@@ -1,14 +1,14 @@
-//! `floor` and `round` without a libm call, bit for bit the same as the standard library's.
+//! `floor` without a libm call, bit for bit the same as the standard library's.
 //!
-//! On baseline x86-64 (no SSE4.1, so no `roundsd`) `f64::floor`, `f32::floor` and `f64::round`
-//! compile to calls into libm; in the per-pixel and per-sample loops (the undistortion map, the
+//! On baseline x86-64 (no SSE4.1, so no `roundsd`) `f64::floor` and `f32::floor` compile to
+//! calls into libm; in the per-pixel and per-sample loops (the undistortion map, the
 //! bilinear sampling of the objective) the call is a measurable share of the time. These use the
 //! truncating float-to-int conversion (one instruction) and a correction, which is exact for
 //! every finite value of magnitude below 2^52 (2^23 for `f32`): there the truncated value is an
 //! integer representable in both types, and the correction adds or subtracts exactly 1. Larger
 //! magnitudes are integers already (returned as they are), and NaN and the infinities go to the
-//! standard library. The sign of a zero result is the argument's (`floor(-0.0) = -0.0`,
-//! `round(-0.3) = -0.0`), as the standard library's.
+//! standard library. The sign of a zero result is the argument's (`floor(-0.0) = -0.0`), as
+//! the standard library's. (`undistort::snap` has its own rounding-free form.)
 
 /// 2^52: from here on every `f64` is an integer.
 pub(crate) const F64_INTEGRAL: f64 = 4_503_599_627_370_496.0;
@@ -42,28 +42,6 @@ pub fn floor_f32(x: f32) -> f32 {
         x
     } else {
         x.floor()
-    }
-}
-
-/// `x.round()` (half away from zero), bit for bit.
-#[inline]
-pub fn round(x: f64) -> f64 {
-    if x.abs() < F64_INTEGRAL {
-        let t = (x as i64) as f64;
-        // exact: t is x with its fractional bits cleared
-        let frac = x - t;
-        let r = if frac >= 0.5 {
-            t + 1.0
-        } else if frac <= -0.5 {
-            t - 1.0
-        } else {
-            t
-        };
-        r.copysign(x)
-    } else if x.is_finite() {
-        x
-    } else {
-        x.round()
     }
 }
 
@@ -128,10 +106,9 @@ mod tests {
     }
 
     #[test]
-    fn floor_and_round_match_the_standard_library_on_edge_cases() {
+    fn floor_matches_the_standard_library_on_edge_cases() {
         for x in edge_cases().into_iter().filter(|x| !x.is_nan()) {
             assert_eq!(floor(x).to_bits(), x.floor().to_bits(), "floor({x:e})");
-            assert_eq!(round(x).to_bits(), x.round().to_bits(), "round({x:e})");
             let y = x as f32;
             assert_eq!(
                 floor_f32(y).to_bits(),
@@ -139,18 +116,15 @@ mod tests {
                 "floor_f32({y:e})"
             );
         }
-        assert!(
-            floor(f64::NAN).is_nan() && round(f64::NAN).is_nan() && floor_f32(f32::NAN).is_nan()
-        );
+        assert!(floor(f64::NAN).is_nan() && floor_f32(f32::NAN).is_nan());
     }
 
     proptest! {
         #[test]
-        fn floor_and_round_match_the_standard_library_on_any_bits(bits in any::<u64>(), b32 in any::<u32>()) {
+        fn floor_matches_the_standard_library_on_any_bits(bits in any::<u64>(), b32 in any::<u32>()) {
             let x = f64::from_bits(bits);
             if !x.is_nan() {
                 prop_assert_eq!(floor(x).to_bits(), x.floor().to_bits());
-                prop_assert_eq!(round(x).to_bits(), x.round().to_bits());
             }
             let y = f32::from_bits(b32);
             if !y.is_nan() {
@@ -159,9 +133,8 @@ mod tests {
         }
 
         #[test]
-        fn floor_and_round_match_the_standard_library_on_pixels(x in -2000.0f64..2000.0) {
+        fn floor_matches_the_standard_library_on_pixels(x in -2000.0f64..2000.0) {
             prop_assert_eq!(floor(x).to_bits(), x.floor().to_bits());
-            prop_assert_eq!(round(x).to_bits(), x.round().to_bits());
             let y = x as f32;
             prop_assert_eq!(floor_f32(y).to_bits(), y.floor().to_bits());
         }
