@@ -116,7 +116,8 @@ pub struct DepthConfig {
 pub struct StageConfig {
     /// Spline samples `n_s` projected into every view.
     pub samples: usize,
-    /// L-BFGS iteration limit.
+    /// Iteration limit: L-BFGS iterations, or Levenberg–Marquardt trial steps (see
+    /// [`RefineSolver`]).
     pub max_iters: u64,
 }
 
@@ -145,12 +146,29 @@ pub struct RefineConfig {
     pub align_sigma_m: f64,
     /// σ of the view correction's yaw prior, degrees.
     pub align_sigma_deg: f64,
+    /// The solver of every stage: L-BFGS (the thesis' SciPy L-BFGS-B, without bounds) when the
+    /// file gives none.
+    #[serde(default)]
+    pub solver: RefineSolver,
     /// Translation-only stage.
     pub rigid: StageConfig,
     /// All control points, sparse samples.
     pub coarse: StageConfig,
     /// All control points, dense samples.
     pub fine: StageConfig,
+}
+
+/// The solver of the refinement's stages (`[refine] solver`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RefineSolver {
+    /// L-BFGS with a Moré–Thuente line search ([`crate::solver::minimize`]); `max_iters` bounds its
+    /// iterations. The thesis' solver.
+    #[default]
+    Lbfgs,
+    /// Levenberg–Marquardt on the objective's Gauss–Newton Hessian
+    /// ([`crate::solver::minimize_lm`]); `max_iters` bounds its trial steps, one evaluation each.
+    LevenbergMarquardt,
 }
 
 /// Which point of the spline is grasped.

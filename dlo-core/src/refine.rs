@@ -17,18 +17,37 @@
 //! sees part of the DLO and says nothing about the rest); the set stays fixed during the stage so
 //! that the objective is smooth for L-BFGS. `L₀` and the drift anchor are the spline at the start
 //! of the cycle (the spline of the previous cycle, from which the thesis starts each refinement).
+//!
+//! With `solver = "levenberg_marquardt"` (issue 14) the stages run
+//! [`crate::solver::minimize_lm`] on the same objective, whose Gauss–Newton Hessian is summed
+//! here alongside the gradient, term by term:
+//!
+//! - projection: the distance map's gradient `n` is the direction to the nearest skeleton pixel,
+//!   so a sample's distance is `d ≈ nᵀ(uv − s)` to first order, and its loss `ρ(d)` gets the
+//!   reweighted (IRLS) curvature `ρ'(d)/d · JᵀnnᵀJ`, with `d` no less than
+//!   [`GN_MIN_DISTANCE_PX`] (the plain distance, `ρ(d) = d`, would have an unbounded one on the
+//!   skeleton);
+//! - coverage: point-to-line, `2 ρ'(d²) · JᵀnnᵀJ` with `n` the normal from the polyline's nearest
+//!   point to the pixel (the full 2D residual at the polyline's ends), shared between the
+//!   segment's two end samples with their weights `1 − t` and `t`;
+//! - the length loss, `2λ/L₀² ∇L ∇Lᵀ` while the spline is short of `L₀`; the curvature and
+//!   drift terms are quadratic, their Hessians exact.
+//!
+//! For 20 control points `H` is 60 × 60, built from 3 × 3 blocks per sample and per coverage
+//! segment; the control points' 4-wide B-spline support makes it banded, but dense Cholesky on
+//! it costs less than one evaluation of the projection term.
 
 use std::cell::RefCell;
 
-use nalgebra::{Matrix2x3, Matrix3, Point3, Vector2, Vector3};
+use nalgebra::{DMatrix, Matrix2, Matrix2x3, Matrix3, Point3, Vector2, Vector3};
 
 use crate::bspline::{BSpline, BasisEval};
 use crate::camera::Camera;
-use crate::config::{RefineConfig, StageConfig};
+use crate::config::{RefineConfig, RefineSolver, StageConfig};
 use crate::grid::Grid;
 use crate::pose::{CameraOptical, Pose, World};
 use crate::sampling::sample_bilinear;
-use crate::solver::{minimize, Objective};
+use crate::solver::{minimize, minimize_lm, GaussNewton, Objective, Solution};
 
 /// One view as the refinement sees it.
 #[derive(Debug, Clone, Copy)]
@@ -48,7 +67,7 @@ pub struct StageReport {
     pub stage: &'static str,
     /// Spline samples per view.
     pub samples: usize,
-    /// L-BFGS iterations.
+    /// Solver iterations (L-BFGS iterations, or accepted Levenberg–Marquardt steps).
     pub iterations: u64,
     /// Objective evaluations.
     pub evaluations: u64,
@@ -72,6 +91,10 @@ pub struct RefineReport {
 /// A sample nearer than this to a camera (m) is not visible in it.
 const MIN_VIEW_DEPTH_M: f64 = 0.03;
 
+/// The least distance (px) by which the projection term's Gauss–Newton weight `ρ'(d)/d` divides:
+/// on the skeleton the distance map is no finer than its pixels.
+pub const GN_MIN_DISTANCE_PX: f64 = 1.0;
+
 struct ViewTerm<'a> {
     rot: Matrix3<f64>,
     trans: Vector3<f64>,
@@ -83,7 +106,7 @@ struct ViewTerm<'a> {
     n_visible: usize,
 }
 
-#[derive(Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Mode {
     /// x is a translation of all control points.
     Rigid,
@@ -104,6 +127,32 @@ struct Scratch {
     boxes: Vec<[f64; 4]>,
     /// Per coverage segment, the lower bound of the current pixel's squared distance.
     bounds: Vec<f64>,
+    /// The Gauss–Newton Hessian's parts, when it is asked for (see [`Hessian`]).
+    hessian: Hessian,
+}
+
+/// The Gauss–Newton Hessian of [`RefineCost`] as it is summed: 3 × 3 blocks per sample and per
+/// coverage segment (between its two end samples), then chained to the control points.
+#[derive(Default)]
+struct Hessian {
+    /// Per sample, its own block.
+    points: Vec<Matrix3<f64>>,
+    /// Per coverage segment `k`, the block between samples `idx[k]` and `idx[k + 1]`.
+    cross: Vec<Matrix3<f64>>,
+    /// Per coverage segment, this view's 2 × 2 image-space sums `Σ w(1−t)²P`, `Σ w(1−t)tP`,
+    /// `Σ w t²P` (`P` the residual's projector).
+    segment: Vec<[Matrix2<f64>; 3]>,
+    /// `∇L` per sample, for the length term.
+    length: Vec<Vector3<f64>>,
+    /// `∇L` per control-point coordinate.
+    length_ctrl: Vec<f64>,
+    /// The control points' Hessian.
+    ctrl: DMatrix<f64>,
+}
+
+fn add_block(h: &mut DMatrix<f64>, k: usize, l: usize, block: &Matrix3<f64>) {
+    let mut at = h.fixed_view_mut::<3, 3>(3 * k, 3 * l);
+    at += block;
 }
 
 /// The nearest point of the polyline `segments` to `q`: `(d², segment, t, point)` of the first
@@ -232,6 +281,26 @@ impl RefineCost<'_> {
 
 impl Objective for RefineCost<'_> {
     fn evaluate(&self, x: &[f64], grad: &mut [f64]) -> f64 {
+        self.cost_gradient_hessian(x, grad, None)
+    }
+}
+
+impl GaussNewton for RefineCost<'_> {
+    fn linearize(&self, x: &[f64], grad: &mut [f64], hessian: &mut DMatrix<f64>) -> f64 {
+        self.cost_gradient_hessian(x, grad, Some(hessian))
+    }
+}
+
+impl RefineCost<'_> {
+    /// The objective at `x`, its gradient into `grad` and, when `hessian` is given, its
+    /// Gauss–Newton Hessian into it. The value and gradient do not depend on whether the Hessian
+    /// is asked for (its sums are separate), bit for bit.
+    fn cost_gradient_hessian(
+        &self,
+        x: &[f64],
+        grad: &mut [f64],
+        hessian: Option<&mut DMatrix<f64>>,
+    ) -> f64 {
         let mut guard = self.scratch.borrow_mut();
         let s = &mut *guard;
         self.unpack(x, &mut s.ctrl);
@@ -243,6 +312,12 @@ impl Objective for RefineCost<'_> {
         s.grad_ctrl.resize(s.ctrl.len(), Vector3::zeros());
         let cfg = &self.config;
         let mut total = 0.0;
+        let want_h = hessian.is_some();
+        let h = &mut s.hessian;
+        if want_h {
+            h.points.clear();
+            h.points.resize(ns, Matrix3::zeros());
+        }
 
         // Projection term.
         let tau = cfg.robust_scale_px;
@@ -276,6 +351,12 @@ impl Objective for RefineCost<'_> {
                 total += coef * value;
                 let g_uv = Vector2::new(sample.d_du, sample.d_dv) * (coef * slope);
                 s.grad_points[j] += view.rot.transpose() * (jac.transpose() * g_uv);
+                if want_h {
+                    let a = view.rot.transpose()
+                        * (jac.transpose() * Vector2::new(sample.d_du, sample.d_dv));
+                    let w = coef * slope / sample.value.max(GN_MIN_DISTANCE_PX);
+                    h.points[j] += a * a.transpose() * w;
+                }
             }
         }
 
@@ -285,6 +366,10 @@ impl Objective for RefineCost<'_> {
             let mut idx: Vec<usize> = (0..ns).step_by(self.coverage_stride).collect();
             if idx.last() != Some(&(ns - 1)) {
                 idx.push(ns - 1);
+            }
+            if want_h {
+                h.cross.clear();
+                h.cross.resize(idx.len() - 1, Matrix3::zeros());
             }
             for view in &self.views {
                 if view.skeleton.is_empty() {
@@ -314,6 +399,10 @@ impl Objective for RefineCost<'_> {
                     }
                 }
                 let coef = cfg.lambda_coverage * view.weight / view.skeleton.len() as f64;
+                if want_h {
+                    h.segment.clear();
+                    h.segment.resize(idx.len() - 1, [Matrix2::zeros(); 3]);
+                }
                 for &(qu, qv) in view.skeleton {
                     let q = Vector2::new(qu, qv);
                     // Nearest point on the polyline.
@@ -330,9 +419,44 @@ impl Objective for RefineCost<'_> {
                         s.grad_points[idx[k]] += ma.transpose() * (g_c * (1.0 - t));
                         s.grad_points[idx[k + 1]] += mb.transpose() * (g_c * t);
                     }
+                    if want_h {
+                        let w = coef * 2.0 * tau_c * t2 / ((d2 + t2) * (d2 + t2));
+                        // point-to-line inside the segment (sliding along it changes nothing to
+                        // first order), point-to-point at its clamped ends
+                        let p = if t > 0.0 && t < 1.0 && d2 > 1e-12 {
+                            let n = (c - q) / d2.sqrt();
+                            n * n.transpose()
+                        } else {
+                            Matrix2::identity()
+                        } * w;
+                        let acc = &mut h.segment[k];
+                        acc[0] += p * ((1.0 - t) * (1.0 - t));
+                        acc[1] += p * ((1.0 - t) * t);
+                        acc[2] += p * (t * t);
+                    }
+                }
+                if want_h {
+                    for (k, acc) in h.segment.iter().enumerate() {
+                        if let (Some((_, ma)), Some((_, mb))) =
+                            (&s.projected[k], &s.projected[k + 1])
+                        {
+                            h.points[idx[k]] += ma.transpose() * acc[0] * ma;
+                            h.cross[k] += ma.transpose() * acc[1] * mb;
+                            h.points[idx[k + 1]] += mb.transpose() * acc[2] * mb;
+                        }
+                    }
                 }
             }
         }
+        let coverage_idx: Vec<usize> = if want_h && cfg.lambda_coverage > 0.0 {
+            let mut idx: Vec<usize> = (0..ns).step_by(self.coverage_stride).collect();
+            if idx.last() != Some(&(ns - 1)) {
+                idx.push(ns - 1);
+            }
+            idx
+        } else {
+            Vec::new()
+        };
 
         // Length-loss term.
         if cfg.lambda_length > 0.0 && self.length0 > 0.0 {
@@ -348,6 +472,27 @@ impl Objective for RefineCost<'_> {
                         let dir = seg / n * d_length;
                         s.grad_points[j + 1] += dir;
                         s.grad_points[j] -= dir;
+                    }
+                }
+                if want_h {
+                    h.length.clear();
+                    h.length.resize(ns, Vector3::zeros());
+                    for j in 0..ns.saturating_sub(1) {
+                        let seg = s.points[j + 1] - s.points[j];
+                        let n = seg.norm();
+                        if n > 0.0 {
+                            h.length[j + 1] += seg / n;
+                            h.length[j] -= seg / n;
+                        }
+                    }
+                    h.length_ctrl.clear();
+                    h.length_ctrl.resize(3 * s.ctrl.len(), 0.0);
+                    for (g, b) in h.length.iter().zip(&self.bases) {
+                        for (i, w) in b.values[0].iter().enumerate() {
+                            for d in 0..3 {
+                                h.length_ctrl[3 * (b.first + i) + d] += g[d] * w;
+                            }
+                        }
                     }
                 }
             }
@@ -376,6 +521,70 @@ impl Objective for RefineCost<'_> {
             let d = c - c0;
             total += drift_coef * d.norm_squared();
             s.grad_ctrl[k] += d * (2.0 * drift_coef);
+        }
+
+        if let Some(out) = hessian {
+            let nc = s.ctrl.len();
+            h.ctrl = DMatrix::zeros(3 * nc, 3 * nc);
+            // the samples' own blocks and the curvature term (exact: quadratic in the points)
+            for (b, hp) in self.bases.iter().zip(&h.points) {
+                for i in 0..4 {
+                    for l in 0..4 {
+                        let block = hp * (b.values[0][i] * b.values[0][l])
+                            + Matrix3::identity()
+                                * (2.0 * curve_coef * b.values[2][i] * b.values[2][l]);
+                        add_block(&mut h.ctrl, b.first + i, b.first + l, &block);
+                    }
+                }
+            }
+            // the coverage segments' blocks between their end samples
+            for (k, hc) in h
+                .cross
+                .iter()
+                .enumerate()
+                .take(coverage_idx.len().saturating_sub(1))
+            {
+                let (ba, bb) = (
+                    &self.bases[coverage_idx[k]],
+                    &self.bases[coverage_idx[k + 1]],
+                );
+                for i in 0..4 {
+                    for l in 0..4 {
+                        let block = hc * (ba.values[0][i] * bb.values[0][l]);
+                        add_block(&mut h.ctrl, ba.first + i, bb.first + l, &block);
+                        add_block(&mut h.ctrl, bb.first + l, ba.first + i, &block.transpose());
+                    }
+                }
+            }
+            // the length loss, while short: 2λ/L₀² ∇L∇Lᵀ
+            if cfg.lambda_length > 0.0
+                && self.length0 > 0.0
+                && 1.0 - polyline_length(&s.points) / self.length0 > 0.0
+            {
+                let g = nalgebra::DVector::from_column_slice(&h.length_ctrl);
+                h.ctrl +=
+                    &g * g.transpose() * (2.0 * cfg.lambda_length / (self.length0 * self.length0));
+            }
+            for i in 0..3 * nc {
+                h.ctrl[(i, i)] += 2.0 * drift_coef;
+            }
+            match self.mode {
+                Mode::Rigid => {
+                    // x moves every control point alike: the sum of all blocks
+                    let mut sum = Matrix3::zeros();
+                    for k in 0..nc {
+                        for l in 0..nc {
+                            sum += h.ctrl.fixed_view::<3, 3>(3 * k, 3 * l);
+                        }
+                    }
+                    out.resize_mut(3, 3, 0.0);
+                    out.copy_from(&sum);
+                }
+                Mode::Free => {
+                    out.resize_mut(3 * nc, 3 * nc, 0.0);
+                    out.copy_from(&h.ctrl);
+                }
+            }
         }
 
         match self.mode {
@@ -470,8 +679,16 @@ fn build_cost<'a>(
             segments: Vec::with_capacity(64),
             boxes: Vec::with_capacity(64),
             bounds: Vec::with_capacity(64),
+            hessian: Hessian::default(),
         }),
         bases,
+    }
+}
+
+fn solve(cost: &RefineCost<'_>, x0: Vec<f64>, max_iters: u64, solver: RefineSolver) -> Solution {
+    match solver {
+        RefineSolver::Lbfgs => minimize(cost, x0, max_iters),
+        RefineSolver::LevenbergMarquardt => minimize_lm(cost, x0, max_iters),
     }
 }
 
@@ -498,7 +715,7 @@ pub fn refine(
         Mode::Rigid,
     );
     report.chamfer_before_px = cost.chamfer_px(current.control_points());
-    let sol = minimize(&cost, vec![0.0; 3], config.rigid.max_iters);
+    let sol = solve(&cost, vec![0.0; 3], config.rigid.max_iters, config.solver);
     let t = Vector3::new(sol.x[0], sol.x[1], sol.x[2]);
     for c in current.control_points_mut() {
         *c += t;
@@ -519,7 +736,7 @@ pub fn refine(
             .iter()
             .flat_map(|c| [c.x, c.y, c.z])
             .collect();
-        let sol = minimize(&cost, x0, stage.max_iters);
+        let sol = solve(&cost, x0, stage.max_iters, config.solver);
         for (c, x) in current
             .control_points_mut()
             .iter_mut()
@@ -552,7 +769,200 @@ pub fn refine(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::camera::Distortion;
+    use crate::config::Config;
+    use crate::edt::distance_to_foreground;
+    use crate::pose::look_at;
     use proptest::prelude::*;
+
+    type ArcView = (
+        Camera,
+        Pose<CameraOptical, World>,
+        Grid<f32>,
+        Vec<(f64, f64)>,
+    );
+
+    /// A 320 × 240 camera, and the skeleton (a one-pixel curve, its distance map and its pixels)
+    /// of an arc on the table z = 0 seen from `eye`.
+    fn arc_view(eye: Point3<f64>) -> ArcView {
+        let camera = Camera::new(320, 240, 250.0, 250.0, 160.0, 120.0, Distortion::NONE).unwrap();
+        let camera_from_world = look_at(eye, Point3::new(0.0, 0.0, 0.0)).inverse();
+        let mut mask = Grid::filled(320, 240, false);
+        for i in 0..=2000 {
+            let a = i as f64 / 2000.0 * 2.0;
+            let p = Point3::new(0.1 * a.cos() - 0.05, 0.1 * a.sin() - 0.05, 0.0);
+            let c = camera_from_world.transform_point(&p);
+            if let Some(uv) = camera.project_pinhole(&c) {
+                let (u, v) = (uv.x.round() as i64, uv.y.round() as i64);
+                if mask.contains(u, v) {
+                    mask.set(u as usize, v as usize, true);
+                }
+            }
+        }
+        let pixels = mask
+            .foreground()
+            .step_by(3)
+            .map(|(u, v)| (u as f64, v as f64))
+            .collect();
+        (
+            camera,
+            camera_from_world,
+            distance_to_foreground(&mask).unwrap(),
+            pixels,
+        )
+    }
+
+    /// An arc 4 mm above and beside the drawn one, with a wobble: every term is active.
+    fn displaced_arc() -> BSpline {
+        BSpline::clamped_uniform(
+            (0..12)
+                .map(|i| {
+                    let a = i as f64 / 11.0 * 2.0;
+                    Point3::new(
+                        0.1 * a.cos() - 0.046,
+                        0.1 * a.sin() - 0.05 + 0.002 * (5.0 * a).sin(),
+                        0.004,
+                    )
+                })
+                .collect(),
+        )
+        .unwrap()
+    }
+
+    fn flat(spline: &BSpline) -> Vec<f64> {
+        spline
+            .control_points()
+            .iter()
+            .flat_map(|c| [c.x, c.y, c.z])
+            .collect()
+    }
+
+    #[test]
+    fn the_hessian_leaves_value_and_gradient_bit_for_bit_and_is_symmetric_and_positive() {
+        let views: Vec<_> = [Point3::new(0.0, -0.2, 0.4), Point3::new(0.15, 0.1, 0.35)]
+            .into_iter()
+            .map(arc_view)
+            .collect();
+        let refine_views: Vec<RefineView<'_>> = views
+            .iter()
+            .map(|(_, pose, dt, px)| RefineView {
+                camera_from_world: *pose,
+                skeleton_distance: dt,
+                skeleton_pixels: px,
+            })
+            .collect();
+        let spline = displaced_arc();
+        let config = Config::default_config().refine;
+        for (mode, stage) in [(Mode::Free, &config.fine), (Mode::Rigid, &config.rigid)] {
+            let anchor: Vec<_> = spline
+                .control_points()
+                .iter()
+                .map(|c| c + Vector3::new(0.0, 0.0, 0.001))
+                .collect();
+            let cost = build_cost(
+                &spline,
+                &anchor,
+                &views[0].0,
+                &refine_views,
+                &config,
+                stage,
+                mode,
+            );
+            let x = if mode == Mode::Free {
+                flat(&spline)
+            } else {
+                vec![0.001, -0.002, 0.0005]
+            };
+            let (mut g0, mut g1) = (vec![0.0; x.len()], vec![0.0; x.len()]);
+            let mut h = DMatrix::zeros(1, 1);
+            let v0 = cost.evaluate(&x, &mut g0);
+            let v1 = cost.linearize(&x, &mut g1, &mut h);
+            assert_eq!(v0.to_bits(), v1.to_bits());
+            assert!(g0.iter().zip(&g1).all(|(a, b)| a.to_bits() == b.to_bits()));
+            assert_eq!(h.shape(), (x.len(), x.len()));
+            assert!(
+                (&h - h.transpose()).amax() <= 1e-9 * h.amax(),
+                "not symmetric"
+            );
+            let eigen = h.clone().symmetric_eigen().eigenvalues;
+            assert!(
+                eigen.min() > 0.0,
+                "{mode:?}: not positive definite: {eigen}"
+            );
+            // the projection and coverage terms are there: more than the drift's 2λ/n alone
+            assert!(h.amax() > 100.0 * 2.0 * config.lambda_drift, "{}", h.amax());
+        }
+    }
+
+    #[test]
+    fn the_hessian_of_the_quadratic_terms_is_exact() {
+        // a camera that sees none of the spline: only the curvature and drift terms are left
+        let (camera, _, dt, px) = arc_view(Point3::new(0.0, -0.2, 0.4));
+        let away = look_at(Point3::new(0.0, 0.0, 0.4), Point3::new(0.0, 0.0, 1.0)).inverse();
+        let views = [RefineView {
+            camera_from_world: away,
+            skeleton_distance: &dt,
+            skeleton_pixels: &px,
+        }];
+        let spline = displaced_arc();
+        let anchor: Vec<_> = spline
+            .control_points()
+            .iter()
+            .map(|c| c + Vector3::new(0.002, 0.0, -0.001))
+            .collect();
+        // and no length loss, whose one-sided kink sits at the start (the anchor is as long)
+        let config = RefineConfig {
+            lambda_length: 0.0,
+            ..Config::default_config().refine
+        };
+        let cost = build_cost(
+            &spline,
+            &anchor,
+            &camera,
+            &views,
+            &config,
+            &config.fine,
+            Mode::Free,
+        );
+        assert_eq!(cost.views[0].n_visible, 0);
+        let x = flat(&spline);
+        let n = x.len();
+        let mut g = vec![0.0; n];
+        let mut h = DMatrix::zeros(n, n);
+        cost.linearize(&x, &mut g, &mut h);
+        // central differences of the gradient; exact for a quadratic up to rounding
+        let step = 1e-4;
+        for k in 0..n {
+            let (mut xp, mut xm) = (x.clone(), x.clone());
+            xp[k] += step;
+            xm[k] -= step;
+            let (mut gp, mut gm) = (vec![0.0; n], vec![0.0; n]);
+            cost.evaluate(&xp, &mut gp);
+            cost.evaluate(&xm, &mut gm);
+            for i in 0..n {
+                let fd = (gp[i] - gm[i]) / (2.0 * step);
+                assert!(
+                    (fd - h[(i, k)]).abs() <= 1e-6 * h.amax(),
+                    "({i}, {k}): {fd} against {}",
+                    h[(i, k)]
+                );
+            }
+        }
+        // translating every point alike costs only the drift: 2 λ_drift per axis
+        let rigid = build_cost(
+            &spline,
+            &anchor,
+            &camera,
+            &views,
+            &config,
+            &config.rigid,
+            Mode::Rigid,
+        );
+        let mut hr = DMatrix::zeros(3, 3);
+        rigid.linearize(&[0.0; 3], &mut [0.0; 3], &mut hr);
+        let expected = DMatrix::<f64>::identity(3, 3) * (2.0 * config.lambda_drift);
+        assert!((&hr - expected).amax() < 1e-9, "{hr}");
+    }
 
     /// The search over all segments, as the coverage term did it before.
     fn nearest_brute(

@@ -5,7 +5,7 @@
 
 use dlo_core::bspline::BSpline;
 use dlo_core::camera::{Camera, Distortion};
-use dlo_core::config::Config;
+use dlo_core::config::{Config, RefineSolver};
 use dlo_core::edt::distance_to_foreground;
 use dlo_core::grid::{Grid, Mask};
 use dlo_core::init::{estimate_affine, AffineEstimate, DepthKind};
@@ -258,8 +258,19 @@ fn refinement_pulls_a_displaced_spline_onto_the_skeletons() {
             skeleton_pixels: px,
         })
         .collect();
-    for config in [Config::thesis(), Config::default_config()] {
+    let mut lm = Config::default_config();
+    lm.name = "default, Levenberg–Marquardt".into();
+    lm.refine.solver = RefineSolver::LevenbergMarquardt;
+    let mut evaluations = Vec::new();
+    for config in [Config::thesis(), Config::default_config(), lm] {
         let (refined, report) = refine(&start, &cam, &rv, &config.refine);
+        evaluations.push(report.stages.iter().map(|s| s.evaluations).sum::<u64>());
+        eprintln!(
+            "{}: {:.2} mm -> {:.2} mm, {report:?}",
+            config.name,
+            before.error.median * 1e3,
+            evaluate(&refined, &reference, None).error.median * 1e3
+        );
         let after = evaluate(&refined, &reference, None);
         assert!(
             report.chamfer_after_px < report.chamfer_before_px / 3.0,
@@ -288,4 +299,6 @@ fn refinement_pulls_a_displaced_spline_onto_the_skeletons() {
             );
         }
     }
+    // The Gauss–Newton steps get there in fewer evaluations than L-BFGS's line searches.
+    assert!(evaluations[2] < evaluations[1], "{evaluations:?}");
 }
