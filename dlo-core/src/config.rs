@@ -481,6 +481,16 @@ mod tests {
         assert_eq!(c.refine.lambda_length, 0.0);
         assert_eq!(c.refine.lambda_coverage, 0.0);
         assert_eq!(c.refine.robust_scale_px, 0.0);
+        // SciPy's L-BFGS-B, unbounded, with the thesis' budget
+        assert_eq!(c.refine.solver, RefineSolver::Lbfgs);
+        assert_eq!(
+            (
+                c.refine.rigid.max_iters,
+                c.refine.coarse.max_iters,
+                c.refine.fine.max_iters
+            ),
+            (30, 60, 60)
+        );
         assert_eq!(c.grasp.point, GraspPoint::ParameterMidpoint);
         assert_eq!(c.grasp.fingertip_offset_m, 0.083);
         assert_eq!(c.depth.affine, AffineModel::Depth);
@@ -491,7 +501,7 @@ mod tests {
     }
 
     #[test]
-    fn default_adds_the_fixes_and_shares_the_budget() {
+    fn default_adds_the_fixes_and_shares_the_samples() {
         let d = Config::default_config();
         let t = Config::thesis();
         assert_eq!(d.name, "default");
@@ -499,9 +509,17 @@ mod tests {
         assert_eq!(d.grasp.point, GraspPoint::ArcLengthMidpoint);
         assert_eq!(d.depth.affine, AffineModel::Capture);
         assert!(d.depth.order_preserving);
-        assert_eq!(d.refine.fine, t.refine.fine);
-        assert_eq!(d.refine.coarse, t.refine.coarse);
-        assert_eq!(d.refine.rigid, t.refine.rigid);
+        // the same samples per stage; Levenberg–Marquardt's steps, each one evaluation, instead
+        // of L-BFGS's iterations with their line searches
+        assert_eq!(d.refine.solver, RefineSolver::LevenbergMarquardt);
+        for (ds, ts) in [
+            (d.refine.rigid, t.refine.rigid),
+            (d.refine.coarse, t.refine.coarse),
+            (d.refine.fine, t.refine.fine),
+        ] {
+            assert_eq!(ds.samples, ts.samples);
+            assert!(ds.max_iters < ts.max_iters);
+        }
         assert_eq!(Config::named("default"), Some(d));
         assert_eq!(Config::named("nope"), None);
     }

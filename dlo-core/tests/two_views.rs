@@ -258,11 +258,19 @@ fn refinement_pulls_a_displaced_spline_onto_the_skeletons() {
             skeleton_pixels: px,
         })
         .collect();
-    let mut lm = Config::default_config();
-    lm.name = "default, Levenberg–Marquardt".into();
-    lm.refine.solver = RefineSolver::LevenbergMarquardt;
+    // `default` with the thesis' solver and budget
+    let mut lbfgs = Config::default_config();
+    lbfgs.name = "default with L-BFGS".into();
+    lbfgs.refine.solver = RefineSolver::Lbfgs;
+    lbfgs.refine.rigid = Config::thesis().refine.rigid;
+    lbfgs.refine.coarse = Config::thesis().refine.coarse;
+    lbfgs.refine.fine = Config::thesis().refine.fine;
+    assert_eq!(
+        Config::default_config().refine.solver,
+        RefineSolver::LevenbergMarquardt
+    );
     let mut evaluations = Vec::new();
-    for config in [Config::thesis(), Config::default_config(), lm] {
+    for config in [Config::thesis(), Config::default_config(), lbfgs] {
         let (refined, report) = refine(&start, &cam, &rv, &config.refine);
         evaluations.push(report.stages.iter().map(|s| s.evaluations).sum::<u64>());
         eprintln!(
@@ -299,6 +307,6 @@ fn refinement_pulls_a_displaced_spline_onto_the_skeletons() {
             );
         }
     }
-    // The Gauss–Newton steps get there in fewer evaluations than L-BFGS's line searches.
-    assert!(evaluations[2] < evaluations[1], "{evaluations:?}");
+    // `default`'s Gauss–Newton steps get there in fewer evaluations than L-BFGS's line searches.
+    assert!(evaluations[1] < evaluations[2], "{evaluations:?}");
 }

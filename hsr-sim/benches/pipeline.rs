@@ -31,10 +31,19 @@ fn episode() -> Synthetic {
     synthesize(&SynthOptions::default()).expect("synthetic episode")
 }
 
-fn configs() -> [(&'static str, Config); 2] {
+/// `thesis`, `default`, and `default` with the thesis' solver and budget (L-BFGS 30 / 60 / 60
+/// iterations where `default` has Levenberg–Marquardt's 10 / 20 / 20 steps).
+fn configs() -> [(&'static str, Config); 3] {
+    let thesis = Config::thesis();
+    let mut lbfgs = Config::default_config();
+    lbfgs.refine.solver = thesis.refine.solver;
+    lbfgs.refine.rigid = thesis.refine.rigid;
+    lbfgs.refine.coarse = thesis.refine.coarse;
+    lbfgs.refine.fine = thesis.refine.fine;
     [
-        ("thesis", Config::thesis()),
+        ("thesis", thesis),
         ("default", Config::default_config()),
+        ("default-lbfgs", lbfgs),
     ]
 }
 
