@@ -2,7 +2,8 @@
 """Whole-process time of `dlograsp reconstruct`: binaries alternated per round, N rounds.
 Also the medians of the stage timings that `reconstruct` writes (diagnostics.timings_ms):
 the undistortion map, the prepare of all views, the initialisation, the refinement cycles.
-usage: tools/reconstruct-time.py CAPTURE CONFIG N BIN [BIN...]"""
+usage: tools/reconstruct-time.py CAPTURE CONFIG N BIN [BIN...]
+A BIN may be BIN@CONFIG: that binary with its own --config (e.g. one binary, two configurations)."""
 import json, os, statistics, subprocess, sys, time
 cap, config, n, bins = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4:]
 times = {b: [] for b in bins}
@@ -14,7 +15,8 @@ for r in range(n):
         out = f"/tmp/perf14/out-{os.getpid()}.json"
         t0 = time.perf_counter()
         ru0 = os.times()
-        p = subprocess.run([b, "reconstruct", cap, "--out", out, "--config", config],
+        exe, _, own = b.partition("@")
+        p = subprocess.run([exe, "reconstruct", cap, "--out", out, "--config", own or config],
                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         t1 = time.perf_counter()
         ru1 = os.times()
