@@ -5,6 +5,12 @@
 //! interpolation, as NumPy's default). Because that metric rewards a short estimate, coverage (the
 //! fraction of the reference length within 5 mm of the estimate) and the length ratio are
 //! reported too. Grasp-point error: the vector from the grasp point to the closest reference point.
+//!
+//! [`common_offset`] splits the error into the translation common to the whole estimate and what
+//! is left after it (issue 12). A bias shared by every view's pose — the hand–eye calibration, the
+//! arm's error over nearby poses, the drift before the first view — moves the whole
+//! reconstruction without changing what any image sees, so no refinement from the images can
+//! remove it; what is left is the error in the estimate's shape, which the views do constrain.
 
 use nalgebra::{Point3, Vector3};
 
@@ -98,6 +104,58 @@ fn arc_samples(spline: &BSpline) -> Vec<Point3<f64>> {
         .collect()
 }
 
+/// The estimate's error with the translation common to all of it taken out: see
+/// [`common_offset`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct CommonOffset {
+    /// The translation (m) that, added to the estimate, brings its 1-mm samples closest to the
+    /// reference in the least-squares sense (reference − estimate, like the grasp error).
+    pub offset: Vector3<f64>,
+    /// The metrics of the estimate moved by `offset` (its error, coverage).
+    pub shifted: Metrics,
+}
+
+/// Iterations of [`common_offset`]'s alignment at most; it stops earlier when the offset moves by
+/// less than [`OFFSET_TOLERANCE_M`].
+pub const OFFSET_ITERATIONS: usize = 50;
+/// [`common_offset`] has converged when an iteration moves the offset by less than this (m).
+pub const OFFSET_TOLERANCE_M: f64 = 1e-7;
+
+/// The translation common to the whole `estimate` against `reference`, and the metrics after it
+/// is removed: translation-only ICP, each iteration moving the estimate by the mean of its
+/// samples' vectors to their closest reference points (the least-squares translation for those
+/// correspondences), from zero until it moves by less than [`OFFSET_TOLERANCE_M`]. Along a
+/// straight reference the offset along it is not determined (any shift along the line fits as
+/// well); it is then where the mean correspondence puts it. `None` for an estimate without
+/// samples.
+pub fn common_offset(estimate: &BSpline, reference: &BSpline) -> Option<CommonOffset> {
+    let samples = arc_samples(estimate);
+    if samples.is_empty() {
+        return None;
+    }
+    let mut offset = Vector3::zeros();
+    for _ in 0..OFFSET_ITERATIONS {
+        let mean = samples
+            .iter()
+            .map(|p| reference.closest_point(&(p + offset)).point - p)
+            .sum::<Vector3<f64>>()
+            / samples.len() as f64;
+        let step = (mean - offset).norm();
+        offset = mean;
+        if step < OFFSET_TOLERANCE_M {
+            break;
+        }
+    }
+    let mut shifted = estimate.clone();
+    for c in shifted.control_points_mut() {
+        *c += offset;
+    }
+    Some(CommonOffset {
+        offset,
+        shifted: evaluate(&shifted, reference, None),
+    })
+}
+
 /// Evaluates `estimate` against `reference`, with the grasp point if there is one.
 pub fn evaluate(
     estimate: &BSpline,
@@ -173,6 +231,57 @@ mod tests {
         assert_relative_eq!(m.length_ratio, 1.0, epsilon = 1e-9);
         let g = m.grasp.unwrap();
         assert_relative_eq!(g.vector, Vector3::new(0.0, -0.003, -0.001), epsilon = 1e-7);
+    }
+
+    /// A wave in 3D: a translation in any direction changes its distance to itself.
+    fn wave(shift: Vector3<f64>, wobble: f64) -> BSpline {
+        let ctrl = (0..16)
+            .map(|i| {
+                let t = i as f64 / 15.0;
+                Point3::new(
+                    0.4 * t,
+                    0.08 * (std::f64::consts::TAU * t).sin() + wobble * (9.0 * t).sin(),
+                    0.03 * (std::f64::consts::PI * t).sin(),
+                ) + shift
+            })
+            .collect();
+        BSpline::clamped_uniform(ctrl).unwrap()
+    }
+
+    #[test]
+    fn the_common_offset_of_a_translated_estimate_is_its_translation_and_nothing_is_left() {
+        let reference = wave(Vector3::zeros(), 0.0);
+        let shift = Vector3::new(0.002, -0.003, 0.008);
+        let estimate = wave(shift, 0.0);
+        let before = evaluate(&estimate, &reference, None);
+        assert!(
+            before.error.median > 0.004 && before.coverage < 0.5,
+            "{before:?}"
+        );
+        let c = common_offset(&estimate, &reference).unwrap();
+        assert_relative_eq!(c.offset, -shift, epsilon = 2e-5);
+        assert!(c.shifted.error.max < 1e-4, "{:?}", c.shifted.error);
+        assert_relative_eq!(c.shifted.coverage, 1.0);
+        assert_relative_eq!(c.shifted.length_ratio, before.length_ratio, epsilon = 1e-9);
+    }
+
+    #[test]
+    fn what_the_common_offset_leaves_is_the_shape_error() {
+        // a wobble of 2 mm on top of a 6 mm shift: the shift goes, the wobble stays
+        let reference = wave(Vector3::zeros(), 0.0);
+        let estimate = wave(Vector3::new(0.0, 0.0, -0.006), 0.002);
+        let before = evaluate(&estimate, &reference, None);
+        let c = common_offset(&estimate, &reference).unwrap();
+        assert_relative_eq!(c.offset.z, 0.006, epsilon = 3e-4);
+        assert!(c.shifted.error.median < before.error.median / 2.0, "{c:?}");
+        assert!(
+            c.shifted.error.max > 0.001 && c.shifted.error.max < 0.0025,
+            "{:?}",
+            c.shifted.error
+        );
+        // an estimate on the reference has no offset to take out
+        let on = common_offset(&reference, &reference).unwrap();
+        assert!(on.offset.norm() < 1e-6, "{:?}", on.offset);
     }
 
     #[test]

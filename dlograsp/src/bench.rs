@@ -66,6 +66,14 @@ pub struct EpisodeRecord {
     pub stage_error_mm: Vec<f64>,
     /// Coverage of the matched reference.
     pub coverage: Option<f64>,
+    /// The translation common to the whole final estimate (mm; reference − estimate: x, y, z;
+    /// `dlo_core::metrics::common_offset`): what a bias shared by every view's pose does, which
+    /// no image shows.
+    pub offset_mm: Option<[f64; 3]>,
+    /// The median reconstruction error (mm) with that translation taken out: the shape's error.
+    pub shape_error_mm: Option<f64>,
+    /// The coverage with that translation taken out.
+    pub shape_coverage: Option<f64>,
     /// Length ratio estimate / matched reference.
     pub length_ratio: Option<f64>,
     /// Grasp-point error (mm): x, y, z, norm (reference − estimate).
@@ -89,6 +97,7 @@ impl EpisodeRecord {
     /// The record of `episode` of `spec` under `config`.
     pub fn of(config: &str, spec: &SceneSpec, episode: &Episode) -> Self {
         let m = episode.metrics.as_ref();
+        let offset = episode.common_offset();
         let mut stage_ms = BTreeMap::new();
         for t in &episode.timings {
             let kind = t.stage.split('[').next().unwrap_or(&t.stage).to_string();
@@ -113,6 +122,11 @@ impl EpisodeRecord {
             }),
             stage_error_mm: episode.stage_errors().iter().map(|e| e * 1e3).collect(),
             coverage: m.map(|m| m.coverage),
+            offset_mm: offset
+                .as_ref()
+                .map(|c| [c.offset.x, c.offset.y, c.offset.z].map(|v| v * 1e3)),
+            shape_error_mm: offset.as_ref().map(|c| c.shifted.error.median * 1e3),
+            shape_coverage: offset.as_ref().map(|c| c.shifted.coverage),
             length_ratio: m.map(|m| m.length_ratio),
             grasp_error_mm: m
                 .and_then(|m| m.grasp)

@@ -231,15 +231,17 @@ fn csv(records: &[EpisodeRecord]) -> String {
     let mut s = String::from(
         "config,scene,dlo,texture,layout,seed,outcome,success,error_min_mm,error_q25_mm,error_median_mm,\
          error_q75_mm,error_max_mm,coverage,length_ratio,grasp_dx_mm,grasp_dy_mm,grasp_dz_mm,grasp_norm_mm,\
-         tip_height_mm,matched_strand,compute_ms,stopped\n",
+         tip_height_mm,matched_strand,compute_ms,offset_x_mm,offset_y_mm,offset_z_mm,shape_error_median_mm,\
+         shape_coverage,stopped\n",
     );
     let f = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.4}"));
     for r in records {
         let e = r.error_mm.map_or([None; 5], |e| e.map(Some));
         let g = r.grasp_error_mm.map_or([None; 4], |g| g.map(Some));
+        let o = r.offset_mm.map_or([None; 3], |o| o.map(Some));
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3},\"{}\"",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3},{},{},{},{},{},\"{}\"",
             r.config,
             r.scene,
             r.dlo,
@@ -262,6 +264,11 @@ fn csv(records: &[EpisodeRecord]) -> String {
             f(r.tip_height_mm),
             r.matched_strand,
             r.compute_ms,
+            f(o[0]),
+            f(o[1]),
+            f(o[2]),
+            f(r.shape_error_mm),
+            f(r.shape_coverage),
             r.stopped.as_deref().unwrap_or("").replace('"', "'"),
         );
     }
@@ -314,6 +321,42 @@ pub fn stage_error_table(records: &[EpisodeRecord]) -> String {
             }
         }
         s.push('\n');
+    }
+    s
+}
+
+/// Per configuration, over the episodes with an estimate: the median error and coverage, the
+/// same with the translation common to each whole estimate taken out (`offset_mm`), and that
+/// translation's medians, signed per axis and as a length.
+pub fn common_offset_table(records: &[EpisodeRecord]) -> String {
+    let mut s = String::from(
+        "| configuration | episodes | median error | median error, offset removed | median coverage | coverage, offset removed | median offset x, y, z | median offset length |\n|---|---|---|---|---|---|---|---|\n",
+    );
+    for c in configs(records) {
+        let with: Vec<&EpisodeRecord> = records
+            .iter()
+            .filter(|r| r.config == c && r.offset_mm.is_some() && r.shape_error_mm.is_some())
+            .collect();
+        if with.is_empty() {
+            continue;
+        }
+        let m = |f: fn(&EpisodeRecord) -> Option<f64>| {
+            median(with.iter().filter_map(|r| f(r)).collect())
+        };
+        let axis = |k: usize| median(with.iter().filter_map(|r| Some(r.offset_mm?[k])).collect());
+        let _ = writeln!(
+            s,
+            "| {c} | {} | {:.1} mm | {:.1} mm | {:.1} % | {:.1} % | {:.1}, {:.1}, {:.1} mm | {:.1} mm |",
+            with.len(),
+            m(|r| r.error_mm.map(|e| e[2])),
+            m(|r| r.shape_error_mm),
+            m(|r| r.coverage) * 100.0,
+            m(|r| r.shape_coverage) * 100.0,
+            axis(0),
+            axis(1),
+            axis(2),
+            m(|r| r.offset_mm.map(|o| (o[0] * o[0] + o[1] * o[1] + o[2] * o[2]).sqrt())),
+        );
     }
     s
 }
@@ -448,6 +491,9 @@ pub fn write(out: &Path, records: &[EpisodeRecord], opts: &BenchOptions) -> anyh
     let _ = writeln!(s, "Targets for `default`: ≥ 95 % success, median error ≤ 3 mm, median |z| ≤ 2 mm, coverage ≥ 90 %, the error after each cycle no worse than after the one before.\n");
     let _ = writeln!(s, "## Median reconstruction error after each stage (mm)\n");
     let _ = writeln!(s, "{}", stage_error_table(records));
+    let _ = writeln!(s, "## The error common to the whole estimate\n");
+    let _ = writeln!(s, "The translation that brings each final estimate closest to the truth (`offset_mm`, reference − estimate) is what a bias shared by every view's pose does: it moves the reconstruction without changing any image. What is left once it is taken out is the shape's error.\n");
+    let _ = writeln!(s, "{}", common_offset_table(records));
     let _ = writeln!(s, "## Grasp success (Table 5.1 layout)\n");
     for c in &names {
         let _ = writeln!(s, "{}", success_table(records, c));
@@ -626,6 +672,9 @@ mod tests {
             error_mm: None,
             stage_error_mm: stage_error_mm.to_vec(),
             coverage: None,
+            offset_mm: None,
+            shape_error_mm: None,
+            shape_coverage: None,
             length_ratio: None,
             grasp_error_mm: None,
             tip_height_mm: None,
@@ -635,6 +684,32 @@ mod tests {
             compute_ms: 0.0,
             stage_ms: BTreeMap::new(),
         }
+    }
+
+    #[test]
+    fn the_offset_table_takes_the_medians_over_the_episodes_with_an_estimate() {
+        let with = |error: f64, offset: [f64; 3], shape: f64, coverage: f64| EpisodeRecord {
+            error_mm: Some([0.0, 0.0, error, 0.0, 0.0]),
+            coverage: Some(coverage),
+            offset_mm: Some(offset),
+            shape_error_mm: Some(shape),
+            shape_coverage: Some(0.9),
+            ..record("a", &[])
+        };
+        let records = [
+            with(10.0, [1.0, -2.0, 6.0], 2.0, 0.1),
+            with(12.0, [3.0, 2.0, -8.0], 3.0, 0.3),
+            with(8.0, [0.0, 0.0, 3.0], 1.0, 0.2),
+            // stopped before an estimate: not counted
+            record("a", &[]),
+        ];
+        let table = common_offset_table(&records);
+        let lines: Vec<&str> = table.lines().collect();
+        assert_eq!(lines.len(), 3, "{table}");
+        assert_eq!(
+            lines[2],
+            "| a | 3 | 10.0 mm | 2.0 mm | 20.0 % | 90.0 % | 1.0, 0.0, 3.0 mm | 6.4 mm |"
+        );
     }
 
     #[test]

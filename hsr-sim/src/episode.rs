@@ -20,7 +20,7 @@ use dlo_core::estimator::{Estimator, ViewUse};
 use dlo_core::grasp::{control_step, hover_pose, Grasp};
 use dlo_core::grid::{Grid, Mask};
 use dlo_core::init::DepthKind;
-use dlo_core::metrics::{evaluate, Metrics};
+use dlo_core::metrics::{common_offset, evaluate, CommonOffset, Metrics};
 use dlo_core::pipeline::{Clock, Frame, Reconstructor, RelativeDepth, StageTiming};
 use dlo_core::pose::{CameraOptical, Palm, Pose, World};
 use nalgebra::Point3;
@@ -251,6 +251,13 @@ impl Episode {
             .iter()
             .map(|s| evaluate(s, reference, None).error.median)
             .collect()
+    }
+
+    /// The final spline's translation common to all of it against the strand it matches, and
+    /// its metrics with that translation taken out ([`dlo_core::metrics::common_offset`]): the
+    /// part of the error a bias shared by every view's pose makes, and the shape's error.
+    pub fn common_offset(&self) -> Option<CommonOffset> {
+        common_offset(self.spline()?, self.references.get(self.matched_strand)?)
     }
 
     /// Nanoseconds of the method's stages (what the robot's PC computes).
