@@ -11,8 +11,11 @@
 //! arm's error over nearby poses, the drift before the first view — moves the whole
 //! reconstruction without changing what any image sees, so no refinement from the images can
 //! remove it; what is left is the error in the estimate's shape, which the views do constrain.
+//! [`common_motion`] takes out a common rotation too (a yaw drift before the first view, a
+//! rotation of the hand–eye calibration shared by views that look alike), leaving the error that
+//! no rigid motion of the whole estimate explains.
 
-use nalgebra::{Point3, Vector3};
+use nalgebra::{Matrix3, Point3, Rotation3, Vector3};
 
 use crate::bspline::BSpline;
 
@@ -156,6 +159,79 @@ pub fn common_offset(estimate: &BSpline, reference: &BSpline) -> Option<CommonOf
     })
 }
 
+/// The estimate's error with the rigid motion common to all of it taken out: see
+/// [`common_motion`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct CommonMotion {
+    /// The rotation of the motion that brings the estimate closest to the reference (about the
+    /// world origin, then `translation`).
+    pub rotation: Rotation3<f64>,
+    /// Its translation (m).
+    pub translation: Vector3<f64>,
+    /// The metrics of the estimate so moved.
+    pub moved: Metrics,
+}
+
+/// The rigid motion common to the whole `estimate` against `reference`, and the metrics after
+/// it is removed: ICP from the identity, each iteration the least-squares rigid motion
+/// (Kabsch, through the SVD of the correspondences' covariance, a reflection excluded) from the
+/// estimate's 1-mm samples to their closest reference points, until the samples move by less
+/// than [`OFFSET_TOLERANCE_M`] or after [`OFFSET_ITERATIONS`]. A rotation about a straight
+/// estimate's own axis is not determined and changes nothing. `None` for an estimate without
+/// samples.
+pub fn common_motion(estimate: &BSpline, reference: &BSpline) -> Option<CommonMotion> {
+    let samples = arc_samples(estimate);
+    if samples.is_empty() {
+        return None;
+    }
+    let n = samples.len() as f64;
+    let centroid = samples.iter().map(|p| p.coords).sum::<Vector3<f64>>() / n;
+    let (mut rotation, mut translation) = (Rotation3::identity(), Vector3::zeros());
+    let moved_by = |r: &Rotation3<f64>, t: &Vector3<f64>, p: &Point3<f64>| r * p + t;
+    for _ in 0..OFFSET_ITERATIONS {
+        let targets: Vec<Vector3<f64>> = samples
+            .iter()
+            .map(|p| {
+                reference
+                    .closest_point(&moved_by(&rotation, &translation, p))
+                    .point
+                    .coords
+            })
+            .collect();
+        let target_centroid = targets.iter().sum::<Vector3<f64>>() / n;
+        let covariance = samples
+            .iter()
+            .zip(&targets)
+            .map(|(p, q)| (p.coords - centroid) * (q - target_centroid).transpose())
+            .sum::<Matrix3<f64>>();
+        let svd = covariance.svd(true, true);
+        let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else {
+            break;
+        };
+        let mut fix = Matrix3::identity();
+        fix[(2, 2)] = (v_t.transpose() * u.transpose()).determinant().signum();
+        let next = Rotation3::from_matrix_unchecked(v_t.transpose() * fix * u.transpose());
+        let next_t = target_centroid - next * centroid;
+        let moved = samples
+            .iter()
+            .map(|p| (moved_by(&next, &next_t, p) - moved_by(&rotation, &translation, p)).norm())
+            .fold(0.0, f64::max);
+        (rotation, translation) = (next, next_t);
+        if moved < OFFSET_TOLERANCE_M {
+            break;
+        }
+    }
+    let mut moved = estimate.clone();
+    for c in moved.control_points_mut() {
+        *c = moved_by(&rotation, &translation, c);
+    }
+    Some(CommonMotion {
+        rotation,
+        translation,
+        moved: evaluate(&moved, reference, None),
+    })
+}
+
 /// Evaluates `estimate` against `reference`, with the grasp point if there is one.
 pub fn evaluate(
     estimate: &BSpline,
@@ -282,6 +358,34 @@ mod tests {
         // an estimate on the reference has no offset to take out
         let on = common_offset(&reference, &reference).unwrap();
         assert!(on.offset.norm() < 1e-6, "{:?}", on.offset);
+    }
+
+    #[test]
+    fn the_common_motion_of_a_moved_estimate_is_that_motion_and_nothing_is_left() {
+        let reference = wave(Vector3::zeros(), 0.0);
+        let rotation = Rotation3::from_euler_angles(0.01, -0.02, 0.015);
+        let translation = Vector3::new(0.003, 0.001, -0.004);
+        let mut estimate = reference.clone();
+        for c in estimate.control_points_mut() {
+            *c = rotation * *c + translation;
+        }
+        let before = evaluate(&estimate, &reference, None);
+        assert!(before.error.median > 0.003, "{before:?}");
+        let shift_only = common_offset(&estimate, &reference).unwrap();
+        let c = common_motion(&estimate, &reference).unwrap();
+        // the inverse motion, and the estimate back on the reference
+        assert!(c.rotation.angle_to(&rotation.inverse()) < 1e-4, "{c:?}");
+        assert_relative_eq!(
+            c.translation,
+            -(rotation.inverse() * translation),
+            epsilon = 5e-5
+        );
+        assert!(c.moved.error.max < 1e-4, "{:?}", c.moved.error);
+        assert!(shift_only.shifted.error.median > 10.0 * c.moved.error.median);
+        // a shape error stays
+        let wobbly = wave(Vector3::zeros(), 0.002);
+        let w = common_motion(&wobbly, &reference).unwrap();
+        assert!(w.moved.error.max > 0.001, "{:?}", w.moved.error);
     }
 
     #[test]

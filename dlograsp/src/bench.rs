@@ -74,6 +74,13 @@ pub struct EpisodeRecord {
     pub shape_error_mm: Option<f64>,
     /// The coverage with that translation taken out.
     pub shape_coverage: Option<f64>,
+    /// The median reconstruction error (mm) with the common rigid motion taken out
+    /// (`dlo_core::metrics::common_motion`): what no motion of the whole estimate explains.
+    pub rigid_error_mm: Option<f64>,
+    /// The coverage with the common rigid motion taken out.
+    pub rigid_coverage: Option<f64>,
+    /// The angle of that motion's rotation (degrees).
+    pub rigid_rotation_deg: Option<f64>,
     /// Length ratio estimate / matched reference.
     pub length_ratio: Option<f64>,
     /// Grasp-point error (mm): x, y, z, norm (reference − estimate).
@@ -98,6 +105,7 @@ impl EpisodeRecord {
     pub fn of(config: &str, spec: &SceneSpec, episode: &Episode) -> Self {
         let m = episode.metrics.as_ref();
         let offset = episode.common_offset();
+        let motion = episode.common_motion();
         let mut stage_ms = BTreeMap::new();
         for t in &episode.timings {
             let kind = t.stage.split('[').next().unwrap_or(&t.stage).to_string();
@@ -127,6 +135,9 @@ impl EpisodeRecord {
                 .map(|c| [c.offset.x, c.offset.y, c.offset.z].map(|v| v * 1e3)),
             shape_error_mm: offset.as_ref().map(|c| c.shifted.error.median * 1e3),
             shape_coverage: offset.as_ref().map(|c| c.shifted.coverage),
+            rigid_error_mm: motion.as_ref().map(|c| c.moved.error.median * 1e3),
+            rigid_coverage: motion.as_ref().map(|c| c.moved.coverage),
+            rigid_rotation_deg: motion.as_ref().map(|c| c.rotation.angle().to_degrees()),
             length_ratio: m.map(|m| m.length_ratio),
             grasp_error_mm: m
                 .and_then(|m| m.grasp)

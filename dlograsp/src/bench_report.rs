@@ -232,7 +232,7 @@ fn csv(records: &[EpisodeRecord]) -> String {
         "config,scene,dlo,texture,layout,seed,outcome,success,error_min_mm,error_q25_mm,error_median_mm,\
          error_q75_mm,error_max_mm,coverage,length_ratio,grasp_dx_mm,grasp_dy_mm,grasp_dz_mm,grasp_norm_mm,\
          tip_height_mm,matched_strand,compute_ms,offset_x_mm,offset_y_mm,offset_z_mm,shape_error_median_mm,\
-         shape_coverage,stopped\n",
+         shape_coverage,rigid_error_median_mm,rigid_coverage,rigid_rotation_deg,stopped\n",
     );
     let f = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.4}"));
     for r in records {
@@ -241,7 +241,7 @@ fn csv(records: &[EpisodeRecord]) -> String {
         let o = r.offset_mm.map_or([None; 3], |o| o.map(Some));
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3},{},{},{},{},{},\"{}\"",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3},{},{},{},{},{},{},{},{},\"{}\"",
             r.config,
             r.scene,
             r.dlo,
@@ -269,6 +269,9 @@ fn csv(records: &[EpisodeRecord]) -> String {
             f(o[2]),
             f(r.shape_error_mm),
             f(r.shape_coverage),
+            f(r.rigid_error_mm),
+            f(r.rigid_coverage),
+            f(r.rigid_rotation_deg),
             r.stopped.as_deref().unwrap_or("").replace('"', "'"),
         );
     }
@@ -326,11 +329,12 @@ pub fn stage_error_table(records: &[EpisodeRecord]) -> String {
 }
 
 /// Per configuration, over the episodes with an estimate: the median error and coverage, the
-/// same with the translation common to each whole estimate taken out (`offset_mm`), and that
-/// translation's medians, signed per axis and as a length.
+/// same with the translation (`offset_mm`) and with the rigid motion common to each whole
+/// estimate taken out, the translation's medians signed per axis and of its |z|, and the
+/// rotation's median angle.
 pub fn common_offset_table(records: &[EpisodeRecord]) -> String {
     let mut s = String::from(
-        "| configuration | episodes | median error | median error, offset removed | median coverage | coverage, offset removed | median offset x, y, z | median offset length |\n|---|---|---|---|---|---|---|---|\n",
+        "| configuration | episodes | median error | offset removed | rigid motion removed | median coverage | offset removed | rigid motion removed | median offset x, y, z | median \\|offset z\\| | median rotation |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for c in configs(records) {
         let with: Vec<&EpisodeRecord> = records
@@ -346,16 +350,19 @@ pub fn common_offset_table(records: &[EpisodeRecord]) -> String {
         let axis = |k: usize| median(with.iter().filter_map(|r| Some(r.offset_mm?[k])).collect());
         let _ = writeln!(
             s,
-            "| {c} | {} | {:.1} mm | {:.1} mm | {:.1} % | {:.1} % | {:.1}, {:.1}, {:.1} mm | {:.1} mm |",
+            "| {c} | {} | {:.1} mm | {:.1} mm | {:.1} mm | {:.1} % | {:.1} % | {:.1} % | {:.1}, {:.1}, {:.1} mm | {:.1} mm | {:.2}° |",
             with.len(),
             m(|r| r.error_mm.map(|e| e[2])),
             m(|r| r.shape_error_mm),
+            m(|r| r.rigid_error_mm),
             m(|r| r.coverage) * 100.0,
             m(|r| r.shape_coverage) * 100.0,
+            m(|r| r.rigid_coverage) * 100.0,
             axis(0),
             axis(1),
             axis(2),
-            m(|r| r.offset_mm.map(|o| (o[0] * o[0] + o[1] * o[1] + o[2] * o[2]).sqrt())),
+            m(|r| r.offset_mm.map(|o| o[2].abs())),
+            m(|r| r.rigid_rotation_deg),
         );
     }
     s
@@ -492,7 +499,7 @@ pub fn write(out: &Path, records: &[EpisodeRecord], opts: &BenchOptions) -> anyh
     let _ = writeln!(s, "## Median reconstruction error after each stage (mm)\n");
     let _ = writeln!(s, "{}", stage_error_table(records));
     let _ = writeln!(s, "## The error common to the whole estimate\n");
-    let _ = writeln!(s, "The translation that brings each final estimate closest to the truth (`offset_mm`, reference − estimate) is what a bias shared by every view's pose does: it moves the reconstruction without changing any image. What is left once it is taken out is the shape's error.\n");
+    let _ = writeln!(s, "The translation that brings each final estimate closest to the truth (`offset_mm`, reference − estimate) is what a bias shared by every view's pose does: it moves the reconstruction without changing any image. What is left once it is taken out is the shape's error; with the common rigid motion taken out (a rotation too: a yaw drift before the first view, a hand–eye rotation shared by views that look alike), what is left is what no motion of the whole estimate explains. Errors and coverage are medians over the episodes with an estimate; the offset along a nearly straight DLO is not determined, so its length is not given.\n");
     let _ = writeln!(s, "{}", common_offset_table(records));
     let _ = writeln!(s, "## Grasp success (Table 5.1 layout)\n");
     for c in &names {
@@ -675,6 +682,9 @@ mod tests {
             offset_mm: None,
             shape_error_mm: None,
             shape_coverage: None,
+            rigid_error_mm: None,
+            rigid_coverage: None,
+            rigid_rotation_deg: None,
             length_ratio: None,
             grasp_error_mm: None,
             tip_height_mm: None,
@@ -694,6 +704,9 @@ mod tests {
             offset_mm: Some(offset),
             shape_error_mm: Some(shape),
             shape_coverage: Some(0.9),
+            rigid_error_mm: Some(shape / 2.0),
+            rigid_coverage: Some(0.95),
+            rigid_rotation_deg: Some(offset[0] / 10.0),
             ..record("a", &[])
         };
         let records = [
@@ -708,7 +721,7 @@ mod tests {
         assert_eq!(lines.len(), 3, "{table}");
         assert_eq!(
             lines[2],
-            "| a | 3 | 10.0 mm | 2.0 mm | 20.0 % | 90.0 % | 1.0, 0.0, 3.0 mm | 6.4 mm |"
+            "| a | 3 | 10.0 mm | 2.0 mm | 1.0 mm | 20.0 % | 90.0 % | 95.0 % | 1.0, 0.0, 3.0 mm | 6.0 mm | 0.10° |"
         );
     }
 

@@ -20,7 +20,9 @@ use dlo_core::estimator::{Estimator, ViewUse};
 use dlo_core::grasp::{control_step, hover_pose, Grasp};
 use dlo_core::grid::{Grid, Mask};
 use dlo_core::init::DepthKind;
-use dlo_core::metrics::{common_offset, evaluate, CommonOffset, Metrics};
+use dlo_core::metrics::{
+    common_motion, common_offset, evaluate, CommonMotion, CommonOffset, Metrics,
+};
 use dlo_core::pipeline::{Clock, Frame, Reconstructor, RelativeDepth, StageTiming};
 use dlo_core::pose::{CameraOptical, Palm, Pose, World};
 use nalgebra::Point3;
@@ -258,6 +260,11 @@ impl Episode {
     /// part of the error a bias shared by every view's pose makes, and the shape's error.
     pub fn common_offset(&self) -> Option<CommonOffset> {
         common_offset(self.spline()?, self.references.get(self.matched_strand)?)
+    }
+
+    /// The same with the common rigid motion ([`dlo_core::metrics::common_motion`]).
+    pub fn common_motion(&self) -> Option<CommonMotion> {
+        common_motion(self.spline()?, self.references.get(self.matched_strand)?)
     }
 
     /// Nanoseconds of the method's stages (what the robot's PC computes).
