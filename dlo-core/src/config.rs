@@ -139,6 +139,15 @@ pub struct RefineConfig {
     pub coverage_scale_px: f64,
     /// Scale (px) of the bounded loss of the projection term; 0 = plain mean (thesis).
     pub robust_scale_px: f64,
+    /// Weight of the support-plane term: a DLO resting on a table lies in a horizontal plane
+    /// (world z up), so the samples' heights are pulled towards their mean with a bounded loss
+    /// of scale `plane_scale_m` (0 = off, as in the thesis; absent in a file: 0).
+    #[serde(default)]
+    pub lambda_plane: f64,
+    /// Scale (m) of the support-plane term's bounded loss: about how far a part of the DLO may
+    /// rise off the table (a crossing: one diameter) before it pulls with a vanishing force.
+    #[serde(default = "default_plane_scale_m")]
+    pub plane_scale_m: f64,
     /// Correct the earlier views' poses against the spline (planar x, y, yaw; the newest view is
     /// the anchor) and refine again — see `align`. Off in the thesis.
     pub align_views: bool,
@@ -156,6 +165,10 @@ pub struct RefineConfig {
     pub coarse: StageConfig,
     /// All control points, dense samples.
     pub fine: StageConfig,
+}
+
+fn default_plane_scale_m() -> f64 {
+    0.005
 }
 
 /// The solver of the refinement's stages (`[refine] solver`).
@@ -354,6 +367,16 @@ impl Config {
             "a finite value >= 0 (px)",
         )?;
         check(
+            non_negative(r.lambda_plane),
+            "refine.lambda_plane",
+            "a finite value >= 0",
+        )?;
+        check(
+            r.plane_scale_m.is_finite() && r.plane_scale_m > 0.0,
+            "refine.plane_scale_m",
+            "a finite value > 0 (m)",
+        )?;
+        check(
             r.align_sigma_m.is_finite() && r.align_sigma_m > 0.0,
             "refine.align_sigma_m",
             "a finite value > 0 (m)",
@@ -481,6 +504,7 @@ mod tests {
         assert_eq!(c.refine.lambda_length, 0.0);
         assert_eq!(c.refine.lambda_coverage, 0.0);
         assert_eq!(c.refine.robust_scale_px, 0.0);
+        assert_eq!(c.refine.lambda_plane, 0.0);
         // SciPy's L-BFGS-B, unbounded, with the thesis' budget
         assert_eq!(c.refine.solver, RefineSolver::Lbfgs);
         assert_eq!(
@@ -506,6 +530,7 @@ mod tests {
         let t = Config::thesis();
         assert_eq!(d.name, "default");
         assert!(d.refine.lambda_length > 0.0);
+        assert!(d.refine.lambda_plane > 0.0);
         assert_eq!(d.grasp.point, GraspPoint::ArcLengthMidpoint);
         assert_eq!(d.depth.affine, AffineModel::Capture);
         assert!(d.depth.order_preserving);

@@ -498,6 +498,40 @@ impl RefineCost<'_> {
             }
         }
 
+        // Support-plane term: (λ/n) Σ ρ(z_j − z̄), ρ(e) = ln(1 + e²/σ²) (a sample σ off the plane
+        // costs λ ln 2 / n, like a pixel of the other terms), z̄ the samples' mean height;
+        // dC/dz_k = (λ/n) (ρ'(e_k) − mean ρ').
+        let mut plane_weights = Vec::new();
+        if cfg.lambda_plane > 0.0 && ns > 1 {
+            let sigma2 = cfg.plane_scale_m * cfg.plane_scale_m;
+            let mean_z = s.points.iter().map(|p| p.z).sum::<f64>() / ns as f64;
+            let coef = cfg.lambda_plane / ns as f64;
+            let slopes: Vec<f64> = s
+                .points
+                .iter()
+                .map(|p| {
+                    let e = p.z - mean_z;
+                    total += coef * (e * e / sigma2).ln_1p();
+                    2.0 * e / (sigma2 + e * e)
+                })
+                .collect();
+            let mean_slope = slopes.iter().sum::<f64>() / ns as f64;
+            for (g, slope) in s.grad_points.iter_mut().zip(&slopes) {
+                g.z += coef * (slope - mean_slope);
+            }
+            if want_h {
+                // Gauss–Newton: (λ/n) Σ_j w_j a_j a_jᵀ, a_j = ∂e_j/∂z = δ_j − 1/n, w_j = ρ'(e)/e
+                plane_weights = s
+                    .points
+                    .iter()
+                    .map(|p| {
+                        let e = p.z - mean_z;
+                        coef * 2.0 / (sigma2 + e * e)
+                    })
+                    .collect();
+            }
+        }
+
         // Chain sample gradients to control points; add the curvature term on the way.
         let curve_coef = cfg.lambda_curve / ns as f64;
         for (j, b) in self.bases.iter().enumerate() {
@@ -553,6 +587,33 @@ impl RefineCost<'_> {
                         let block = hc * (ba.values[0][i] * bb.values[0][l]);
                         add_block(&mut h.ctrl, ba.first + i, bb.first + l, &block);
                         add_block(&mut h.ctrl, bb.first + l, ba.first + i, &block.transpose());
+                    }
+                }
+            }
+            // the support plane, on the heights: Σ_j w_j (b_j − b̄)(b_j − b̄)ᵀ with b_j sample
+            // j's basis weights over the control points and b̄ their mean
+            if !plane_weights.is_empty() {
+                let n = self.bases.len() as f64;
+                let mut mean_basis = vec![0.0; nc];
+                let mut weighted_basis = vec![0.0; nc];
+                let w_total: f64 = plane_weights.iter().sum();
+                for (b, w) in self.bases.iter().zip(&plane_weights) {
+                    for (i, v) in b.values[0].iter().enumerate() {
+                        mean_basis[b.first + i] += v / n;
+                        weighted_basis[b.first + i] += w * v;
+                    }
+                    for i in 0..4 {
+                        for l in 0..4 {
+                            let (k, m) = (b.first + i, b.first + l);
+                            h.ctrl[(3 * k + 2, 3 * m + 2)] += w * b.values[0][i] * b.values[0][l];
+                        }
+                    }
+                }
+                for k in 0..nc {
+                    for m in 0..nc {
+                        h.ctrl[(3 * k + 2, 3 * m + 2)] += w_total * mean_basis[k] * mean_basis[m]
+                            - mean_basis[k] * weighted_basis[m]
+                            - weighted_basis[k] * mean_basis[m];
                     }
                 }
             }
@@ -838,6 +899,64 @@ mod tests {
     }
 
     #[test]
+    fn the_support_plane_gradient_matches_central_differences_off_the_plane() {
+        // no view sees the spline; a spline that rises 1–9 mm off its mean height
+        let (camera, _, dt, px) = arc_view(Point3::new(0.0, -0.2, 0.4));
+        let away = look_at(Point3::new(0.0, 0.0, 0.4), Point3::new(0.0, 0.0, 1.0)).inverse();
+        let views = [RefineView {
+            camera_from_world: away,
+            skeleton_distance: &dt,
+            skeleton_pixels: &px,
+        }];
+        let mut spline = displaced_arc();
+        for (i, c) in spline.control_points_mut().iter_mut().enumerate() {
+            c.z += 0.001 * (i % 5) as f64 + 0.004 * (i as f64 * 0.7).sin();
+        }
+        let config = RefineConfig {
+            lambda_length: 0.0,
+            lambda_curve: 0.0,
+            lambda_drift: 0.0,
+            lambda_plane: 2.0,
+            ..Config::default_config().refine
+        };
+        let anchor = spline.control_points().to_vec();
+        let cost = build_cost(
+            &spline,
+            &anchor,
+            &camera,
+            &views,
+            &config,
+            &config.fine,
+            Mode::Free,
+        );
+        let x = flat(&spline);
+        let mut g = vec![0.0; x.len()];
+        let value = cost.evaluate(&x, &mut g);
+        assert!(value > 0.1, "{value}");
+        let top = g.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        for k in 0..x.len() {
+            let (mut xp, mut xm) = (x.clone(), x.clone());
+            xp[k] += 1e-7;
+            xm[k] -= 1e-7;
+            let mut scratch = vec![0.0; x.len()];
+            let fd = (cost.evaluate(&xp, &mut scratch) - cost.evaluate(&xm, &mut scratch)) / 2e-7;
+            assert!(
+                (fd - g[k]).abs() <= 1e-5 * top,
+                "{k}: {fd} against {}",
+                g[k]
+            );
+            if k % 3 != 2 {
+                assert_eq!(g[k], 0.0, "only heights are pulled");
+            }
+        }
+        // the pull flattens: a Gauss–Newton step lowers the cost
+        let mut h = DMatrix::zeros(x.len(), x.len());
+        cost.linearize(&x, &mut g, &mut h);
+        let lm = minimize_lm(&cost, x.clone(), 10);
+        assert!(lm.cost < value / 10.0, "{lm:?}");
+    }
+
+    #[test]
     fn the_hessian_leaves_value_and_gradient_bit_for_bit_and_is_symmetric_and_positive() {
         let views: Vec<_> = [Point3::new(0.0, -0.2, 0.4), Point3::new(0.15, 0.1, 0.35)]
             .into_iter()
@@ -895,7 +1014,7 @@ mod tests {
     }
 
     #[test]
-    fn the_hessian_of_the_quadratic_terms_is_exact() {
+    fn the_hessian_of_the_quadratic_terms_and_of_the_plane_on_it_is_exact() {
         // a camera that sees none of the spline: only the curvature and drift terms are left
         let (camera, _, dt, px) = arc_view(Point3::new(0.0, -0.2, 0.4));
         let away = look_at(Point3::new(0.0, 0.0, 0.4), Point3::new(0.0, 0.0, 1.0)).inverse();
@@ -910,9 +1029,11 @@ mod tests {
             .iter()
             .map(|c| c + Vector3::new(0.002, 0.0, -0.001))
             .collect();
-        // and no length loss, whose one-sided kink sits at the start (the anchor is as long)
+        // and no length loss, whose one-sided kink sits at the start (the anchor is as long); the
+        // support plane, with every sample on it (the arc is flat): its loss is quadratic there
         let config = RefineConfig {
             lambda_length: 0.0,
+            lambda_plane: 1.0,
             ..Config::default_config().refine
         };
         let cost = build_cost(
@@ -931,7 +1052,7 @@ mod tests {
         let mut h = DMatrix::zeros(n, n);
         cost.linearize(&x, &mut g, &mut h);
         // central differences of the gradient; exact for a quadratic up to rounding
-        let step = 1e-4;
+        let step = 1e-6;
         for k in 0..n {
             let (mut xp, mut xm) = (x.clone(), x.clone());
             xp[k] += step;
@@ -942,7 +1063,7 @@ mod tests {
             for i in 0..n {
                 let fd = (gp[i] - gm[i]) / (2.0 * step);
                 assert!(
-                    (fd - h[(i, k)]).abs() <= 1e-6 * h.amax(),
+                    (fd - h[(i, k)]).abs() <= 1e-5 * h.amax(),
                     "({i}, {k}): {fd} against {}",
                     h[(i, k)]
                 );
