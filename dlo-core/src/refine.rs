@@ -890,6 +890,16 @@ mod tests {
         .unwrap()
     }
 
+    /// A view from above the table looking up, away from it: no sample is visible in it.
+    fn looking_away<'a>(dt: &'a Grid<f32>, px: &'a [(f64, f64)]) -> RefineView<'a> {
+        RefineView {
+            camera_from_world: look_at(Point3::new(0.0, 0.0, 0.4), Point3::new(0.0, 0.0, 1.0))
+                .inverse(),
+            skeleton_distance: dt,
+            skeleton_pixels: px,
+        }
+    }
+
     fn flat(spline: &BSpline) -> Vec<f64> {
         spline
             .control_points()
@@ -902,12 +912,7 @@ mod tests {
     fn the_support_plane_gradient_matches_central_differences_off_the_plane() {
         // no view sees the spline; a spline that rises 1–9 mm off its mean height
         let (camera, _, dt, px) = arc_view(Point3::new(0.0, -0.2, 0.4));
-        let away = look_at(Point3::new(0.0, 0.0, 0.4), Point3::new(0.0, 0.0, 1.0)).inverse();
-        let views = [RefineView {
-            camera_from_world: away,
-            skeleton_distance: &dt,
-            skeleton_pixels: &px,
-        }];
+        let views = [looking_away(&dt, &px)];
         let mut spline = displaced_arc();
         for (i, c) in spline.control_points_mut().iter_mut().enumerate() {
             c.z += 0.001 * (i % 5) as f64 + 0.004 * (i as f64 * 0.7).sin();
@@ -1017,12 +1022,7 @@ mod tests {
     fn the_hessian_of_the_quadratic_terms_and_of_the_plane_on_it_is_exact() {
         // a camera that sees none of the spline: only the curvature and drift terms are left
         let (camera, _, dt, px) = arc_view(Point3::new(0.0, -0.2, 0.4));
-        let away = look_at(Point3::new(0.0, 0.0, 0.4), Point3::new(0.0, 0.0, 1.0)).inverse();
-        let views = [RefineView {
-            camera_from_world: away,
-            skeleton_distance: &dt,
-            skeleton_pixels: &px,
-        }];
+        let views = [looking_away(&dt, &px)];
         let spline = displaced_arc();
         let anchor: Vec<_> = spline
             .control_points()
