@@ -3,7 +3,7 @@
 //! The objective is the thesis' `L_proj + L_curve + L_drift` (one-sided Chamfer of projected spline
 //! samples to each view's skeleton distance map, weights `w_l = η^(n−l)`, squared second
 //! derivative, squared control-point drift), minimised rigid → coarse → fine with analytic
-//! gradients and L-BFGS. Our configuration adds three optional terms (all zero in `thesis`):
+//! gradients and L-BFGS. Our configuration adds four optional terms (all zero in `thesis`):
 //!
 //! - a one-sided length-loss penalty `λ_len·max(0, 1 − L/L₀)²`, against the shrinkage that the
 //!   one-sided Chamfer term allows (thesis 5.7);
@@ -11,7 +11,11 @@
 //!   spline, with a bounded loss `τ·ln(1 + d²/τ²)` so that false-positive blobs and a second tube
 //!   pull with bounded force; it lets the spline grow where the first mask was incomplete;
 //! - a bounded (Cauchy-like) loss `τ·ln(1 + d/τ)` on the projection term instead of the plain
-//!   distance, so that a sample over a gap of the mask is not dragged to a far skeleton.
+//!   distance, so that a sample over a gap of the mask is not dragged to a far skeleton;
+//! - a support plane `λ_plane·ln(1 + (z − z̄)²/σ²)` per sample (mean over the samples, `z̄` their
+//!   mean height): a DLO resting on a table lies in a horizontal plane, and the views' short
+//!   baselines leave the estimate's height the loosest of its axes (docs/results.md, "The support
+//!   plane"); the loss is bounded at about a crossing's rise.
 //!
 //! Only samples that project into a view at the start of a stage count for it (a close-up view
 //! sees part of the DLO and says nothing about the rest); the set stays fixed during the stage so
@@ -30,8 +34,9 @@
 //! - coverage: point-to-line, `2 ρ'(d²) · JᵀnnᵀJ` with `n` the normal from the polyline's nearest
 //!   point to the pixel (the full 2D residual at the polyline's ends), shared between the
 //!   segment's two end samples with their weights `1 − t` and `t`;
-//! - the length loss, `2λ/L₀² ∇L ∇Lᵀ` while the spline is short of `L₀`; the curvature and
-//!   drift terms are quadratic, their Hessians exact.
+//! - the length loss, `2λ/L₀² ∇L ∇Lᵀ` while the spline is short of `L₀`;
+//! - the support plane, `λ/n Σ ρ'(e)/e · aaᵀ` on the heights, `a = ∂(z_j − z̄)/∂z` (the mean's
+//!   share included); the curvature and drift terms are quadratic, their Hessians exact.
 //!
 //! For 20 control points `H` is 60 × 60, built from 3 × 3 blocks per sample and per coverage
 //! segment; the control points' 4-wide B-spline support makes it banded, but dense Cholesky on

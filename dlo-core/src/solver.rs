@@ -141,9 +141,9 @@ pub fn minimize<O: Objective>(objective: &O, x0: Vec<f64>, max_iters: u64) -> So
 const LM_MAX_DAMPING: f64 = 1e12;
 
 /// Minimises `objective` from `x0` with Levenberg–Marquardt, at most `max_iters` trial steps
-/// (each one evaluation, after the one at `x0`). Stops when a step lowers the cost by less than [`COST_TOLERANCE`], the
-/// gradient vanishes, or no damped step lowers it. Never fails, never returns a point worse than
-/// `x0`. `iterations` counts the accepted steps.
+/// (each one evaluation, after the one at `x0`). Stops when a step lowers the cost by less than
+/// [`COST_TOLERANCE`], the gradient vanishes, or no damped step lowers it. Never fails, never
+/// returns a point worse than `x0`. `iterations` counts the accepted steps.
 pub fn minimize_lm<O: GaussNewton>(objective: &O, x0: Vec<f64>, max_iters: u64) -> Solution {
     let n = x0.len();
     let mut x = DVector::from_vec(x0);
