@@ -111,7 +111,7 @@ fn arc_samples(spline: &BSpline) -> Vec<Point3<f64>> {
 /// [`common_offset`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct CommonOffset {
-    /// The translation (m) that, added to the estimate, brings its 1-mm samples closest to the
+    /// The translation (m) that, added to the estimate, brings its samples (every 5 mm) closest to the
     /// reference in the least-squares sense (reference − estimate, like the grasp error).
     pub offset: Vector3<f64>,
     /// The metrics of the estimate moved by `offset` (its error, coverage).
@@ -122,7 +122,17 @@ pub struct CommonOffset {
 /// less than [`OFFSET_TOLERANCE_M`].
 pub const OFFSET_ITERATIONS: usize = 50;
 /// [`common_offset`] has converged when an iteration moves the offset by less than this (m).
-pub const OFFSET_TOLERANCE_M: f64 = 1e-7;
+pub const OFFSET_TOLERANCE_M: f64 = 1e-6;
+/// The alignments of [`common_offset`] and [`common_motion`] fit every this-many of the
+/// estimate's 1-mm samples (5 mm apart: still hundreds on a DLO); the metrics after them use all.
+pub const OFFSET_SAMPLE_STRIDE: usize = 5;
+
+fn alignment_samples(estimate: &BSpline) -> Vec<Point3<f64>> {
+    arc_samples(estimate)
+        .into_iter()
+        .step_by(OFFSET_SAMPLE_STRIDE)
+        .collect()
+}
 
 /// The translation common to the whole `estimate` against `reference`, and the metrics after it
 /// is removed: translation-only ICP, each iteration moving the estimate by the mean of its
@@ -132,7 +142,7 @@ pub const OFFSET_TOLERANCE_M: f64 = 1e-7;
 /// well); it is then where the mean correspondence puts it. `None` for an estimate without
 /// samples.
 pub fn common_offset(estimate: &BSpline, reference: &BSpline) -> Option<CommonOffset> {
-    let samples = arc_samples(estimate);
+    let samples = alignment_samples(estimate);
     if samples.is_empty() {
         return None;
     }
@@ -175,12 +185,12 @@ pub struct CommonMotion {
 /// The rigid motion common to the whole `estimate` against `reference`, and the metrics after
 /// it is removed: ICP from the identity, each iteration the least-squares rigid motion
 /// (Kabsch, through the SVD of the correspondences' covariance, a reflection excluded) from the
-/// estimate's 1-mm samples to their closest reference points, until the samples move by less
+/// estimate's samples (every 5 mm) to their closest reference points, until the samples move by less
 /// than [`OFFSET_TOLERANCE_M`] or after [`OFFSET_ITERATIONS`]. A rotation about a straight
 /// estimate's own axis is not determined and changes nothing. `None` for an estimate without
 /// samples.
 pub fn common_motion(estimate: &BSpline, reference: &BSpline) -> Option<CommonMotion> {
-    let samples = arc_samples(estimate);
+    let samples = alignment_samples(estimate);
     if samples.is_empty() {
         return None;
     }
