@@ -365,13 +365,20 @@ impl RefineCost<'_> {
             }
         }
 
-        // Coverage term: skeleton pixels to the projected polyline.
-        if cfg.lambda_coverage > 0.0 {
-            let tau_c = cfg.coverage_scale_px;
+        // Coverage term: skeleton pixels to the projected polyline through every
+        // `coverage_stride`-th sample and the last (the Hessian's chain below uses them too).
+        let coverage_idx: Vec<usize> = if cfg.lambda_coverage > 0.0 {
             let mut idx: Vec<usize> = (0..ns).step_by(self.coverage_stride).collect();
             if idx.last() != Some(&(ns - 1)) {
                 idx.push(ns - 1);
             }
+            idx
+        } else {
+            Vec::new()
+        };
+        if cfg.lambda_coverage > 0.0 {
+            let tau_c = cfg.coverage_scale_px;
+            let idx = &coverage_idx;
             if want_h {
                 h.cross.clear();
                 h.cross.resize(idx.len() - 1, Matrix3::zeros());
@@ -453,15 +460,6 @@ impl RefineCost<'_> {
                 }
             }
         }
-        let coverage_idx: Vec<usize> = if want_h && cfg.lambda_coverage > 0.0 {
-            let mut idx: Vec<usize> = (0..ns).step_by(self.coverage_stride).collect();
-            if idx.last() != Some(&(ns - 1)) {
-                idx.push(ns - 1);
-            }
-            idx
-        } else {
-            Vec::new()
-        };
 
         // Length-loss term.
         if cfg.lambda_length > 0.0 && self.length0 > 0.0 {
@@ -564,7 +562,8 @@ impl RefineCost<'_> {
 
         if let Some(out) = hessian {
             let nc = s.ctrl.len();
-            h.ctrl = DMatrix::zeros(3 * nc, 3 * nc);
+            h.ctrl.resize_mut(3 * nc, 3 * nc, 0.0);
+            h.ctrl.fill(0.0);
             // the samples' own blocks and the curvature term (exact: quadratic in the points)
             for (b, hp) in self.bases.iter().zip(&h.points) {
                 for i in 0..4 {
