@@ -39,17 +39,20 @@ def main(argv):
     for e in eps:
         by_config[e["config"]].append(e)
     print(f"{len(dirs)} run(s): {', '.join(dirs)}; {'all 54' if keep_all else 'the 42'} scenes each\n")
-    print("| configuration | grasp success | median error | median abs x | median abs y | median abs z | median coverage |")
-    print("|---|---|---|---|---|---|---|")
+    print("| configuration | grasp success | median error | median abs x | median abs y | median abs z | executed abs z | median coverage |")
+    print("|---|---|---|---|---|---|---|---|")
     for config, es in by_config.items():
         ok = sum(e["success"] for e in es)
         err = [e["error_mm"][2] for e in es if e.get("error_mm")]
         g = [e["grasp_error_mm"] for e in es if e.get("grasp_error_mm")]
+        # the grasp point executed (planned before a felt surface moved the estimate)
+        p = [e.get("planned_grasp_error_mm") or e["grasp_error_mm"] for e in es if e.get("grasp_error_mm")]
         cov = [e["coverage"] for e in es if e.get("coverage") is not None]
         print(
             f"| {config} | {ok} / {len(es)} ({100 * ok / len(es):.0f} %) | {med(err):.1f} mm "
             f"| {med([abs(v[0]) for v in g]):.1f} mm | {med([abs(v[1]) for v in g]):.1f} mm "
-            f"| {med([abs(v[2]) for v in g]):.1f} mm | {100 * med(cov):.1f} % |"
+            f"| {med([abs(v[2]) for v in g]):.1f} mm | {med([abs(v[2]) for v in p]):.1f} mm "
+            f"| {100 * med(cov):.1f} % |"
         )
     for config, es in by_config.items():
         print(f"\n| {config} | Black | Wood | Tablecloth |\n|---|---|---|---|")

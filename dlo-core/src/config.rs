@@ -236,6 +236,14 @@ pub struct DescentConfig {
     /// How far below the felt surface the fingertips are when the fingers close (m): light
     /// contact, within the arm's give.
     pub press_m: f64,
+    /// The felt surface's height uncertainty (m, 1 σ: the sensor's and the arm's at the grasp).
+    /// After a contact, the estimate is refined once more with its height under the grasp point
+    /// held to the surface felt plus the DLO's radius by `((z − z_felt)/σ)²`
+    /// ([`crate::estimator::Estimator::feel_surface`]): the one height the cameras' short
+    /// baselines cannot give. 0 (the default when a file names none): the estimate stays as the
+    /// views made it.
+    #[serde(default)]
+    pub surface_sigma_m: f64,
 }
 
 /// Control law (thesis 4.3, 5.3).
@@ -435,6 +443,12 @@ impl Config {
                 "grasp.descent.press_m",
                 "a finite value within ±0.01 (m)",
             )?;
+            check(
+                d.surface_sigma_m.is_finite()
+                    && (d.surface_sigma_m == 0.0 || (1e-4..=0.05).contains(&d.surface_sigma_m)),
+                "grasp.descent.surface_sigma_m",
+                "0 (off) or in [0.0001, 0.05] (m)",
+            )?;
         }
         let c = &self.control;
         check(
@@ -564,5 +578,19 @@ mod tests {
         let text = DEFAULT_TOML.replace("control_points = 20", "control_points = 3");
         let err = Config::from_toml_str(&text).unwrap_err().to_string();
         assert!(err.contains("fit.control_points"), "{err}");
+        let text = DEFAULT_TOML.replace("surface_sigma_m = 0.0015", "surface_sigma_m = 0.2");
+        let err = Config::from_toml_str(&text).unwrap_err().to_string();
+        assert!(err.contains("grasp.descent.surface_sigma_m"), "{err}");
+    }
+
+    #[test]
+    fn a_descent_that_names_no_surface_sigma_leaves_the_estimate_to_the_views() {
+        assert!(DEFAULT_TOML.contains("surface_sigma_m = 0.0015"));
+        let d = Config::default_config().grasp.descent.unwrap();
+        assert_eq!(d.surface_sigma_m, 0.0015);
+        let text = DEFAULT_TOML.replace("surface_sigma_m = 0.0015", "");
+        let c = Config::from_toml_str(&text).unwrap();
+        assert_eq!(c.grasp.descent.unwrap().surface_sigma_m, 0.0);
+        assert!(Config::thesis().grasp.descent.is_none());
     }
 }

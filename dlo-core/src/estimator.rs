@@ -43,15 +43,17 @@
 //! assert!(estimator.spline().is_none());
 //! ```
 
+use crate::align::ViewCorrection;
 use crate::bspline::BSpline;
 use crate::clock::Clock;
+use crate::edt::distance_to_background;
 use crate::grasp::Grasp;
 use crate::pipeline::{
     Cycle, Frame, Initialisation, PreparedView, ReconstructError, Reconstruction, Reconstructor,
     RelativeDepth, StageTiming,
 };
 use crate::quality::{view_residual_px, MIN_RESIDUAL_LIMIT_PX};
-use crate::refine::RefineReport;
+use crate::refine::{HeightPrior, RefineReport};
 
 /// Samples along the whole estimate for the consensus of the views.
 const CONSENSUS_SAMPLES: usize = 200;
@@ -127,6 +129,79 @@ pub struct Estimator {
     cycles: Vec<Cycle>,
     records: Vec<ViewRecord>,
     timings: Vec<StageTiming>,
+    surface: Option<SurfaceFix>,
+}
+
+/// What the surface felt under the grasp point made of the estimate ([`Estimator::feel_surface`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SurfaceFix {
+    /// The surface felt (m, world z in the robot's belief).
+    pub surface_z_m: f64,
+    /// The DLO's radius from the views' mask widths (m): the median over the views of each
+    /// one's median half-width at its skeleton pixels, at the grasp point's depth.
+    pub radius_m: f64,
+    /// The estimate's height at the grasp point before (m).
+    pub before_z_m: f64,
+    /// The same after the refinement with the height prior (m).
+    pub after_z_m: f64,
+    /// That refinement's work.
+    pub refine: RefineReport,
+}
+
+/// Why [`Estimator::feel_surface`] left the estimate as it was.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SurfaceError {
+    /// There is no estimate yet.
+    #[error("surface: no estimate to hold to it")]
+    NoEstimate,
+    /// The configuration has no descent, or its `surface_sigma_m` is 0.
+    #[error("surface: off (grasp.descent.surface_sigma_m is 0 or there is no descent)")]
+    Off,
+    /// The height given is not a finite number.
+    #[error("surface: the felt height {0} is not finite")]
+    NotFinite(f64),
+    /// No view shows the DLO's width near the grasp point.
+    #[error("surface: no view gives the DLO's radius (no skeleton pixel in the mask)")]
+    NoRadius,
+}
+
+/// The DLO's radius (m) in `view`: its mask's median half-width at its skeleton pixels,
+/// `R = Z·(d − ½)/f` as [`crate::init::back_project_branch`] reads it, at the depth `Z` of
+/// `point` (world) in the view.
+fn radius_in_view(
+    camera: &crate::camera::Camera,
+    view: &PreparedView,
+    point: &nalgebra::Point3<f64>,
+) -> Option<f64> {
+    let camera_from_world = if view.correction == ViewCorrection::identity() {
+        view.world_from_camera.inverse()
+    } else {
+        view.correction.apply(&view.world_from_camera.inverse())
+    };
+    let z = camera_from_world.transform_point(point).z;
+    if z.is_nan() || z <= 0.0 {
+        return None;
+    }
+    let inside = distance_to_background(&view.mask);
+    let mut d: Vec<f64> = view
+        .skeleton_pixels
+        .iter()
+        .filter_map(|&(u, v)| {
+            let (u, v) = (u.round(), v.round());
+            if u < 0.0 || v < 0.0 {
+                return None;
+            }
+            let (u, v) = (u as usize, v as usize);
+            (u < inside.width() && v < inside.height())
+                .then(|| f64::from(*inside.at(u, v)))
+                .filter(|d| d.is_finite() && *d > 0.0)
+        })
+        .collect();
+    if d.is_empty() {
+        return None;
+    }
+    d.sort_by(f64::total_cmp);
+    Some(z * (d[d.len() / 2] - 0.5).max(0.0) / camera.fx())
 }
 
 impl Estimator {
@@ -144,7 +219,80 @@ impl Estimator {
             cycles: Vec::new(),
             records: Vec::new(),
             timings: Vec::new(),
+            surface: None,
         }
+    }
+
+    /// A surface felt under the grasp point at height `surface_z_m` (world z in the robot's
+    /// current belief: the contact-guarded descent's fingertips where the force rose, less how far
+    /// the force says they were in). The DLO rests on it there, so its centreline lies one radius
+    /// above: the estimate is moved to that height at the grasp point and refined once more
+    /// against every view with its height there held by `grasp.descent.surface_sigma_m`
+    /// ([`HeightPrior`]; timed as `surface`). The views then place it in x and y along their rays
+    /// at the height they could not measure themselves (their baselines are short).
+    ///
+    /// # Errors
+    /// No estimate, the prior off in the configuration, a height that is not finite, or no view
+    /// that shows the DLO's width: the estimate is unchanged.
+    pub fn feel_surface(
+        &mut self,
+        surface_z_m: f64,
+        clock: &dyn Clock,
+    ) -> Result<&SurfaceFix, SurfaceError> {
+        let config = self.method.config();
+        let sigma = config.grasp.descent.map_or(0.0, |d| d.surface_sigma_m);
+        if sigma <= 0.0 {
+            return Err(SurfaceError::Off);
+        }
+        if !surface_z_m.is_finite() {
+            return Err(SurfaceError::NotFinite(surface_z_m));
+        }
+        let Some(spline) = self.spline.as_ref() else {
+            return Err(SurfaceError::NoEstimate);
+        };
+        let t = clock.now_ns();
+        let u = crate::grasp::grasp_parameter(spline, config.grasp.point);
+        let at = spline.point(u);
+        let camera = self.method.rectified_camera();
+        let mut radii: Vec<f64> = self
+            .views
+            .iter()
+            .filter_map(|v| radius_in_view(camera, v, &at))
+            .collect();
+        if radii.is_empty() {
+            return Err(SurfaceError::NoRadius);
+        }
+        radii.sort_by(f64::total_cmp);
+        let radius = radii[radii.len() / 2];
+        let z0 = surface_z_m + radius;
+        let mut start = spline.clone();
+        let lift = z0 - at.z;
+        for c in start.control_points_mut() {
+            c.z += lift;
+        }
+        let prior = HeightPrior {
+            u,
+            z_m: z0,
+            sigma_m: sigma,
+        };
+        let (refined, report) = self
+            .method
+            .refit_with_height(&start, &self.views, Some(&prior));
+        let after = refined.point(u).z;
+        self.spline = Some(refined);
+        self.timed("surface".into(), t, clock);
+        Ok(self.surface.insert(SurfaceFix {
+            surface_z_m,
+            radius_m: radius,
+            before_z_m: at.z,
+            after_z_m: after,
+            refine: report,
+        }))
+    }
+
+    /// What the felt surface made of the estimate, once [`Estimator::feel_surface`] held it.
+    pub fn surface(&self) -> Option<&SurfaceFix> {
+        self.surface.as_ref()
     }
 
     /// The method.

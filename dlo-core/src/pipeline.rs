@@ -21,7 +21,7 @@ use crate::grasp::{plan_grasp, Grasp};
 use crate::grid::{Grid, Mask};
 use crate::init::{back_project_branch, estimate_affine, AffineError, AffineEstimate, DepthKind};
 use crate::pose::{CameraOptical, Pose, World};
-use crate::refine::{refine, RefineReport, RefineView};
+use crate::refine::{refine_with_height, HeightPrior, RefineReport, RefineView};
 use crate::skeleton::{branches, extend_ends_at, longest_branch, Branch, SkeletonParams};
 use crate::thinning::zhang_suen;
 use crate::undistort::UndistortMap;
@@ -173,7 +173,7 @@ pub struct Cycle {
 /// Time spent per stage (ns).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct StageTiming {
-    /// Stage name: `prepare[i]`, `initialise`, `refine[i]`, `grasp`.
+    /// Stage name: `prepare[i]`, `initialise`, `refine[i]`, `grasp`, `surface`.
     pub stage: String,
     /// Nanoseconds.
     pub ns: u64,
@@ -478,6 +478,17 @@ impl Reconstructor {
     /// One refinement against all `views` as they are (their corrections kept): the refit of an
     /// estimate after a view was dropped ([`crate::estimator`]).
     pub fn refit(&self, spline: &BSpline, views: &[PreparedView]) -> (BSpline, RefineReport) {
+        self.refit_with_height(spline, views, None)
+    }
+
+    /// [`Reconstructor::refit`] with a height the cameras do not see (the surface felt under the
+    /// grasp point; [`crate::estimator::Estimator::feel_surface`]).
+    pub fn refit_with_height(
+        &self,
+        spline: &BSpline,
+        views: &[PreparedView],
+        height: Option<&HeightPrior>,
+    ) -> (BSpline, RefineReport) {
         let cfg = &self.config.refine;
         let refine_views: Vec<RefineView<'_>> = views
             .iter()
@@ -491,7 +502,7 @@ impl Reconstructor {
                 skeleton_pixels: &v.skeleton_pixels,
             })
             .collect();
-        refine(spline, &self.rectified, &refine_views, cfg)
+        refine_with_height(spline, &self.rectified, &refine_views, cfg, height)
     }
 
     /// `spline` in the robot's current belief: moved by the newest view's correction (the

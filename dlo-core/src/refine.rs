@@ -17,6 +17,11 @@
 //!   baselines leave the estimate's height the loosest of its axes (docs/results.md, "The support
 //!   plane"); the loss is bounded at about a crossing's rise.
 //!
+//! [`refine_with_height`] adds one more, from outside the cameras: a quadratic prior
+//! `((z(u) − z_felt)/σ)²` on the height at one parameter (the surface the contact-guarded descent
+//! felt under the grasp point, plus the DLO's radius; [`HeightPrior`]). Its gradient is linear in
+//! the four control points' heights there and its Hessian `2/σ² b bᵀ` is exact.
+//!
 //! Only samples that project into a view at the start of a stage count for it (a close-up view
 //! sees part of the DLO and says nothing about the rest); the set stays fixed during the stage so
 //! that the objective is smooth for L-BFGS. `L₀` and the drift anchor are the spline at the start
@@ -216,8 +221,24 @@ fn nearest_on_polyline(
     best
 }
 
+/// A height the cameras do not see: the surface felt by the contact-guarded descent under the
+/// grasp point, plus the DLO's radius. [`refine_with_height`] holds the spline's height at
+/// parameter `u` to `z_m` by the quadratic prior `((z(u) − z_m)/σ)²`, in the objective's units:
+/// one σ off costs what one pixel of one view's mean projection distance does.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HeightPrior {
+    /// The spline parameter held (the grasp point's, where the surface was felt).
+    pub u: f64,
+    /// The height it is held to (m, world z).
+    pub z_m: f64,
+    /// The height's uncertainty (m, 1 σ).
+    pub sigma_m: f64,
+}
+
 struct RefineCost<'a> {
     camera: &'a Camera,
+    /// The height prior's basis at its parameter, height and weight `1/σ²`.
+    height: Option<(BasisEval, f64, f64)>,
     views: Vec<ViewTerm<'a>>,
     bases: Vec<BasisEval>,
     /// Every `coverage_stride`-th sample (and the last) forms the coverage polyline.
@@ -560,6 +581,16 @@ impl RefineCost<'_> {
             s.grad_ctrl[k] += d * (2.0 * drift_coef);
         }
 
+        // Height prior: w (z(u) − z₀)², z(u) linear in the control points' heights.
+        if let Some((b, z0, w)) = &self.height {
+            let z: f64 = (0..4).map(|i| b.values[0][i] * s.ctrl[b.first + i].z).sum();
+            let e = z - z0;
+            total += w * e * e;
+            for i in 0..4 {
+                s.grad_ctrl[b.first + i].z += 2.0 * w * e * b.values[0][i];
+            }
+        }
+
         if let Some(out) = hessian {
             let nc = s.ctrl.len();
             h.ctrl.resize_mut(3 * nc, 3 * nc, 0.0);
@@ -632,6 +663,15 @@ impl RefineCost<'_> {
             }
             for i in 0..3 * nc {
                 h.ctrl[(i, i)] += 2.0 * drift_coef;
+            }
+            // the height prior: exact, 2w b bᵀ on the heights
+            if let Some((b, _, w)) = &self.height {
+                for i in 0..4 {
+                    for l in 0..4 {
+                        h.ctrl[(3 * (b.first + i) + 2, 3 * (b.first + l) + 2)] +=
+                            2.0 * w * b.values[0][i] * b.values[0][l];
+                    }
+                }
             }
             match self.mode {
                 Mode::Rigid => {
@@ -729,6 +769,7 @@ fn build_cost<'a>(
         .collect();
     RefineCost {
         camera,
+        height: None,
         views: terms,
         coverage_stride: ns.div_ceil(40).max(1),
         length0: polyline_length(&anchor_points),
@@ -765,12 +806,25 @@ pub fn refine(
     views: &[RefineView<'_>],
     config: &RefineConfig,
 ) -> (BSpline, RefineReport) {
+    refine_with_height(spline, camera, views, config, None)
+}
+
+/// [`refine`] with the objective's terms and, when given, the height prior `height` in every
+/// stage.
+pub fn refine_with_height(
+    spline: &BSpline,
+    camera: &Camera,
+    views: &[RefineView<'_>],
+    config: &RefineConfig,
+    height: Option<&HeightPrior>,
+) -> (BSpline, RefineReport) {
+    let prior = height.map(|h| (spline.basis(h.u), h.z_m, 1.0 / (h.sigma_m * h.sigma_m)));
     let anchor: Vec<Point3<f64>> = spline.control_points().to_vec();
     let mut current = spline.clone();
     let mut report = RefineReport::default();
 
     // Rigid: translation only.
-    let cost = build_cost(
+    let mut cost = build_cost(
         &current,
         &anchor,
         camera,
@@ -779,6 +833,7 @@ pub fn refine(
         &config.rigid,
         Mode::Rigid,
     );
+    cost.height = prior;
     report.chamfer_before_px = cost.chamfer_px(current.control_points());
     let sol = solve(&cost, vec![0.0; 3], config.rigid.max_iters, config.solver);
     let t = Vector3::new(sol.x[0], sol.x[1], sol.x[2]);
@@ -795,7 +850,8 @@ pub fn refine(
     });
 
     for (name, stage) in [("coarse", &config.coarse), ("fine", &config.fine)] {
-        let cost = build_cost(&current, &anchor, camera, views, config, stage, Mode::Free);
+        let mut cost = build_cost(&current, &anchor, camera, views, config, stage, Mode::Free);
+        cost.height = prior;
         let x0: Vec<f64> = current
             .control_points()
             .iter()
@@ -1087,6 +1143,79 @@ mod tests {
         rigid.linearize(&[0.0; 3], &mut [0.0; 3], &mut hr);
         let expected = DMatrix::<f64>::identity(3, 3) * (2.0 * config.lambda_drift);
         assert!((&hr - expected).amax() < 1e-9, "{hr}");
+    }
+
+    #[test]
+    fn the_height_prior_is_exact_in_gradient_and_hessian_and_holds_the_height() {
+        // no view sees the spline: the curvature, drift and the prior are the whole objective
+        let (camera, _, dt, px) = arc_view(Point3::new(0.0, -0.2, 0.4));
+        let views = [looking_away(&dt, &px)];
+        let spline = displaced_arc();
+        let anchor = spline.control_points().to_vec();
+        let config = RefineConfig {
+            lambda_length: 0.0,
+            lambda_plane: 0.0,
+            ..Config::default_config().refine
+        };
+        let mut cost = build_cost(
+            &spline,
+            &anchor,
+            &camera,
+            &views,
+            &config,
+            &config.fine,
+            Mode::Free,
+        );
+        let x = flat(&spline);
+        let n = x.len();
+        let (mut g0, mut h0) = (vec![0.0; n], DMatrix::zeros(n, n));
+        let v0 = cost.linearize(&x, &mut g0, &mut h0);
+        // held 3 mm below where it is at u = 0.37, σ = 1 mm: the prior adds (3 mm / 1 mm)² = 9
+        let (u, sigma) = (0.37, 0.001);
+        let z_m = spline.point(u).z - 0.003;
+        cost.height = Some((spline.basis(u), z_m, 1.0 / (sigma * sigma)));
+        let (mut g, mut h) = (vec![0.0; n], DMatrix::zeros(n, n));
+        let v = cost.linearize(&x, &mut g, &mut h);
+        assert!((v - v0 - 9.0).abs() < 1e-9, "{v} - {v0}");
+        for k in 0..n {
+            let (mut xp, mut xm) = (x.clone(), x.clone());
+            xp[k] += 1e-7;
+            xm[k] -= 1e-7;
+            let (mut gp, mut gm) = (vec![0.0; n], vec![0.0; n]);
+            let fd = (cost.evaluate(&xp, &mut gp) - cost.evaluate(&xm, &mut gm)) / 2e-7;
+            assert!(
+                (fd - g[k]).abs() <= 1e-6 * (1.0 + g[k].abs()),
+                "{k}: {fd} against {}",
+                g[k]
+            );
+            if k % 3 != 2 {
+                assert_eq!(g[k], g0[k], "{k}: the prior pulls heights only");
+            }
+            for i in 0..n {
+                let fd = (gp[i] - gm[i]) / 2e-7;
+                assert!(
+                    (fd - h[(i, k)]).abs() <= 1e-5 * h.amax(),
+                    "({i}, {k}): {fd} against {}",
+                    h[(i, k)]
+                );
+            }
+        }
+        // the whole refinement with that prior brings the height there to within a fraction of σ;
+        // without it nothing moves the height
+        let refine_views = [looking_away(&dt, &px)];
+        let prior = HeightPrior {
+            u,
+            z_m,
+            sigma_m: sigma,
+        };
+        let (held, _) = refine_with_height(&spline, &camera, &refine_views, &config, Some(&prior));
+        assert!(
+            (held.point(u).z - z_m).abs() < 0.2 * sigma,
+            "{}",
+            held.point(u).z - z_m
+        );
+        let (free, _) = refine_with_height(&spline, &camera, &refine_views, &config, None);
+        assert!((free.point(u).z - spline.point(u).z).abs() < 1e-6);
     }
 
     /// The search over all segments, as the coverage term did it before.

@@ -5,11 +5,14 @@
 
 use dlo_core::bspline::BSpline;
 use dlo_core::camera::{Camera, Distortion};
+use dlo_core::clock::StepClock;
 use dlo_core::config::{Config, RefineSolver};
 use dlo_core::edt::distance_to_foreground;
+use dlo_core::estimator::{Estimator, SurfaceError, ViewUse};
 use dlo_core::grid::{Grid, Mask};
 use dlo_core::init::{estimate_affine, AffineEstimate, DepthKind};
 use dlo_core::metrics::evaluate;
+use dlo_core::pipeline::{Frame, Reconstructor, RelativeDepth};
 use dlo_core::pose::{look_at, CameraOptical, Pose, World};
 use dlo_core::refine::{refine, RefineView};
 use dlo_core::thinning::zhang_suen;
@@ -309,4 +312,142 @@ fn refinement_pulls_a_displaced_spline_onto_the_skeletons() {
     }
     // `default`'s Gauss–Newton steps get there in fewer evaluations than L-BFGS's line searches.
     assert!(evaluations[1] < evaluations[2], "{evaluations:?}");
+}
+
+/// An estimator that has seen the S-curve from the four eyes of the refinement test, with exact
+/// poses, and the reference spline of the curve.
+fn estimator_of_the_s_curve(config: Config) -> (Estimator, BSpline) {
+    let cam = camera();
+    let pts = truth();
+    let mut estimator = Estimator::new(Reconstructor::new(cam.clone(), config));
+    let eyes = [
+        Point3::new(0.2, 0.0, 0.85),
+        Point3::new(0.3, 0.1, 1.0),
+        Point3::new(0.45, -0.15, 0.9),
+        Point3::new(0.55, 0.1, 0.95),
+    ];
+    for (i, eye) in eyes.into_iter().enumerate() {
+        let pose = look_at(eye, Point3::new(0.6, 0.0, 0.45));
+        let (mask, depth) = render(&cam, &pose, &pts, 3);
+        // Depth Anything's kind: inverse depth, here with a scale and shift the method must find
+        let disparity = RelativeDepth {
+            frame: 0,
+            kind: DepthKind::Disparity,
+            values: Grid::from_fn(640, 480, |u, v| {
+                let z = *depth.at(u, v);
+                if z.is_finite() {
+                    3.0 / z + 0.5
+                } else {
+                    0.5
+                }
+            }),
+        };
+        let frame = Frame {
+            mask,
+            world_from_camera: pose,
+        };
+        let record = estimator
+            .push(&frame, (i == 0).then_some(&disparity), &StepClock::new(0))
+            .unwrap();
+        assert!(
+            !matches!(record.used, ViewUse::Skipped { .. }),
+            "view {i}: {record:?}"
+        );
+    }
+    let reference = dlo_core::fit::fit_smoothing(
+        &pts,
+        &dlo_core::fit::FitParams {
+            n_control_points: 40,
+            smoothing: 0.0,
+        },
+    )
+    .unwrap()
+    .spline;
+    (estimator, reference)
+}
+
+#[test]
+fn a_felt_surface_sets_the_height_at_the_grasp_point_to_it_plus_the_radius_from_the_masks() {
+    let config = Config::default_config();
+    let sigma = config.grasp.descent.unwrap().surface_sigma_m;
+    assert!(sigma > 0.0, "default holds the estimate to the surface");
+    let (mut estimator, reference) = estimator_of_the_s_curve(config);
+    let before = estimator.spline().unwrap().clone();
+    let u = dlo_core::grasp::grasp_parameter(&before, Config::default_config().grasp.point);
+    // the masks are bands 3 px either side of the projection: 3.5 px to their edge, at a grasp
+    // point 0.45–0.6 m from the cameras under f = 460 px, a radius of 3.4–4.6 mm
+    let clock = StepClock::new(1000);
+    // the table where the masks' radius puts it under the true centreline (z = 0.45): the height
+    // there comes back to the centreline's, and the whole estimate nearer the curve
+    let surface = 0.45 - 0.0038;
+    let fix = estimator.feel_surface(surface, &clock).unwrap().clone();
+    let after = estimator.spline().unwrap();
+    let err0 = evaluate(&before, &reference, None).error.median;
+    let err = evaluate(after, &reference, None).error.median;
+    eprintln!(
+        "radius {:.2} mm; z {:.2} -> {:.2} mm (target {:.2}); error {:.2} -> {:.2} mm",
+        fix.radius_m * 1e3,
+        fix.before_z_m * 1e3,
+        fix.after_z_m * 1e3,
+        (surface + fix.radius_m) * 1e3,
+        err0 * 1e3,
+        err * 1e3
+    );
+    assert!(
+        (0.0034..0.0047).contains(&fix.radius_m),
+        "radius {:.2} mm",
+        fix.radius_m * 1e3
+    );
+    assert_eq!(fix.before_z_m, before.point(u).z);
+    assert_eq!(fix.after_z_m, after.point(u).z);
+    assert!(
+        (fix.after_z_m - (surface + fix.radius_m)).abs() < 0.0003,
+        "{:.2} mm off the target",
+        (fix.after_z_m - surface - fix.radius_m) * 1e3
+    );
+    assert!(err < err0, "{:.2} -> {:.2} mm", err0 * 1e3, err * 1e3);
+    assert_eq!(estimator.surface(), Some(&fix));
+    assert_eq!(
+        estimator.timings().last().map(|t| t.stage.as_str()),
+        Some("surface")
+    );
+
+    // a surface felt 2 mm lower: the height follows it, the views cannot hold it
+    let (mut low, _) = estimator_of_the_s_curve(Config::default_config());
+    let lower = low.feel_surface(surface - 0.002, &clock).unwrap();
+    assert!(
+        (lower.after_z_m - (fix.after_z_m - 0.002)).abs() < 0.0005,
+        "{:.2} mm",
+        (lower.after_z_m - fix.after_z_m) * 1e3
+    );
+    assert_eq!(lower.radius_m, fix.radius_m);
+}
+
+#[test]
+fn a_surface_the_estimator_cannot_use_leaves_the_estimate_as_it_was() {
+    let clock = StepClock::new(0);
+    let mut off = Config::default_config();
+    off.grasp.descent.as_mut().unwrap().surface_sigma_m = 0.0;
+    let (mut estimator, _) = estimator_of_the_s_curve(off);
+    let before = estimator.spline().cloned();
+    assert_eq!(
+        estimator.feel_surface(0.44, &clock).unwrap_err(),
+        SurfaceError::Off
+    );
+    assert_eq!(estimator.spline().cloned(), before);
+
+    let (mut estimator, _) = estimator_of_the_s_curve(Config::default_config());
+    let before = estimator.spline().cloned();
+    assert!(matches!(
+        estimator.feel_surface(f64::NAN, &clock),
+        Err(SurfaceError::NotFinite(_))
+    ));
+    assert_eq!(estimator.spline().cloned(), before);
+    assert!(estimator.surface().is_none());
+
+    let mut empty = Estimator::new(Reconstructor::new(camera(), Config::default_config()));
+    assert_eq!(
+        empty.feel_surface(0.44, &clock).unwrap_err(),
+        SurfaceError::NoEstimate
+    );
 }

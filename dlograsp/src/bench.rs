@@ -81,21 +81,36 @@ pub struct EpisodeRecord {
     pub rigid_coverage: Option<f64>,
     /// The angle of that motion's rotation (degrees).
     pub rigid_rotation_deg: Option<f64>,
+    /// How far that rotation tilts the world's z axis (degrees): the part of it the table's
+    /// level and the felt height could hold; the rest turns about z (a yaw no sensor aboard
+    /// sees when every view shares it).
+    pub rigid_tilt_deg: Option<f64>,
     /// Length ratio estimate / matched reference.
     pub length_ratio: Option<f64>,
     /// Grasp-point error (mm): x, y, z, norm (reference − estimate).
     pub grasp_error_mm: Option<[f64; 4]>,
+    /// The executed grasp point's error (mm): x, y, z, norm, planned on the last cycle's estimate
+    /// (`grasp_error_mm` is the final estimate's, after a felt surface).
+    pub planned_grasp_error_mm: Option<[f64; 4]>,
     /// Fingertip height above the table at closure (mm).
     pub tip_height_mm: Option<f64>,
     /// How far the contact-guarded descent went (mm), when the configuration has one.
     pub descent_mm: Option<f64>,
     /// The true force on the fingertips where the descent stopped (N).
     pub contact_force_n: Option<f64>,
+    /// The DLO's radius the masks gave when the felt surface was held (mm;
+    /// `grasp.descent.surface_sigma_m`).
+    pub radius_mm: Option<f64>,
+    /// How far holding the felt surface moved the estimate's height at the grasp point (mm, up
+    /// positive). The final estimate (`error_mm`, `coverage`, the offsets) is the one after it;
+    /// `stage_error_mm` ends before it.
+    pub surface_lift_mm: Option<f64>,
     /// Which strand the estimate matched.
     pub matched_strand: usize,
     /// The method's compute time over the episode (ms).
     pub compute_ms: f64,
-    /// Milliseconds per stage kind (`prepare`, `initialise`, `refine`, `grasp`, `render`, `perceive`),
+    /// Milliseconds per stage kind (`prepare`, `initialise`, `refine`, `grasp`, `surface`, `render`,
+    /// `perceive`),
     /// summed over the episode.
     pub stage_ms: BTreeMap<String, f64>,
 }
@@ -138,9 +153,19 @@ impl EpisodeRecord {
             rigid_error_mm: motion.as_ref().map(|c| c.moved.error.median * 1e3),
             rigid_coverage: motion.as_ref().map(|c| c.moved.coverage),
             rigid_rotation_deg: motion.as_ref().map(|c| c.rotation.angle().to_degrees()),
+            rigid_tilt_deg: motion.as_ref().map(|c| {
+                (c.rotation * nalgebra::Vector3::z())
+                    .z
+                    .clamp(-1.0, 1.0)
+                    .acos()
+                    .to_degrees()
+            }),
             length_ratio: m.map(|m| m.length_ratio),
             grasp_error_mm: m
                 .and_then(|m| m.grasp)
+                .map(|g| [g.vector.x, g.vector.y, g.vector.z, g.norm].map(|v| v * 1e3)),
+            planned_grasp_error_mm: episode
+                .planned_grasp_error()
                 .map(|g| [g.vector.x, g.vector.y, g.vector.z, g.norm].map(|v| v * 1e3)),
             tip_height_mm: match &episode.end {
                 EpisodeEnd::Grasped(o) => Some(o.tip_height_m * 1e3),
@@ -148,6 +173,11 @@ impl EpisodeRecord {
             },
             descent_mm: episode.descent.map(|d| d.travel_m * 1e3),
             contact_force_n: episode.descent.map(|d| d.true_force_n),
+            radius_mm: episode.surface.as_ref().map(|f| f.radius_m * 1e3),
+            surface_lift_mm: episode
+                .surface
+                .as_ref()
+                .map(|f| (f.after_z_m - f.before_z_m) * 1e3),
             matched_strand: episode.matched_strand,
             compute_ms: episode.compute_ns() as f64 / 1e6,
             stage_ms,

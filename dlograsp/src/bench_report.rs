@@ -297,6 +297,13 @@ pub fn stage_error_table(records: &[EpisodeRecord]) -> String {
             .map_or(0, |(n, _)| n)
     };
     let widest = names.iter().map(|c| usual(c)).max().unwrap_or(0);
+    // the estimate after the felt surface, where a configuration holds it
+    let felt = |c: &str| {
+        records
+            .iter()
+            .any(|r| r.config == c && r.surface_lift_mm.is_some())
+    };
+    let any_felt = names.iter().any(|c| felt(c));
     let mut s = String::from("| configuration | episodes |");
     for k in 0..widest {
         let _ = if k == 0 {
@@ -305,8 +312,11 @@ pub fn stage_error_table(records: &[EpisodeRecord]) -> String {
             write!(s, " cycle {k} |")
         };
     }
+    if any_felt {
+        s.push_str(" after the contact |");
+    }
     s.push_str("\n|---|---|");
-    s.push_str(&"---|".repeat(widest));
+    s.push_str(&"---|".repeat(widest + usize::from(any_felt)));
     s.push('\n');
     for c in &names {
         let stages = usual(c);
@@ -319,6 +329,18 @@ pub fn stage_error_table(records: &[EpisodeRecord]) -> String {
             if k < stages {
                 let m = median(full.iter().map(|r| r.stage_error_mm[k]).collect());
                 let _ = write!(s, " {m:.1} |");
+            } else {
+                s.push_str(" |");
+            }
+        }
+        if any_felt {
+            // the final estimate: after the contact where it was felt, else the last cycle's
+            let finals: Vec<f64> = full
+                .iter()
+                .filter_map(|r| r.error_mm.map(|e| e[2]))
+                .collect();
+            if felt(c) && !finals.is_empty() {
+                let _ = write!(s, " {:.1} |", median(finals));
             } else {
                 s.push_str(" |");
             }
@@ -685,11 +707,15 @@ mod tests {
             rigid_error_mm: None,
             rigid_coverage: None,
             rigid_rotation_deg: None,
+            rigid_tilt_deg: None,
             length_ratio: None,
             grasp_error_mm: None,
+            planned_grasp_error_mm: None,
             tip_height_mm: None,
             descent_mm: None,
             contact_force_n: None,
+            radius_mm: None,
+            surface_lift_mm: None,
             matched_strand: 0,
             compute_ms: 0.0,
             stage_ms: BTreeMap::new(),
@@ -707,6 +733,7 @@ mod tests {
             rigid_error_mm: Some(shape / 2.0),
             rigid_coverage: Some(0.95),
             rigid_rotation_deg: Some(offset[0] / 10.0),
+            rigid_tilt_deg: Some(offset[0] / 20.0),
             ..record("a", &[])
         };
         let records = [
@@ -746,5 +773,37 @@ mod tests {
         );
         assert_eq!(lines[2], "| a | 4 | 4.0 | 5.0 | 6.0 |");
         assert_eq!(lines[3], "| b | 2 | 3.0 | 2.0 | |");
+    }
+
+    #[test]
+    fn the_stage_table_adds_the_final_error_after_the_contact_where_one_was_felt() {
+        let felt = |stages: &[f64], last: f64| EpisodeRecord {
+            error_mm: Some([0.0, 0.0, last, 0.0, 0.0]),
+            surface_lift_mm: Some(1.0),
+            ..record("a", stages)
+        };
+        let plain = |stages: &[f64]| EpisodeRecord {
+            error_mm: Some([0.0, 0.0, stages[stages.len() - 1], 0.0, 0.0]),
+            ..record("b", stages)
+        };
+        let records = [
+            felt(&[9.0, 8.0], 2.0),
+            felt(&[7.0, 6.0], 4.0),
+            // no contact in this one: its final estimate is its last cycle's
+            EpisodeRecord {
+                error_mm: Some([0.0, 0.0, 6.0, 0.0, 0.0]),
+                ..record("a", &[8.0, 6.0])
+            },
+            plain(&[5.0, 4.0]),
+        ];
+        let table = stage_error_table(&records);
+        let lines: Vec<&str> = table.lines().collect();
+        assert_eq!(
+            lines[0],
+            "| configuration | episodes | initial | cycle 1 | after the contact |"
+        );
+        assert_eq!(lines[1], "|---|---|---|---|---|");
+        assert_eq!(lines[2], "| a | 3 | 8.0 | 6.0 | 4.0 |");
+        assert_eq!(lines[3], "| b | 1 | 5.0 | 4.0 | |");
     }
 }

@@ -65,11 +65,13 @@ pub fn run(out: &Path, args: &SimulateArgs) -> anyhow::Result<String> {
     };
     let episode = sim.run_episode(&scene, &method, &settings, &MonotonicClock::new());
     write_episode(out, &scene, &episode)?;
-    if let Some(spline) = episode.spline() {
+    // the views' estimate and the grasp executed on it: what `reconstruct` of the capture gives
+    // (a felt surface's correction is in episode.json's `contact`)
+    if let Some(spline) = episode.views_spline() {
         SplineFile::new(
             spline,
             episode.grasp.as_ref(),
-            serde_json::json!({"source": "dlograsp simulate (live run)", "config": args.config.name}),
+            serde_json::json!({"source": "dlograsp simulate (live run), the views' estimate", "config": args.config.name}),
         )
         .write(&out.join("spline.json"))?;
     }

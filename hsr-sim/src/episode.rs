@@ -16,7 +16,7 @@
 
 use dlo_core::bspline::BSpline;
 use dlo_core::camera::Camera;
-use dlo_core::estimator::{Estimator, ViewUse};
+use dlo_core::estimator::{Estimator, SurfaceFix, ViewUse};
 use dlo_core::grasp::{control_step, hover_pose, Grasp};
 use dlo_core::grid::{Grid, Mask};
 use dlo_core::init::DepthKind;
@@ -211,6 +211,11 @@ pub struct Episode {
     pub true_grasp_palm: Option<Pose<World, Palm>>,
     /// The contact-guarded descent before the closure, when the method asked for one.
     pub descent: Option<Descent>,
+    /// What the surface felt by the descent made of the estimate
+    /// (`grasp.descent.surface_sigma_m`; [`dlo_core::estimator::Estimator::feel_surface`]).
+    pub surface: Option<SurfaceFix>,
+    /// The estimate after that, in the frame of [`Episode::splines`]: the final estimate.
+    pub after_contact: Option<BSpline>,
     /// How it ended.
     pub end: EpisodeEnd,
     /// The final spline against the strand it matches best (see [`Episode::metrics`]).
@@ -230,8 +235,16 @@ impl Episode {
         matches!(&self.end, EpisodeEnd::Grasped(o) if o.success())
     }
 
-    /// The final spline, if the episode got that far.
+    /// The final spline, if the episode got that far: after the felt surface when there is one
+    /// ([`Episode::after_contact`]), else the last of [`Episode::splines`].
     pub fn spline(&self) -> Option<&BSpline> {
+        self.after_contact.as_ref().or(self.splines.last())
+    }
+
+    /// The views' final estimate: the last cycle's, before any felt surface moved it. What the
+    /// offline reconstruction of the exported capture gives bit for bit (the capture holds the
+    /// views, not the contact).
+    pub fn views_spline(&self) -> Option<&BSpline> {
         self.splines.last()
     }
 
@@ -253,6 +266,15 @@ impl Episode {
             .iter()
             .map(|s| evaluate(s, reference, None).error.median)
             .collect()
+    }
+
+    /// The executed grasp point's error against the matched strand (reference − estimate): the
+    /// point planned on the last cycle's estimate, before any felt surface moved the estimate
+    /// ([`Episode::metrics`]' grasp error is the final estimate's grasp point).
+    pub fn planned_grasp_error(&self) -> Option<dlo_core::metrics::GraspError> {
+        let reference = self.references.get(self.matched_strand)?;
+        let planned = self.grasp.as_ref()?;
+        evaluate(self.splines.last()?, reference, Some(planned.position)).grasp
     }
 
     /// The final spline's translation common to all of it against the strand it matches, and
@@ -399,6 +421,7 @@ struct Run<'a> {
     views: Vec<EpisodeView>,
     timings: Vec<StageTiming>,
     descent: Option<Descent>,
+    surface: Option<SurfaceFix>,
     /// The planned grasp, once planned (kept when the grasp's execution stops the episode).
     planned: Option<Grasp>,
     /// The relative depth and its true affine of the first view with a detection; until then,
@@ -453,6 +476,7 @@ impl<'a> Run<'a> {
             views: Vec::new(),
             timings: Vec::new(),
             descent: None,
+            surface: None,
             planned: None,
             depth: None,
             detected: false,
@@ -612,9 +636,20 @@ impl<'a> Run<'a> {
             // plan stands in the record, as the graph's last spline state carries it.
             Err(stopped) => (self.planned.take(), None, stopped),
         };
-        let (metrics, matched_strand) = splines
-            .last()
-            .and_then(|spline| best_match(spline, &references, grasp.as_ref().map(|g| g.position)))
+        // The final estimate: after the felt surface when there is one, with its own grasp point.
+        let after_contact = self
+            .surface
+            .as_ref()
+            .and_then(|_| self.estimator.spline().cloned());
+        let final_grasp = if after_contact.is_some() {
+            self.estimator.grasp().map(|g| g.position)
+        } else {
+            grasp.as_ref().map(|g| g.position)
+        };
+        let (metrics, matched_strand) = after_contact
+            .as_ref()
+            .or(splines.last())
+            .and_then(|spline| best_match(spline, &references, final_grasp))
             .map_or((None, 0), |(m, k)| (Some(m), k));
         Episode {
             camera: self.sim.camera().clone(),
@@ -626,6 +661,8 @@ impl<'a> Run<'a> {
             grasp,
             true_grasp_palm,
             descent: self.descent,
+            surface: self.surface,
+            after_contact,
             end,
             metrics,
             matched_strand,
@@ -720,6 +757,21 @@ impl<'a> Run<'a> {
         )
         .map_err(|e| stop("grasp", e.to_string()))?;
         self.descent = g.descent;
+        // The surface felt, in the robot's belief: the fingertips' planned height, plus where the
+        // descent started above it, less its travel, plus how far the felt force says they were in.
+        if let (Some(d), GuardedEnd::Closed(_)) = (&g.descent, &g.end) {
+            let planned_tip = grasp
+                .world_from_palm
+                .transform_point(&Point3::new(0.0, 0.0, config.grasp.fingertip_offset_m))
+                .z;
+            let surface = planned_tip + plan.start_above_m - d.travel_m
+                + d.felt_n.max(0.0) / plan.contact_stiffness_n_per_m;
+            // Off in the configuration, or no radius in any view: the estimate stands as it is
+            // (the estimator times it as `surface`).
+            if let Ok(fix) = self.estimator.feel_surface(surface, self.clock) {
+                self.surface = Some(fix.clone());
+            }
+        }
         match g.end {
             GuardedEnd::Closed(outcome) => Ok((grasp, g.palm, outcome)),
             GuardedEnd::NoContact => Err(stop(
@@ -1024,7 +1076,7 @@ mod tests {
         }
         assert_eq!(
             Some(&spline),
-            e.spline(),
+            e.views_spline(),
             "the live run and this replay agree"
         );
         // The drift of the last view: belief = D · truth.

@@ -109,6 +109,14 @@ pub fn write_episode(dir: &Path, scene: &Scene, episode: &Episode) -> Result<(),
         "stopped": stop,
         "skipped_views": episode.skipped,
         "matched_strand": episode.matched_strand,
+        // the surface the descent felt, and what holding the estimate to it did (`spline.json`
+        // is the views' estimate, before it: what the capture replays to)
+        "contact": episode.surface.as_ref().map(|f| serde_json::json!({
+            "surface_z_m": f.surface_z_m,
+            "radius_m": f.radius_m,
+            "before_z_m": f.before_z_m,
+            "after_z_m": f.after_z_m,
+        })),
     });
     let mut bytes = serde_json::to_vec_pretty(&truth).unwrap_or_default();
     bytes.push(b'\n');
@@ -159,7 +167,7 @@ mod tests {
             &StepClock::new(0),
         )
         .unwrap();
-        assert_eq!(Some(&offline.spline), episode.spline());
+        assert_eq!(Some(&offline.spline), episode.views_spline());
         // Both references and the simulator's truth are there.
         let r0 = SplineFile::read(&dir.path().join("reference.json")).unwrap();
         assert_eq!(r0.spline().unwrap(), episode.references[0]);
