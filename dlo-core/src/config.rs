@@ -237,8 +237,8 @@ pub struct DescentConfig {
     /// contact, within the arm's give.
     pub press_m: f64,
     /// The felt surface's height uncertainty (m, 1 σ: the sensor's and the arm's at the grasp).
-    /// After a contact, the estimate is refined once more with its height under the grasp point
-    /// held to the surface felt plus the DLO's radius by `((z − z_felt)/σ)²`
+    /// After a contact, the estimate is refined once more with its mean height (the support
+    /// plane's) held to the surface felt plus the DLO's radius by `((z̄ − z_felt)/σ)²`
     /// ([`crate::estimator::Estimator::feel_surface`]): the one height the cameras' short
     /// baselines cannot give. 0 (the default when a file names none): the estimate stays as the
     /// views made it.

@@ -53,7 +53,7 @@ use crate::pipeline::{
     RelativeDepth, StageTiming,
 };
 use crate::quality::{view_residual_px, MIN_RESIDUAL_LIMIT_PX};
-use crate::refine::{HeightPrior, RefineReport};
+use crate::refine::{HeightAt, HeightPrior, RefineReport};
 
 /// Samples along the whole estimate for the consensus of the views.
 const CONSENSUS_SAMPLES: usize = 200;
@@ -225,11 +225,15 @@ impl Estimator {
 
     /// A surface felt under the grasp point at height `surface_z_m` (world z in the robot's
     /// current belief: the contact-guarded descent's fingertips where the force rose, less how far
-    /// the force says they were in). The DLO rests on it there, so its centreline lies one radius
-    /// above: the estimate is moved to that height at the grasp point and refined once more
-    /// against every view with its height there held by `grasp.descent.surface_sigma_m`
-    /// ([`HeightPrior`]; timed as `surface`). The views then place it in x and y along their rays
-    /// at the height they could not measure themselves (their baselines are short).
+    /// the force says they were in). The DLO rests on it, so its centreline lies one radius
+    /// above; the table is level, so it lies there wherever it rests on the table. The estimate
+    /// is moved to that height at the grasp point and refined once more against every view with
+    /// the mean height of its samples (the support plane's `z̄`) held there by
+    /// `grasp.descent.surface_sigma_m` ([`HeightPrior`], [`HeightAt::Mean`]; timed as
+    /// `surface`). The views then place it in x and y along their rays at the height they could
+    /// not measure themselves (their baselines are short). Holding the whole plane rather than
+    /// the one point felt keeps the estimate level: seeds 1–3, median error 6.2 mm with the point
+    /// held, 4.6 mm with the plane (docs/results.md, "The felt surface").
     ///
     /// # Errors
     /// No estimate, the prior off in the configuration, a height that is not finite, or no view
@@ -271,7 +275,7 @@ impl Estimator {
             c.z += lift;
         }
         let prior = HeightPrior {
-            u,
+            at: HeightAt::Mean,
             z_m: z0,
             sigma_m: sigma,
         };

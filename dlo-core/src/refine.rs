@@ -18,9 +18,10 @@
 //!   plane"); the loss is bounded at about a crossing's rise.
 //!
 //! [`refine_with_height`] adds one more, from outside the cameras: a quadratic prior
-//! `((z(u) − z_felt)/σ)²` on the height at one parameter (the surface the contact-guarded descent
-//! felt under the grasp point, plus the DLO's radius; [`HeightPrior`]). Its gradient is linear in
-//! the four control points' heights there and its Hessian `2/σ² b bᵀ` is exact.
+//! `((z − z_felt)/σ)²` on a height linear in the control points' (the surface the
+//! contact-guarded descent felt under the grasp point, plus the DLO's radius; [`HeightPrior`]):
+//! the height at one parameter, or the samples' mean, the support plane's `z̄` ([`HeightAt`]).
+//! With `z = Σ c_k z_k` its gradient is `2/σ² (z − z_felt) c` and its Hessian `2/σ² c cᵀ`, exact.
 //!
 //! Only samples that project into a view at the start of a stage count for it (a close-up view
 //! sees part of the DLO and says nothing about the rest); the set stays fixed during the stage so
@@ -222,23 +223,36 @@ fn nearest_on_polyline(
 }
 
 /// A height the cameras do not see: the surface felt by the contact-guarded descent under the
-/// grasp point, plus the DLO's radius. [`refine_with_height`] holds the spline's height at
-/// parameter `u` to `z_m` by the quadratic prior `((z(u) − z_m)/σ)²`, in the objective's units:
+/// grasp point, plus the DLO's radius. [`refine_with_height`] holds the spline's height where
+/// [`HeightAt`] says to `z_m` by the quadratic prior `((z − z_m)/σ)²`, in the objective's units:
 /// one σ off costs what one pixel of one view's mean projection distance does.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HeightPrior {
-    /// The spline parameter held (the grasp point's, where the surface was felt).
-    pub u: f64,
+    /// Which height is held.
+    pub at: HeightAt,
     /// The height it is held to (m, world z).
     pub z_m: f64,
     /// The height's uncertainty (m, 1 σ).
     pub sigma_m: f64,
 }
 
+/// Which height of the spline a [`HeightPrior`] holds; each is linear in the control points'
+/// heights, so the prior's gradient and Hessian are exact.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum HeightAt {
+    /// The height at one spline parameter (the grasp point's, where the surface was felt).
+    Parameter(f64),
+    /// The mean height of each stage's samples: the support plane's `z̄` (the table under the
+    /// grasp point is the table under the whole DLO; the plane's bounded loss leaves a crossing
+    /// free to rise).
+    Mean,
+}
+
 struct RefineCost<'a> {
     camera: &'a Camera,
-    /// The height prior's basis at its parameter, height and weight `1/σ²`.
-    height: Option<(BasisEval, f64, f64)>,
+    /// The height prior: the held height's weights over the control points' heights (zero
+    /// but for the few that move it), the height and the weight `1/σ²`.
+    height: Option<(Vec<f64>, f64, f64)>,
     views: Vec<ViewTerm<'a>>,
     bases: Vec<BasisEval>,
     /// Every `coverage_stride`-th sample (and the last) forms the coverage polyline.
@@ -581,13 +595,13 @@ impl RefineCost<'_> {
             s.grad_ctrl[k] += d * (2.0 * drift_coef);
         }
 
-        // Height prior: w (z(u) − z₀)², z(u) linear in the control points' heights.
-        if let Some((b, z0, w)) = &self.height {
-            let z: f64 = (0..4).map(|i| b.values[0][i] * s.ctrl[b.first + i].z).sum();
+        // Height prior: w (z − z₀)², z = Σ c_k z_k linear in the control points' heights.
+        if let Some((c, z0, w)) = &self.height {
+            let z: f64 = c.iter().zip(&s.ctrl).map(|(c, p)| c * p.z).sum();
             let e = z - z0;
             total += w * e * e;
-            for i in 0..4 {
-                s.grad_ctrl[b.first + i].z += 2.0 * w * e * b.values[0][i];
+            for (g, c) in s.grad_ctrl.iter_mut().zip(c) {
+                g.z += 2.0 * w * e * c;
             }
         }
 
@@ -664,12 +678,17 @@ impl RefineCost<'_> {
             for i in 0..3 * nc {
                 h.ctrl[(i, i)] += 2.0 * drift_coef;
             }
-            // the height prior: exact, 2w b bᵀ on the heights
-            if let Some((b, _, w)) = &self.height {
-                for i in 0..4 {
-                    for l in 0..4 {
-                        h.ctrl[(3 * (b.first + i) + 2, 3 * (b.first + l) + 2)] +=
-                            2.0 * w * b.values[0][i] * b.values[0][l];
+            // the height prior: exact, 2w c cᵀ on the heights
+            if let Some((c, _, w)) = &self.height {
+                let held: Vec<(usize, f64)> = c
+                    .iter()
+                    .copied()
+                    .enumerate()
+                    .filter(|(_, c)| *c != 0.0)
+                    .collect();
+                for &(k, ck) in &held {
+                    for &(m, cm) in &held {
+                        h.ctrl[(3 * k + 2, 3 * m + 2)] += 2.0 * w * ck * cm;
                     }
                 }
             }
@@ -712,6 +731,28 @@ fn uniform_params(spline: &BSpline, n: usize) -> Vec<f64> {
     (0..n)
         .map(|j| u0 + (u1 - u0) * j as f64 / (n - 1) as f64)
         .collect()
+}
+
+impl RefineCost<'_> {
+    /// Holds the height `prior` names in this cost ([`HeightAt`] over this stage's samples).
+    fn hold_height(&mut self, spline: &BSpline, prior: &HeightPrior) {
+        let mut c = vec![0.0; spline.control_points().len()];
+        let mut add = |b: &BasisEval, scale: f64| {
+            for (i, v) in b.values[0].iter().enumerate() {
+                c[b.first + i] += v * scale;
+            }
+        };
+        match prior.at {
+            HeightAt::Parameter(u) => add(&spline.basis(u), 1.0),
+            HeightAt::Mean => {
+                let n = self.bases.len().max(1) as f64;
+                for b in &self.bases {
+                    add(b, 1.0 / n);
+                }
+            }
+        }
+        self.height = Some((c, prior.z_m, 1.0 / (prior.sigma_m * prior.sigma_m)));
+    }
 }
 
 fn build_cost<'a>(
@@ -818,7 +859,6 @@ pub fn refine_with_height(
     config: &RefineConfig,
     height: Option<&HeightPrior>,
 ) -> (BSpline, RefineReport) {
-    let prior = height.map(|h| (spline.basis(h.u), h.z_m, 1.0 / (h.sigma_m * h.sigma_m)));
     let anchor: Vec<Point3<f64>> = spline.control_points().to_vec();
     let mut current = spline.clone();
     let mut report = RefineReport::default();
@@ -833,7 +873,9 @@ pub fn refine_with_height(
         &config.rigid,
         Mode::Rigid,
     );
-    cost.height = prior;
+    if let Some(prior) = height {
+        cost.hold_height(&current, prior);
+    }
     report.chamfer_before_px = cost.chamfer_px(current.control_points());
     let sol = solve(&cost, vec![0.0; 3], config.rigid.max_iters, config.solver);
     let t = Vector3::new(sol.x[0], sol.x[1], sol.x[2]);
@@ -851,7 +893,9 @@ pub fn refine_with_height(
 
     for (name, stage) in [("coarse", &config.coarse), ("fine", &config.fine)] {
         let mut cost = build_cost(&current, &anchor, camera, views, config, stage, Mode::Free);
-        cost.height = prior;
+        if let Some(prior) = height {
+            cost.hold_height(&current, prior);
+        }
         let x0: Vec<f64> = current
             .control_points()
             .iter()
@@ -1157,65 +1201,76 @@ mod tests {
             lambda_plane: 0.0,
             ..Config::default_config().refine
         };
-        let mut cost = build_cost(
-            &spline,
-            &anchor,
-            &camera,
-            &views,
-            &config,
-            &config.fine,
-            Mode::Free,
-        );
-        let x = flat(&spline);
-        let n = x.len();
-        let (mut g0, mut h0) = (vec![0.0; n], DMatrix::zeros(n, n));
-        let v0 = cost.linearize(&x, &mut g0, &mut h0);
-        // held 3 mm below where it is at u = 0.37, σ = 1 mm: the prior adds (3 mm / 1 mm)² = 9
-        let (u, sigma) = (0.37, 0.001);
-        let z_m = spline.point(u).z - 0.003;
-        cost.height = Some((spline.basis(u), z_m, 1.0 / (sigma * sigma)));
-        let (mut g, mut h) = (vec![0.0; n], DMatrix::zeros(n, n));
-        let v = cost.linearize(&x, &mut g, &mut h);
-        assert!((v - v0 - 9.0).abs() < 1e-9, "{v} - {v0}");
-        for k in 0..n {
-            let (mut xp, mut xm) = (x.clone(), x.clone());
-            xp[k] += 1e-7;
-            xm[k] -= 1e-7;
-            let (mut gp, mut gm) = (vec![0.0; n], vec![0.0; n]);
-            let fd = (cost.evaluate(&xp, &mut gp) - cost.evaluate(&xm, &mut gm)) / 2e-7;
-            assert!(
-                (fd - g[k]).abs() <= 1e-6 * (1.0 + g[k].abs()),
-                "{k}: {fd} against {}",
-                g[k]
-            );
-            if k % 3 != 2 {
-                assert_eq!(g[k], g0[k], "{k}: the prior pulls heights only");
+        // the height a prior holds, over a stage's samples of `spline`
+        let held_height = |at: HeightAt, spline: &BSpline, stage: &StageConfig| match at {
+            HeightAt::Parameter(u) => spline.point(u).z,
+            HeightAt::Mean => {
+                let cost = build_cost(spline, &anchor, &camera, &views, &config, stage, Mode::Free);
+                let mut points = Vec::new();
+                samples_of(&cost.bases, spline.control_points(), &mut points);
+                points.iter().map(|p| p.z).sum::<f64>() / points.len() as f64
             }
-            for i in 0..n {
-                let fd = (gp[i] - gm[i]) / 2e-7;
-                assert!(
-                    (fd - h[(i, k)]).abs() <= 1e-5 * h.amax(),
-                    "({i}, {k}): {fd} against {}",
-                    h[(i, k)]
-                );
-            }
-        }
-        // the whole refinement with that prior brings the height there to within a fraction of σ;
-        // without it nothing moves the height
-        let refine_views = [looking_away(&dt, &px)];
-        let prior = HeightPrior {
-            u,
-            z_m,
-            sigma_m: sigma,
         };
-        let (held, _) = refine_with_height(&spline, &camera, &refine_views, &config, Some(&prior));
-        assert!(
-            (held.point(u).z - z_m).abs() < 0.2 * sigma,
-            "{}",
-            held.point(u).z - z_m
-        );
-        let (free, _) = refine_with_height(&spline, &camera, &refine_views, &config, None);
-        assert!((free.point(u).z - spline.point(u).z).abs() < 1e-6);
+        for at in [HeightAt::Parameter(0.37), HeightAt::Mean] {
+            let mut cost = build_cost(
+                &spline,
+                &anchor,
+                &camera,
+                &views,
+                &config,
+                &config.fine,
+                Mode::Free,
+            );
+            let x = flat(&spline);
+            let n = x.len();
+            let (mut g0, mut h0) = (vec![0.0; n], DMatrix::zeros(n, n));
+            let v0 = cost.linearize(&x, &mut g0, &mut h0);
+            // held 3 mm below where it is, σ = 1 mm: the prior adds (3 mm / 1 mm)² = 9
+            let sigma = 0.001;
+            let z_m = held_height(at, &spline, &config.fine) - 0.003;
+            let prior = HeightPrior {
+                at,
+                z_m,
+                sigma_m: sigma,
+            };
+            cost.hold_height(&spline, &prior);
+            let (mut g, mut h) = (vec![0.0; n], DMatrix::zeros(n, n));
+            let v = cost.linearize(&x, &mut g, &mut h);
+            assert!((v - v0 - 9.0).abs() < 1e-9, "{at:?}: {v} - {v0}");
+            for k in 0..n {
+                let (mut xp, mut xm) = (x.clone(), x.clone());
+                xp[k] += 1e-7;
+                xm[k] -= 1e-7;
+                let (mut gp, mut gm) = (vec![0.0; n], vec![0.0; n]);
+                let fd = (cost.evaluate(&xp, &mut gp) - cost.evaluate(&xm, &mut gm)) / 2e-7;
+                assert!(
+                    (fd - g[k]).abs() <= 1e-6 * (1.0 + g[k].abs()),
+                    "{at:?} {k}: {fd} against {}",
+                    g[k]
+                );
+                if k % 3 != 2 {
+                    assert_eq!(g[k], g0[k], "{at:?} {k}: the prior pulls heights only");
+                }
+                for i in 0..n {
+                    let fd = (gp[i] - gm[i]) / 2e-7;
+                    assert!(
+                        (fd - h[(i, k)]).abs() <= 1e-5 * h.amax(),
+                        "{at:?} ({i}, {k}): {fd} against {}",
+                        h[(i, k)]
+                    );
+                }
+            }
+            // the whole refinement with that prior brings the height it holds to within a
+            // fraction of σ; without it nothing moves the height
+            let refine_views = [looking_away(&dt, &px)];
+            let (held, _) =
+                refine_with_height(&spline, &camera, &refine_views, &config, Some(&prior));
+            let e = held_height(at, &held, &config.fine) - z_m;
+            assert!(e.abs() < 0.2 * sigma, "{at:?}: {e}");
+            let (free, _) = refine_with_height(&spline, &camera, &refine_views, &config, None);
+            let e = held_height(at, &free, &config.fine) - held_height(at, &spline, &config.fine);
+            assert!(e.abs() < 1e-6, "{at:?}: {e}");
+        }
     }
 
     /// The search over all segments, as the coverage term did it before.
