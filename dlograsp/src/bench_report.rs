@@ -232,23 +232,26 @@ fn csv(records: &[EpisodeRecord]) -> String {
         "config,scene,dlo,texture,layout,seed,outcome,success,error_min_mm,error_q25_mm,error_median_mm,\
          error_q75_mm,error_max_mm,coverage,length_ratio,grasp_dx_mm,grasp_dy_mm,grasp_dz_mm,grasp_norm_mm,\
          tip_height_mm,matched_strand,compute_ms,offset_x_mm,offset_y_mm,offset_z_mm,shape_error_median_mm,\
-         shape_coverage,rigid_error_median_mm,rigid_coverage,rigid_rotation_deg,stopped\n",
+         shape_coverage,rigid_error_median_mm,rigid_coverage,rigid_rotation_deg,rigid_tilt_deg,\
+         planned_grasp_dx_mm,planned_grasp_dy_mm,planned_grasp_dz_mm,planned_grasp_norm_mm,radius_mm,\
+         surface_lift_mm,stopped\n",
     );
     let f = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.4}"));
     for r in records {
         let e = r.error_mm.map_or([None; 5], |e| e.map(Some));
         let g = r.grasp_error_mm.map_or([None; 4], |g| g.map(Some));
         let o = r.offset_mm.map_or([None; 3], |o| o.map(Some));
+        let p = r.planned_grasp_error_mm.map_or([None; 4], |g| g.map(Some));
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3},{},{},{},{},{},{},{},{},\"{}\"",
-            r.config,
-            r.scene,
-            r.dlo,
-            r.texture,
-            r.layout,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            csv_field(&r.config),
+            csv_field(&r.scene),
+            csv_field(&r.dlo),
+            csv_field(&r.texture),
+            csv_field(&r.layout),
             r.seed,
-            r.outcome,
+            csv_field(&r.outcome),
             r.success,
             f(e[0]),
             f(e[1]),
@@ -272,10 +275,29 @@ fn csv(records: &[EpisodeRecord]) -> String {
             f(r.rigid_error_mm),
             f(r.rigid_coverage),
             f(r.rigid_rotation_deg),
-            r.stopped.as_deref().unwrap_or("").replace('"', "'"),
+            f(r.rigid_tilt_deg),
+            f(p[0]),
+            f(p[1]),
+            f(p[2]),
+            f(p[3]),
+            f(r.radius_mm),
+            f(r.surface_lift_mm),
+            csv_field(r.stopped.as_deref().unwrap_or("")),
         );
     }
     s
+}
+
+/// One CSV field as RFC 4180 writes it: quoted where it holds a comma, a quote or a line break
+/// (a configuration with overrides, `default,grasp.descent.surface_sigma_m=0`, holds a comma),
+/// its quotes doubled. Written here rather than with the `csv` crate: this one table is the
+/// only CSV the project writes.
+fn csv_field(v: &str) -> String {
+    if v.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", v.replace('"', "\"\""))
+    } else {
+        v.to_string()
+    }
 }
 
 /// The median over episodes of the reconstruction error after the initialisation and after
@@ -720,6 +742,62 @@ mod tests {
             compute_ms: 0.0,
             stage_ms: BTreeMap::new(),
         }
+    }
+
+    /// The fields of one CSV line as RFC 4180 reads them.
+    fn read_csv_line(line: &str) -> Vec<String> {
+        let (mut fields, mut field, mut quoted) = (Vec::new(), String::new(), false);
+        let mut chars = line.chars().peekable();
+        while let Some(c) = chars.next() {
+            match (c, quoted) {
+                ('"', true) if chars.peek() == Some(&'"') => {
+                    field.push('"');
+                    chars.next();
+                }
+                ('"', _) => quoted = !quoted,
+                (',', false) => fields.push(std::mem::take(&mut field)),
+                (c, _) => field.push(c),
+            }
+        }
+        fields.push(field);
+        fields
+    }
+
+    #[test]
+    fn every_csv_row_has_the_headers_columns_and_its_text_comes_back_whole() {
+        let config = "default,grasp.descent.surface_sigma_m=0";
+        let stopped = "view 2: \"no mask\", skipped";
+        let records = [
+            EpisodeRecord {
+                stopped: Some(stopped.into()),
+                error_mm: Some([1.0, 2.0, 3.0, 4.0, 5.0]),
+                planned_grasp_error_mm: Some([0.5, -0.5, 7.25, 7.3]),
+                radius_mm: Some(3.46),
+                surface_lift_mm: Some(-5.5),
+                ..record(config, &[])
+            },
+            record("thesis", &[]),
+        ];
+        let text = csv(&records);
+        let mut lines = text.lines();
+        let header = read_csv_line(lines.next().unwrap());
+        let rows: Vec<Vec<String>> = lines.map(read_csv_line).collect();
+        assert_eq!(rows.len(), 2);
+        for row in &rows {
+            assert_eq!(row.len(), header.len(), "{row:?}");
+        }
+        let col = |row: &[String], name: &str| {
+            let i = header.iter().position(|h| h == name).unwrap();
+            row[i].clone()
+        };
+        assert_eq!(col(&rows[0], "config"), config);
+        assert_eq!(col(&rows[0], "stopped"), stopped);
+        assert_eq!(col(&rows[0], "error_median_mm"), "3.0000");
+        assert_eq!(col(&rows[0], "planned_grasp_dz_mm"), "7.2500");
+        assert_eq!(col(&rows[0], "radius_mm"), "3.4600");
+        assert_eq!(col(&rows[0], "surface_lift_mm"), "-5.5000");
+        assert_eq!(col(&rows[1], "config"), "thesis");
+        assert_eq!(col(&rows[1], "radius_mm"), "");
     }
 
     #[test]
