@@ -375,10 +375,10 @@ pub fn stage_error_table(records: &[EpisodeRecord]) -> String {
 /// Per configuration, over the episodes with an estimate: the median error and coverage, the
 /// same with the translation (`offset_mm`) and with the rigid motion common to each whole
 /// estimate taken out, the translation's medians signed per axis and of its |z|, and the
-/// rotation's median angle.
+/// rotation's median angle and tilt of the world's z axis.
 pub fn common_offset_table(records: &[EpisodeRecord]) -> String {
     let mut s = String::from(
-        "| configuration | episodes | median error | offset removed | rigid motion removed | median coverage | offset removed | rigid motion removed | median offset x, y, z | median \\|offset z\\| | median rotation |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| configuration | episodes | median error | offset removed | rigid motion removed | median coverage | offset removed | rigid motion removed | median offset x, y, z | median \\|offset z\\| | median rotation | median tilt |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for c in configs(records) {
         let with: Vec<&EpisodeRecord> = records
@@ -394,7 +394,7 @@ pub fn common_offset_table(records: &[EpisodeRecord]) -> String {
         let axis = |k: usize| median(with.iter().filter_map(|r| Some(r.offset_mm?[k])).collect());
         let _ = writeln!(
             s,
-            "| {c} | {} | {:.1} mm | {:.1} mm | {:.1} mm | {:.1} % | {:.1} % | {:.1} % | {:.1}, {:.1}, {:.1} mm | {:.1} mm | {:.2}° |",
+            "| {c} | {} | {:.1} mm | {:.1} mm | {:.1} mm | {:.1} % | {:.1} % | {:.1} % | {:.1}, {:.1}, {:.1} mm | {:.1} mm | {:.2}° | {:.2}° |",
             with.len(),
             m(|r| r.error_mm.map(|e| e[2])),
             m(|r| r.shape_error_mm),
@@ -407,6 +407,7 @@ pub fn common_offset_table(records: &[EpisodeRecord]) -> String {
             axis(2),
             m(|r| r.offset_mm.map(|o| o[2].abs())),
             m(|r| r.rigid_rotation_deg),
+            m(|r| r.rigid_tilt_deg),
         );
     }
     s
@@ -543,7 +544,7 @@ pub fn write(out: &Path, records: &[EpisodeRecord], opts: &BenchOptions) -> anyh
     let _ = writeln!(s, "## Median reconstruction error after each stage (mm)\n");
     let _ = writeln!(s, "{}", stage_error_table(records));
     let _ = writeln!(s, "## The error common to the whole estimate\n");
-    let _ = writeln!(s, "The translation that brings each final estimate closest to the truth (`offset_mm`, reference − estimate) is what a bias shared by every view's pose does: it moves the reconstruction without changing any image. What is left once it is taken out is the shape's error; with the common rigid motion taken out (a rotation too: a yaw drift before the first view, a hand–eye rotation shared by views that look alike), what is left is what no motion of the whole estimate explains. Errors and coverage are medians over the episodes with an estimate; the offset along a nearly straight DLO is not determined, so its length is not given.\n");
+    let _ = writeln!(s, "The translation that brings each final estimate closest to the truth (`offset_mm`, reference − estimate) is what a bias shared by every view's pose does: it moves the reconstruction without changing any image. What is left once it is taken out is the shape's error; with the common rigid motion taken out (a rotation too: a yaw drift before the first view, a hand–eye rotation shared by views that look alike), what is left is what no motion of the whole estimate explains. The tilt is how far that rotation tilts the world's z axis (the part a level table holds); the rest turns about z. Errors and coverage are medians over the episodes with an estimate; the offset along a nearly straight DLO is not determined, so its length is not given.\n");
     let _ = writeln!(s, "{}", common_offset_table(records));
     let _ = writeln!(s, "## Grasp success (Table 5.1 layout)\n");
     for c in &names {
@@ -826,7 +827,7 @@ mod tests {
         assert_eq!(lines.len(), 3, "{table}");
         assert_eq!(
             lines[2],
-            "| a | 3 | 10.0 mm | 2.0 mm | 1.0 mm | 20.0 % | 90.0 % | 95.0 % | 1.0, 0.0, 3.0 mm | 6.0 mm | 0.10° |"
+            "| a | 3 | 10.0 mm | 2.0 mm | 1.0 mm | 20.0 % | 90.0 % | 95.0 % | 1.0, 0.0, 3.0 mm | 6.0 mm | 0.10° | 0.05° |"
         );
     }
 
