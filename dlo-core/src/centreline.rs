@@ -100,22 +100,38 @@ fn end_direction(pixels: &[(usize, usize)], at_start: bool, lookback: usize) -> 
     (du / norm, dv / norm)
 }
 
+/// How far [`chain_branches`] reaches across a gap, and how straight the continuation must be.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JoinLimits {
+    /// A gap up to this long (px) is bridged when the pieces' directions and the gap's turn by
+    /// at most `max_turn_rad` (a mask gap, an excised crossing).
+    pub max_gap_px: f64,
+    /// The turn allowed across a short gap (rad).
+    pub max_turn_rad: f64,
+    /// A longer gap, up to this (px; at most `max_gap_px` = off), is bridged only by a straight
+    /// continuation: the gap's chord within `straight_turn_rad` of both pieces' directions at
+    /// their ends. A rigid part on the DLO (a tube's roller clamp or drip chamber, 45-70 mm: more
+    /// than the short gap at a hand camera's distance) hides it over its length and holds it
+    /// straight there; a piece of another strand or a blob rarely lies on that line.
+    pub straight_gap_px: f64,
+    /// The turn allowed across a long gap (rad), at each end.
+    pub straight_turn_rad: f64,
+}
+
 /// Joins branch pieces into one ordered centreline, starting from the longest: at each end of
-/// the chain, the piece whose nearer end lies within `max_gap_px` and whose direction continues
-/// the chain's (the outward directions of both ends and the gap within `max_turn_rad`) is
-/// appended, the one with the smallest gap plus turn penalty first, until none fits.
-pub fn chain_branches(
-    mut pieces: Vec<Branch>,
-    max_gap_px: f64,
-    max_turn_rad: f64,
-) -> Option<Branch> {
+/// the chain, the piece whose nearer end lies within the [`JoinLimits`] and whose direction
+/// continues the chain's is appended, the one with the smallest gap plus turn penalty first,
+/// until none fits.
+pub fn chain_branches(mut pieces: Vec<Branch>, limits: &JoinLimits) -> Option<Branch> {
     pieces.retain(|b| b.len() >= 2);
     pieces.sort_by_key(|b| std::cmp::Reverse(b.len()));
     let mut remaining = pieces.into_iter();
     let mut chain = remaining.next()?.pixels;
     let mut rest: Vec<Vec<(usize, usize)>> = remaining.map(|b| b.pixels).collect();
     const LOOKBACK: usize = 6;
-    let cos_max = max_turn_rad.cos();
+    let cos_max = limits.max_turn_rad.cos();
+    let cos_straight = limits.straight_turn_rad.cos();
+    let reach = limits.max_gap_px.max(limits.straight_gap_px);
     loop {
         let mut best: Option<(f64, usize, bool, bool)> = None; // (score, piece, at chain start, piece reversed)
         for at_start in [false, true] {
@@ -134,7 +150,7 @@ pub fn chain_branches(
                     };
                     let gap = (p_end.0 as f64 - end.0 as f64, p_end.1 as f64 - end.1 as f64);
                     let dist = (gap.0 * gap.0 + gap.1 * gap.1).sqrt();
-                    if dist > max_gap_px {
+                    if dist > reach {
                         continue;
                     }
                     // The piece's end must face back towards the chain.
@@ -145,8 +161,16 @@ pub fn chain_branches(
                     } else {
                         1.0
                     };
-                    if facing < cos_max || along < cos_max {
-                        continue;
+                    if dist <= limits.max_gap_px {
+                        if facing < cos_max || along < cos_max {
+                            continue;
+                        }
+                    } else {
+                        // The chord, seen from the piece's end, points back along its direction.
+                        let into = -(gap.0 * p_dir.0 + gap.1 * p_dir.1) / dist;
+                        if along < cos_straight || into < cos_straight {
+                            continue;
+                        }
                     }
                     let turn = facing.clamp(-1.0, 1.0).acos() + along.clamp(-1.0, 1.0).acos();
                     let score = dist + 20.0 * turn;
@@ -238,7 +262,7 @@ mod tests {
             },
             line(100, 130, 11),
         ];
-        let c = chain_branches(pieces, 15.0, 0.8).unwrap();
+        let c = chain_branches(pieces, &short(15.0, 0.8)).unwrap();
         assert_eq!(c.pixels.first(), Some(&(0, 10)));
         assert_eq!(c.pixels.last(), Some(&(130, 11)));
         assert_eq!(c.len(), 41 + 39 + 31);
@@ -246,11 +270,52 @@ mod tests {
         assert!(c.pixels.windows(2).all(|w| w[1].0 > w[0].0));
     }
 
+    fn short(max_gap_px: f64, max_turn_rad: f64) -> JoinLimits {
+        JoinLimits {
+            max_gap_px,
+            max_turn_rad,
+            straight_gap_px: 0.0,
+            straight_turn_rad: 0.0,
+        }
+    }
+
+    #[test]
+    fn a_long_gap_is_bridged_only_by_a_straight_continuation() {
+        let limits = JoinLimits {
+            max_gap_px: 40.0,
+            max_turn_rad: 0.9,
+            straight_gap_px: 100.0,
+            straight_turn_rad: 0.35,
+        };
+        // A 70 px gap on the line (a clamp hiding the tube): joined, in order.
+        let c = chain_branches(vec![line(0, 60, 20), line(131, 200, 20)], &limits).unwrap();
+        assert_eq!(c.len(), 61 + 70);
+        assert_eq!((c.pixels[0], c.pixels[c.len() - 1]), ((0, 20), (200, 20)));
+        // The same without the straight reach: only the longer piece.
+        let c = chain_branches(vec![line(0, 60, 20), line(131, 200, 20)], &short(40.0, 0.9));
+        assert_eq!(c.unwrap().len(), 70);
+        // Parallel but 35 px to the side (atan(35/70) = 27° off the line): another strand.
+        let c = chain_branches(vec![line(0, 60, 20), line(131, 200, 55)], &limits).unwrap();
+        assert_eq!(c.len(), 70);
+        // On the line's continuation but turned 40° (its end does not point back): not joined.
+        let turned = Branch {
+            pixels: (0..50).map(|k| (131 + k, 20 + (k * 5) / 6)).collect(),
+        };
+        let c = chain_branches(vec![line(0, 80, 20), turned.clone()], &limits).unwrap();
+        assert_eq!(c.len(), 81);
+        // The same turn across a short gap is a bend the short limit accepts.
+        let near = Branch {
+            pixels: turned.pixels.iter().map(|&(u, v)| (u - 40, v)).collect(),
+        };
+        let c = chain_branches(vec![line(0, 80, 20), near], &limits).unwrap();
+        assert_eq!(c.len(), 81 + 50);
+    }
+
     #[test]
     fn chain_orients_reversed_pieces() {
         let mut back = line(50, 80, 5);
         back.pixels.reverse();
-        let c = chain_branches(vec![line(0, 45, 5), back], 10.0, 0.5).unwrap();
+        let c = chain_branches(vec![line(0, 45, 5), back], &short(10.0, 0.5)).unwrap();
         assert!(c
             .pixels
             .windows(2)

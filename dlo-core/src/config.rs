@@ -81,6 +81,10 @@ pub struct SkeletonConfig {
     /// Join branch pieces across gaps up to this long into one centreline (px; 0 = only the
     /// longest branch, as the thesis).
     pub join_gap_px: f64,
+    /// Join pieces across longer gaps, up to this long (px), where the gap continues both pieces
+    /// in a straight line (a rigid attachment hiding a tube; 0 or at most `join_gap_px` = off).
+    #[serde(default)]
+    pub join_straight_gap_px: f64,
 }
 
 /// How the unknown affine of the relative depth is applied.
@@ -336,6 +340,11 @@ impl Config {
         check(
             non_negative(s.join_gap_px),
             "skeleton.join_gap_px",
+            "a finite value >= 0 (px)",
+        )?;
+        check(
+            non_negative(s.join_straight_gap_px),
+            "skeleton.join_straight_gap_px",
             "a finite value >= 0 (px)",
         )?;
         let r = &self.refine;

@@ -12,7 +12,7 @@ use nalgebra::Point3;
 use crate::align::{align_view, AlignPrior, ViewCorrection};
 use crate::bspline::BSpline;
 use crate::camera::Camera;
-use crate::centreline::{chain_branches, majority_filter, prune_spurs};
+use crate::centreline::{chain_branches, majority_filter, prune_spurs, JoinLimits};
 use crate::config::{AffineModel, Config, SkeletonConfig};
 use crate::edt::{distance_to_background, distance_to_foreground};
 use crate::estimator::{Estimator, ViewRecord};
@@ -204,6 +204,11 @@ pub struct Reconstruction {
 
 /// Largest change of direction (rad) across a joined gap.
 const MAX_JOIN_TURN_RAD: f64 = 0.9;
+
+/// Largest angle (rad) between a long gap's chord and either piece's direction at its end
+/// (`skeleton.join_straight_gap_px`): 20°, twice what a direction taken over 6 skeleton pixels
+/// of a digital line can be off by.
+const MAX_STRAIGHT_JOIN_TURN_RAD: f64 = 0.35;
 
 /// Skeleton pixels walked back from an end for its direction.
 const END_LOOKBACK_PX: usize = 8;
@@ -415,8 +420,12 @@ impl Reconstructor {
         let branch = if sk.join_gap_px > 0.0 {
             chain_branches(
                 branches(&view0.skeleton, &inside, &params),
-                sk.join_gap_px,
-                MAX_JOIN_TURN_RAD,
+                &JoinLimits {
+                    max_gap_px: sk.join_gap_px,
+                    max_turn_rad: MAX_JOIN_TURN_RAD,
+                    straight_gap_px: sk.join_straight_gap_px,
+                    straight_turn_rad: MAX_STRAIGHT_JOIN_TURN_RAD,
+                },
             )
         } else {
             longest_branch(&view0.skeleton, &inside, &params)
