@@ -82,7 +82,8 @@ pub struct SkeletonConfig {
     /// longest branch, as the thesis).
     pub join_gap_px: f64,
     /// Join pieces across longer gaps, up to this long (px), where the gap continues both pieces
-    /// in a straight line (a rigid attachment hiding a tube; 0 or at most `join_gap_px` = off).
+    /// in a straight line (a rigid attachment hiding a tube; 0 or at most `join_gap_px` = off,
+    /// and unused where `join_gap_px` is 0).
     #[serde(default)]
     pub join_straight_gap_px: f64,
 }
