@@ -43,7 +43,6 @@
 //! assert!(estimator.spline().is_none());
 //! ```
 
-use crate::align::ViewCorrection;
 use crate::bspline::BSpline;
 use crate::clock::Clock;
 use crate::edt::distance_to_background;
@@ -173,12 +172,7 @@ fn radius_in_view(
     view: &PreparedView,
     point: &nalgebra::Point3<f64>,
 ) -> Option<f64> {
-    let camera_from_world = if view.correction == ViewCorrection::identity() {
-        view.world_from_camera.inverse()
-    } else {
-        view.correction.apply(&view.world_from_camera.inverse())
-    };
-    let z = camera_from_world.transform_point(point).z;
+    let z = view.camera_from_world().transform_point(point).z;
     if z.is_nan() || z <= 0.0 {
         return None;
     }

@@ -144,6 +144,18 @@ pub struct PreparedView {
     pub correction: ViewCorrection,
 }
 
+impl PreparedView {
+    /// The view's camera pose as the refinement uses it: the reported pose with the view's
+    /// correction applied (the reported pose itself while the correction is the identity).
+    pub fn camera_from_world(&self) -> Pose<CameraOptical, World> {
+        if self.correction == ViewCorrection::identity() {
+            self.world_from_camera.inverse()
+        } else {
+            self.correction.apply(&self.world_from_camera.inverse())
+        }
+    }
+}
+
 /// The initial spline and how it came about.
 #[derive(Debug, Clone)]
 pub struct Initialisation {
@@ -502,11 +514,7 @@ impl Reconstructor {
         let refine_views: Vec<RefineView<'_>> = views
             .iter()
             .map(|v| RefineView {
-                camera_from_world: if v.correction == ViewCorrection::identity() {
-                    v.world_from_camera.inverse()
-                } else {
-                    v.correction.apply(&v.world_from_camera.inverse())
-                },
+                camera_from_world: v.camera_from_world(),
                 skeleton_distance: &v.skeleton_distance,
                 skeleton_pixels: &v.skeleton_pixels,
             })

@@ -248,11 +248,20 @@ pub enum HeightAt {
     Mean,
 }
 
+/// A [`HeightPrior`] over one stage's samples: `w (Σ c_k z_k − z₀)²`.
+struct HeldHeight {
+    /// The held height's nonzero weights `(k, c_k)` over the control points' heights.
+    weights: Vec<(usize, f64)>,
+    /// The height it is held to (m).
+    z0: f64,
+    /// `1/σ²`.
+    w: f64,
+}
+
 struct RefineCost<'a> {
     camera: &'a Camera,
-    /// The height prior: the held height's weights over the control points' heights (zero
-    /// but for the few that move it), the height and the weight `1/σ²`.
-    height: Option<(Vec<f64>, f64, f64)>,
+    /// The height prior, when one is held ([`RefineCost::hold_height`]).
+    height: Option<HeldHeight>,
     views: Vec<ViewTerm<'a>>,
     bases: Vec<BasisEval>,
     /// Every `coverage_stride`-th sample (and the last) forms the coverage polyline.
@@ -596,12 +605,12 @@ impl RefineCost<'_> {
         }
 
         // Height prior: w (z − z₀)², z = Σ c_k z_k linear in the control points' heights.
-        if let Some((c, z0, w)) = &self.height {
-            let z: f64 = c.iter().zip(&s.ctrl).map(|(c, p)| c * p.z).sum();
+        if let Some(HeldHeight { weights, z0, w }) = &self.height {
+            let z: f64 = weights.iter().map(|&(k, c)| c * s.ctrl[k].z).sum();
             let e = z - z0;
             total += w * e * e;
-            for (g, c) in s.grad_ctrl.iter_mut().zip(c) {
-                g.z += 2.0 * w * e * c;
+            for &(k, c) in weights {
+                s.grad_ctrl[k].z += 2.0 * w * e * c;
             }
         }
 
@@ -679,15 +688,9 @@ impl RefineCost<'_> {
                 h.ctrl[(i, i)] += 2.0 * drift_coef;
             }
             // the height prior: exact, 2w c cᵀ on the heights
-            if let Some((c, _, w)) = &self.height {
-                let held: Vec<(usize, f64)> = c
-                    .iter()
-                    .copied()
-                    .enumerate()
-                    .filter(|(_, c)| *c != 0.0)
-                    .collect();
-                for &(k, ck) in &held {
-                    for &(m, cm) in &held {
+            if let Some(HeldHeight { weights, w, .. }) = &self.height {
+                for &(k, ck) in weights {
+                    for &(m, cm) in weights {
                         h.ctrl[(3 * k + 2, 3 * m + 2)] += 2.0 * w * ck * cm;
                     }
                 }
@@ -751,7 +754,15 @@ impl RefineCost<'_> {
                 }
             }
         }
-        self.height = Some((c, prior.z_m, 1.0 / (prior.sigma_m * prior.sigma_m)));
+        self.height = Some(HeldHeight {
+            weights: c
+                .into_iter()
+                .enumerate()
+                .filter(|&(_, c)| c != 0.0)
+                .collect(),
+            z0: prior.z_m,
+            w: 1.0 / (prior.sigma_m * prior.sigma_m),
+        });
     }
 }
 

@@ -230,15 +230,7 @@ fn refinement_pulls_a_displaced_spline_onto_the_skeletons() {
             (pose, distance_to_foreground(&skel).unwrap(), px)
         })
         .collect();
-    let reference = dlo_core::fit::fit_smoothing(
-        &pts,
-        &dlo_core::fit::FitParams {
-            n_control_points: 40,
-            smoothing: 0.0,
-        },
-    )
-    .unwrap()
-    .spline;
+    let reference = reference_through(&pts);
     // Start 8 mm off, with a wobble.
     let start_ctrl: Vec<Point3<f64>> = (0..20)
         .map(|i| {
@@ -354,15 +346,7 @@ fn estimator_of_the_s_curve(config: Config) -> (Estimator, BSpline) {
             "view {i}: {record:?}"
         );
     }
-    let reference = dlo_core::fit::fit_smoothing(
-        &pts,
-        &dlo_core::fit::FitParams {
-            n_control_points: 40,
-            smoothing: 0.0,
-        },
-    )
-    .unwrap()
-    .spline;
+    let reference = reference_through(&pts);
     (estimator, reference)
 }
 
@@ -450,4 +434,18 @@ fn a_surface_the_estimator_cannot_use_leaves_the_estimate_as_it_was() {
         empty.feel_surface(0.44, &clock).unwrap_err(),
         SurfaceError::NoEstimate
     );
+}
+
+/// The reference: an interpolating spline (40 control points, no smoothing) through the DLO's
+/// true centreline points.
+fn reference_through(pts: &[Point3<f64>]) -> dlo_core::bspline::BSpline {
+    dlo_core::fit::fit_smoothing(
+        pts,
+        &dlo_core::fit::FitParams {
+            n_control_points: 40,
+            smoothing: 0.0,
+        },
+    )
+    .unwrap()
+    .spline
 }
