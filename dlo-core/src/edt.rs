@@ -62,7 +62,9 @@ fn distance_to_sites(mask: &Mask, site: bool) -> Option<Grid<f32>> {
         return None;
     }
     // Column pass, done row by row so that memory is walked contiguously: the 1-D distance to
-    // the nearest site in the same column, `NONE` where the column has no site.
+    // the nearest site in the same column, `NONE` where the column has no site. The row pass
+    // writes its result (as f32 bits) into the same buffer, each row after reading it (into
+    // `f`): one image-sized buffer instead of two, half the memory to fault in (issue 14).
     const NONE: u32 = u32::MAX;
     let mut vertical = vec![NONE; w * h];
     for v in 0..h {
@@ -87,19 +89,20 @@ fn distance_to_sites(mask: &Mask, site: bool) -> Option<Grid<f32>> {
     }
 
     // Row pass: lower envelope of the parabolas (u - q)² + vertical(q)².
-    let mut out = vec![0.0_f32; w * h];
     let mut f = vec![0_i64; w];
     let mut envelope = Envelope::with_capacity(w);
-    for v in 0..h {
-        for (fq, &g) in f.iter_mut().zip(&vertical[v * w..(v + 1) * w]) {
+    for row in vertical.chunks_exact_mut(w) {
+        for (fq, &g) in f.iter_mut().zip(row.iter()) {
             *fq = if g == NONE {
                 MISSING
             } else {
                 i64::from(g) * i64::from(g)
             };
         }
-        envelope.transform(&f, &mut out[v * w..(v + 1) * w]);
+        envelope.transform(&f, row);
     }
+    // in place: a map between types of one size and alignment reuses the allocation
+    let out: Vec<f32> = vertical.into_iter().map(f32::from_bits).collect();
     Grid::from_vec(w, h, out)
 }
 
@@ -136,8 +139,9 @@ impl Envelope {
         }
     }
 
-    /// `out[q] = √(min_p (q − p)² + f[p])` over the `f[p] ≠ MISSING` (∞ where all are).
-    fn transform(&mut self, f: &[i64], out: &mut [f32]) {
+    /// `out[q] = √(min_p (q − p)² + f[p])` over the `f[p] ≠ MISSING` (∞ where all are), as
+    /// f32 bits.
+    fn transform(&mut self, f: &[i64], out: &mut [u32]) {
         let env = &mut self.parabolas;
         env.clear();
         for (q, &fq) in f.iter().enumerate() {
@@ -169,7 +173,7 @@ impl Envelope {
             });
         }
         if env.is_empty() {
-            out.fill(f32::INFINITY);
+            out.fill(f32::INFINITY.to_bits());
             return;
         }
         // parabola k is lowest on the integers q with start_k < q ≤ start_{k+1}; write each such
@@ -200,7 +204,7 @@ impl Envelope {
             for (q, o) in (from as i64..).zip(&mut out[from..to]) {
                 let dq = q - para.root;
                 // exact below 2^24 (image sides up to ~2900 px), then correctly rounded
-                *o = ((dq * dq + para.height) as f32).sqrt();
+                *o = ((dq * dq + para.height) as f32).sqrt().to_bits();
             }
             from = to;
         }

@@ -393,12 +393,22 @@ impl Reconstructor {
         let relative = if self.camera.distortion().is_zero() {
             depth.values.clone()
         } else {
-            self.map.remap_f32(&depth.values, f32::NAN).map_err(|_| {
-                ReconstructError::DepthSize {
+            // Read only on view 0's mask (the affine) and around its skeleton's pixels (the
+            // branch's depth, its 3 × 3 neighbourhood's median where a value is missing): the
+            // union of their boxes, one pixel wider, is resampled, and the rest left NaN.
+            let window = [view0.mask.bounding_box(), view0.skeleton.bounding_box()]
+                .into_iter()
+                .flatten()
+                .reduce(|a, b| (a.0.min(b.0), a.1.min(b.1), a.2.max(b.2), a.3.max(b.3)))
+                .map_or((1, 1, 0, 0), |(u0, v0, u1, v1)| {
+                    (u0.saturating_sub(1), v0.saturating_sub(1), u1 + 1, v1 + 1)
+                });
+            self.map
+                .remap_f32_in(&depth.values, f32::NAN, window)
+                .map_err(|_| ReconstructError::DepthSize {
                     expected: self.size(),
                     got,
-                }
-            })?
+                })?
         };
         // Only frame 1's distance to its mask is needed (the affine's Chamfer target).
         let mask_distance = distance_to_foreground(&view1.mask)

@@ -71,16 +71,17 @@ pub enum RemapError {
 pub struct UndistortMap {
     width: usize,
     height: usize,
-    /// Row-major `[u, v]` raw coordinates, one per output pixel.
+    /// Row-major `[u, v]` raw coordinates, one per output pixel. A remap computes each
+    /// pixel's bilinear neighbours from it ([`UndistortMap::taps_at`]) rather than reading them
+    /// from a table: the table (32 bytes a pixel, 9.8 MB at 640 × 480) cost more to build and
+    /// fault in than the few operations it saved a remap, which blends only the pixels around
+    /// the DLO (issue 14).
     source: Vec<[f32; 2]>,
-    /// The bilinear neighbours of each source coordinate, computed once with the map so that a
-    /// remap only reads and blends (8 bytes a tap, 32 a pixel).
-    taps: Vec<[Tap; 4]>,
     /// Per output row, a range `(first, last)` of source rows that holds every source row its
     /// taps read: the rows of its bilinear corners and the rows below them, whether or not those
     /// neighbours have non-zero weight or lie inside the source ([`NO_SOURCE`] when no pixel of
     /// the row has a finite source). A superset is all [`UndistortMap::remap_mask`] needs, and
-    /// it costs two `min`/`max` per pixel in the taps' own pass, where the exact range cost a
+    /// it costs two `min`/`max` per pixel in the map's one pass, where the exact range cost a
     /// second pass over the taps that made the map's build slower (issue 14).
     source_rows: Vec<(i64, i64)>,
     /// The same per output column, of source columns.
@@ -116,24 +117,30 @@ impl Tap {
     }
 }
 
-/// The four bilinear neighbours of source coordinate `s` in a `width` × `height` image, and
-/// their corner (the top-left neighbour's column and row; the others are at `+1`). A non-finite
-/// coordinate gives four outside taps of weight 1 (so every remap treats the pixel as having no
-/// source) and no corner. Taps of zero weight must be ignored by the caller.
+/// The corner of source coordinate `s`'s bilinear neighbours: the top-left neighbour's column
+/// and row (the others are at `+1`), or `None` for a non-finite coordinate. Saturating casts:
+/// anything huge is simply outside.
 #[inline]
-fn taps(s: [f32; 2], width: usize, height: usize) -> ([Tap; 4], Option<(i64, i64)>) {
+fn corner(s: [f32; 2]) -> Option<(i64, i64)> {
     let [sx, sy] = s;
-    if !(sx.is_finite() && sy.is_finite()) {
+    (sx.is_finite() && sy.is_finite()).then(|| (floor_f32(sx) as i64, floor_f32(sy) as i64))
+}
+
+/// The four bilinear neighbours of source coordinate `s` in a `width` × `height` image, at
+/// [`corner`] and `+1`. A non-finite coordinate gives four outside taps of weight 1 (so every
+/// remap treats the pixel as having no source). Taps of zero weight must be ignored by the
+/// caller.
+#[inline]
+fn taps(s: [f32; 2], width: usize, height: usize) -> [Tap; 4] {
+    let Some((x0, y0)) = corner(s) else {
         let none = Tap {
             index: OUTSIDE,
             weight: 1.0,
         };
-        return ([none; 4], None);
-    }
-    let (x0f, y0f) = (floor_f32(sx), floor_f32(sy));
-    let (ax, ay) = (sx - x0f, sy - y0f);
-    // Saturating casts: anything huge is simply outside.
-    let (x0, y0) = (x0f as i64, y0f as i64);
+        return [none; 4];
+    };
+    let [sx, sy] = s;
+    let (ax, ay) = (sx - floor_f32(sx), sy - floor_f32(sy));
     let tap = |dx: i64, dy: i64, weight: f32| {
         let (x, y) = (x0.saturating_add(dx), y0.saturating_add(dy));
         let inside = x >= 0 && y >= 0 && (x as u64) < width as u64 && (y as u64) < height as u64;
@@ -146,13 +153,12 @@ fn taps(s: [f32; 2], width: usize, height: usize) -> ([Tap; 4], Option<(i64, i64
             weight,
         }
     };
-    let taps = [
+    [
         tap(0, 0, (1.0 - ax) * (1.0 - ay)),
         tap(1, 0, ax * (1.0 - ay)),
         tap(0, 1, (1.0 - ax) * ay),
         tap(1, 1, ax * ay),
-    ];
-    (taps, Some((x0, y0)))
+    ]
 }
 
 /// `x`, snapped to the nearest integer when within [`SNAP_PX`] of it.
@@ -187,16 +193,15 @@ fn snap(x: f64) -> f64 {
 impl UndistortMap {
     /// Builds the map for `camera`: output size = camera size, output K = camera K.
     ///
-    /// One pass over the pixels computes each source coordinate, its taps and the row and
-    /// column ranges, so that nothing is stored and then read back. The source coordinate is
-    /// [`Camera::distort_pixel`]'s, bit for bit, with K⁻¹ taken once per column and once per row
-    /// (a coordinate of K⁻¹ depends only on the same coordinate of the pixel) instead of two
-    /// divisions per pixel.
+    /// One pass over the pixels computes each source coordinate and the row and column ranges
+    /// of its bilinear neighbours, so that nothing is stored and then read back. The source
+    /// coordinate is [`Camera::distort_pixel`]'s, bit for bit, with K⁻¹ taken once per column
+    /// and once per row (a coordinate of K⁻¹ depends only on the same coordinate of the pixel)
+    /// instead of two divisions per pixel.
     pub fn new(camera: &Camera) -> Self {
         let (width, height) = (camera.width(), camera.height());
         let identity = camera.distortion().is_zero();
         let mut source = Vec::with_capacity(width * height);
-        let mut all_taps = Vec::with_capacity(width * height);
         let mut source_rows = vec![NO_SOURCE; height];
         let mut source_columns = vec![NO_SOURCE; width];
         let xs: Vec<f64> = (0..width)
@@ -211,20 +216,17 @@ impl UndistortMap {
                     let raw = camera.distort_normalized_to_pixel(Vector2::new(x, y));
                     [snap(raw.x) as f32, snap(raw.y) as f32]
                 };
-                let (t, corner) = taps(s, width, height);
-                if let Some((x0, y0)) = corner {
+                if let Some((x0, y0)) = corner(s) {
                     widen(row, y0);
                     widen(column, x0);
                 }
                 source.push(s);
-                all_taps.push(t);
             }
         }
         Self {
             width,
             height,
             source,
-            taps: all_taps,
             source_rows,
             source_columns,
         }
@@ -238,6 +240,54 @@ impl UndistortMap {
     /// Height of the input and output images.
     pub fn height(&self) -> usize {
         self.height
+    }
+
+    /// Where all four bilinear neighbours of source coordinate `s` lie inside the image, the
+    /// row-major index of the top-left one and the fractions `(ax, ay)` of [`taps`], bit for
+    /// bit; `None` otherwise (and for NaN).
+    ///
+    /// `⌊sx⌋ ∈ [0, w − 2]` exactly when `sx ∈ [0, w − 1)` (`w − 1` exact in f32 below 2^24), and
+    /// there the truncating cast is the floor; the sign is copied as [`floor_f32`] does, so that
+    /// `−0.0` gives its fractions' bits too. The indices fit u32 where every pixel's does.
+    #[inline(always)]
+    fn interior(&self, s: [f32; 2]) -> Option<(usize, f32, f32)> {
+        let [sx, sy] = s;
+        let (w, h) = (self.width, self.height);
+        let inside = sx >= 0.0
+            && sy >= 0.0
+            && sx < (w - 1) as f32
+            && sy < (h - 1) as f32
+            && w <= 1 << 24
+            && h <= 1 << 24
+            && self.source.len() <= u32::MAX as usize;
+        if !inside {
+            return None;
+        }
+        let (x0, y0) = (sx as usize, sy as usize);
+        let ax = sx - (x0 as f32).copysign(sx);
+        let ay = sy - (y0 as f32).copysign(sy);
+        Some((y0 * w + x0, ax, ay))
+    }
+
+    /// The bilinear neighbours of row-major output pixel `i`: [`taps`] of its source, bit for
+    /// bit, with the common case ([`UndistortMap::interior`]) built without testing each one.
+    #[inline]
+    fn taps_at(&self, i: usize) -> [Tap; 4] {
+        let s = self.source[i];
+        let w = self.width;
+        let Some((base, ax, ay)) = self.interior(s) else {
+            return taps(s, w, self.height);
+        };
+        let tap = |offset: usize, weight: f32| Tap {
+            index: (base + offset) as u32,
+            weight,
+        };
+        [
+            tap(0, (1.0 - ax) * (1.0 - ay)),
+            tap(1, ax * (1.0 - ay)),
+            tap(w, (1.0 - ax) * ay),
+            tap(w + 1, ax * ay),
+        ]
     }
 
     /// The raw source coordinate `[u, v]` of output pixel `(u, v)`, or `None` outside the image.
@@ -261,12 +311,30 @@ impl UndistortMap {
     /// source neighbour with non-zero weight is outside the source image or non-finite, the
     /// output is `fill` (no blending of valid depth with invalid depth).
     pub fn remap_f32(&self, src: &Grid<f32>, fill: f32) -> Result<Grid<f32>, RemapError> {
+        let (w, h) = (self.width, self.height);
+        self.remap_f32_in(src, fill, (0, 0, w.saturating_sub(1), h.saturating_sub(1)))
+    }
+
+    /// [`UndistortMap::remap_f32`] on the output pixels of `window` (`(u0, v0, u1, v1)`, both
+    /// corners inclusive, as [`Mask::bounding_box`] gives), bit for bit, and `fill` on every
+    /// other pixel: for a consumer that reads only there (the initialisation reads frame 0's
+    /// depth on its mask and skeleton), the rest of the image is not resampled.
+    pub fn remap_f32_in(
+        &self,
+        src: &Grid<f32>,
+        fill: f32,
+        window: (usize, usize, usize, usize),
+    ) -> Result<Grid<f32>, RemapError> {
         self.check_grid(src)?;
         let data = src.data();
         let (w, h) = (self.width, self.height);
+        let (u0, v0, u1, v1) = window;
         Ok(Grid::from_fn(w, h, |u, v| {
+            if u < u0 || u > u1 || v < v0 || v > v1 {
+                return fill;
+            }
             let mut acc = 0.0f32;
-            for t in self.taps[v * w + u] {
+            for t in self.taps_at(v * w + u) {
                 if t.weight > 0.0 {
                     if !t.inside() {
                         return fill;
@@ -306,8 +374,15 @@ impl UndistortMap {
         let pixels = out.data_mut();
         for v in (0..h).filter(|&v| meets(self.source_rows[v], r0, r1)) {
             for &u in &columns {
+                let i = v * w + u;
+                if let Some((base, _, _)) = self.interior(self.source[i]) {
+                    // most pixels of the box read no foreground: background, as their blend is 0
+                    if !(data[base] | data[base + 1] | data[base + w] | data[base + w + 1]) {
+                        continue;
+                    }
+                }
                 let mut acc = 0.0f32;
-                for t in self.taps[v * w + u] {
+                for t in self.taps_at(i) {
                     if t.weight > 0.0 && t.inside() && data[t.index as usize] {
                         acc += t.weight;
                     }
@@ -337,9 +412,9 @@ impl UndistortMap {
                 got: out.len(),
             });
         }
-        for (pixel_taps, px) in self.taps.iter().zip(out.chunks_exact_mut(3)) {
+        for (i, px) in out.chunks_exact_mut(3).enumerate() {
             let mut acc = [0.0f32; 3];
-            for t in pixel_taps {
+            for t in self.taps_at(i) {
                 if t.weight > 0.0 && t.inside() {
                     let i = 3 * t.index as usize;
                     for (a, &c) in acc.iter_mut().zip(&src[i..i + 3]) {
@@ -625,7 +700,7 @@ mod tests {
         let data = src.data();
         Grid::from_fn(map.width, map.height, |u, v| {
             let mut acc = 0.0f32;
-            for t in map.taps[v * map.width + u] {
+            for t in map.taps_at(v * map.width + u) {
                 if t.weight > 0.0 && t.inside() && data[t.index as usize] {
                     acc += t.weight;
                 }
@@ -658,9 +733,13 @@ mod tests {
     /// column's source ranges.
     fn assert_ranges_hold_the_taps(map: &UndistortMap) {
         let w = map.width;
-        for (i, pixel_taps) in map.taps.iter().enumerate() {
+        for i in 0..map.source.len() {
             let (u, v) = (i % w, i / w);
-            for t in pixel_taps.iter().filter(|t| t.weight > 0.0 && t.inside()) {
+            for t in map
+                .taps_at(i)
+                .iter()
+                .filter(|t| t.weight > 0.0 && t.inside())
+            {
                 let (x, y) = ((t.index as usize % w) as i64, (t.index as usize / w) as i64);
                 let (rows, columns) = (map.source_rows[v], map.source_columns[u]);
                 assert!(
@@ -802,6 +881,67 @@ mod tests {
         #[test]
         fn snap_is_the_round_based_snap_on_pixel_coordinates(x in -1e4f64..1e4) {
             prop_assert_eq!(snap(x).to_bits(), snap_by_round(x).to_bits(), "{:e}", x);
+        }
+
+        #[test]
+        fn a_windowed_depth_remap_is_the_full_one_in_the_window_and_fill_outside(
+            w in 1usize..40, h in 1usize..30, k1 in -0.3f64..0.05,
+            a in (0usize..45, 0usize..35), b in (0usize..45, 0usize..35),
+            holes in prop::collection::vec((0usize..40, 0usize..30), 0..6),
+        ) {
+            let d = Distortion::from_array([k1, 0.07, 1e-4, -2e-4, 0.0]);
+            let f = 0.8 * w as f64;
+            let cam = Camera::new(w, h, f, f, (w / 2) as f64, (h / 2) as f64, d).unwrap();
+            let map = UndistortMap::new(&cam);
+            let mut depth = Grid::from_fn(w, h, |u, v| 0.3 + 0.01 * u as f32 + 0.02 * v as f32);
+            for (u, v) in holes {
+                if u < w && v < h {
+                    depth.set(u, v, f32::NAN);
+                }
+            }
+            let window = (a.0.min(b.0), a.1.min(b.1), a.0.max(b.0), a.1.max(b.1));
+            let full = map.remap_f32(&depth, f32::NAN).unwrap();
+            let part = map.remap_f32_in(&depth, f32::NAN, window).unwrap();
+            for v in 0..h {
+                for u in 0..w {
+                    let inside = u >= window.0 && u <= window.2 && v >= window.1 && v <= window.3;
+                    let expected = if inside { *full.at(u, v) } else { f32::NAN };
+                    prop_assert_eq!(part.at(u, v).to_bits(), expected.to_bits(), "({}, {})", u, v);
+                }
+            }
+        }
+
+        #[test]
+        fn the_interior_taps_are_the_general_taps_bit_for_bit(
+            w in 1usize..12, h in 1usize..10,
+            coords in prop::collection::vec(
+                prop_oneof![
+                    // around and across the border, on and off integers
+                    (-2.0f32..13.0, -2.0f32..11.0),
+                    (-2i32..13, -2i32..11).prop_map(|(x, y)| (x as f32, y as f32)),
+                    any::<(u32, u32)>().prop_map(|(x, y)| (f32::from_bits(x), f32::from_bits(y))),
+                ],
+                1..40,
+            ),
+        ) {
+            let source: Vec<[f32; 2]> = (0..w * h).map(|i| {
+                let (x, y) = coords[i % coords.len()];
+                [x, y]
+            }).collect();
+            let map = UndistortMap {
+                width: w,
+                height: h,
+                source,
+                source_rows: vec![NO_SOURCE; h],
+                source_columns: vec![NO_SOURCE; w],
+            };
+            for (i, &s) in map.source.iter().enumerate() {
+                let (fast, general) = (map.taps_at(i), taps(s, w, h));
+                for (a, b) in fast.iter().zip(&general) {
+                    prop_assert_eq!(a.index, b.index, "{:?} at {}", s, i);
+                    prop_assert_eq!(a.weight.to_bits(), b.weight.to_bits(), "{:?} at {}", s, i);
+                }
+            }
         }
 
         #[test]

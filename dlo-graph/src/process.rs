@@ -23,13 +23,16 @@ pub fn error_line(error: &dyn std::error::Error) -> String {
     line.replace('\n', " ")
 }
 
-/// Parses `--graph FILE`, installs the SIGINT/SIGTERM handler, loads the configuration and runs
-/// `run`; its `Ok(code)` is the exit status. Every error is one stderr line `<name>: …` (the
-/// error and its sources, [`error_line`]), status 1.
+/// Keeps freed memory for reuse ([`dlo_ipc::memory::keep_freed_memory`]: no page faults for a
+/// cycle's image buffers), parses `--graph FILE`, installs the SIGINT/SIGTERM handler, loads the
+/// configuration and runs `run`; its `Ok(code)` is the exit status. Every error is one stderr
+/// line `<name>: …` (the error and its sources, [`error_line`]), status 1.
 pub fn main<E: std::error::Error>(
     name: &str,
     run: impl FnOnce(&GraphConfig) -> Result<u8, E>,
 ) -> ExitCode {
+    // A tuning, not a requirement: without glibc the process runs as before.
+    dlo_ipc::memory::keep_freed_memory();
     let mut args = std::env::args().skip(1);
     let graph = match (args.next().as_deref(), args.next(), args.next()) {
         (Some("--graph"), Some(file), None) => PathBuf::from(file),

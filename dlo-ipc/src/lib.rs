@@ -12,6 +12,8 @@
 //!   iceoryx2's error as its source.
 //! * [`handoff`]: the two-process iceoryx2 frame hand-off that the benchmarks measure (dlo-ipc's
 //!   `handoff`, the ros-adapter's `transport`), in one place so that both measure the same.
+//! * [`memory`]: the C allocator kept from returning freed buffers to the kernel, so that a
+//!   process working frame by frame does not fault its image buffers in again each time.
 //! * [`convert`]: exact conversions between `dlo-core` types and the `shm-schema` payloads — a
 //!   pose or spline that travels through shared memory comes out bit for bit as it went in.
 #![warn(missing_docs)]
@@ -21,6 +23,7 @@ pub mod convert;
 mod error;
 pub mod graph;
 pub mod handoff;
+pub mod memory;
 pub mod stop;
 pub mod wake;
 
