@@ -136,7 +136,9 @@ struct Scratch {
     /// Per coverage segment, the box `[lo_u, lo_v, hi_u, hi_v]` of its points as the search
     /// computes them (see [`nearest_on_polyline`]).
     boxes: Vec<[f64; 4]>,
-    /// Per coverage segment, the lower bound of the current pixel's squared distance.
+    /// Per block of [`SEGMENT_BLOCK`] coverage segments, the box of their boxes.
+    blocks: Vec<[f64; 4]>,
+    /// Per block, the lower bound of the current pixel's squared distance.
     bounds: Vec<f64>,
     /// The Gauss–Newton Hessian's parts, when it is asked for (see [`Hessian`]).
     hessian: Hessian,
@@ -166,6 +168,52 @@ fn add_block(h: &mut DMatrix<f64>, k: usize, l: usize, block: &Matrix3<f64>) {
     at += block;
 }
 
+/// Consecutive coverage segments whose boxes are joined into one block's box
+/// ([`block_boxes`]): a pixel's search skips a whole block on one bound.
+const SEGMENT_BLOCK: usize = 8;
+
+/// The squared distance from `q` to the box `[lo_u, lo_v, hi_u, hi_v]`, rounded as computed:
+/// monotone in each bound, so never more for a box that holds another.
+#[inline]
+fn box_bound(b: &[f64; 4], q: Vector2<f64>) -> f64 {
+    let gu = (b[0] - q.x).max(q.x - b[2]).max(0.0);
+    let gv = (b[1] - q.y).max(q.y - b[3]).max(0.0);
+    gu * gu + gv * gv
+}
+
+/// The box of each [`SEGMENT_BLOCK`] consecutive `boxes` into `blocks`: their exact union, or
+/// the whole plane where one of them has a NaN (`min`/`max` would drop it, and a NaN box must
+/// never be skipped).
+fn block_boxes(boxes: &[[f64; 4]], blocks: &mut Vec<[f64; 4]>) {
+    blocks.clear();
+    blocks.extend(boxes.chunks(SEGMENT_BLOCK).map(|chunk| {
+        if chunk.iter().flatten().any(|x| x.is_nan()) {
+            return [
+                f64::NEG_INFINITY,
+                f64::NEG_INFINITY,
+                f64::INFINITY,
+                f64::INFINITY,
+            ];
+        }
+        chunk.iter().fold(
+            [
+                f64::INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::NEG_INFINITY,
+            ],
+            |u, b| {
+                [
+                    u[0].min(b[0]),
+                    u[1].min(b[1]),
+                    u[2].max(b[2]),
+                    u[3].max(b[3]),
+                ]
+            },
+        )
+    }));
+}
+
 /// The nearest point of the polyline `segments` to `q`: `(d², segment, t, point)` of the first
 /// segment (in order) with the smallest `d²`, or `None` without segments — bit for bit what the
 /// search over all segments gives, but computing the projection only on the segments that can
@@ -175,16 +223,19 @@ fn add_block(h: &mut DMatrix<f64>, k: usize, l: usize, block: &Matrix3<f64>) {
 /// it lies between those of `a` and of `a + ab·1` (rounding is monotone), the segment's `box`.
 /// The squared distance from `q` to the box, rounded the same way (each difference, square and
 /// sum rounded, all monotone), is therefore a lower bound of the segment's computed `d²` in
-/// floating point. The segment with the smallest bound is evaluated first; its `d²` is an upper
-/// bound of the minimum, so a segment whose lower bound exceeds it cannot attain the minimum
-/// and is skipped. The remaining ones are evaluated in order with the strict `<` of the full
-/// search, which selects the same (first) minimal segment with the same computed values. A NaN
-/// bound skips nothing.
+/// floating point; the bound to a block's box (`blocks`, [`block_boxes`] of `boxes`), which
+/// holds its segments' boxes, is a lower bound of theirs. Any segment's computed `d²` is an
+/// upper bound of the minimum: the one of the segment with the smallest bound in the block with
+/// the smallest bound is taken first, then the smallest found so far. A block or segment whose
+/// bound exceeds it cannot attain the minimum and is skipped; the others are evaluated in order
+/// with the strict `<` of the full search, which selects the same (first) minimal segment with
+/// the same computed values. A NaN bound skips nothing, and a NaN `d²` bounds nothing.
 #[allow(clippy::type_complexity)]
 fn nearest_on_polyline(
     q: Vector2<f64>,
     segments: &[(usize, Vector2<f64>, Vector2<f64>, f64)],
     boxes: &[[f64; 4]],
+    blocks: &[[f64; 4]],
     bounds: &mut Vec<f64>,
 ) -> Option<(f64, usize, f64, Vector2<f64>)> {
     let point_on = |&(_, a, ab, len2): &(usize, Vector2<f64>, Vector2<f64>, f64)| {
@@ -197,26 +248,33 @@ fn nearest_on_polyline(
         ((q - c).norm_squared(), t, c)
     };
     bounds.clear();
-    bounds.extend(boxes.iter().map(|b| {
-        let gu = (b[0] - q.x).max(q.x - b[2]).max(0.0);
-        let gv = (b[1] - q.y).max(q.y - b[3]).max(0.0);
-        gu * gu + gv * gv
-    }));
-    let (first, _) = bounds
+    bounds.extend(blocks.iter().map(|b| box_bound(b, q)));
+    let (first_block, _) = bounds
         .iter()
         .enumerate()
         .min_by(|x, y| x.1.total_cmp(y.1))?;
-    let (upper, _, _) = point_on(&segments[first]);
+    let block_of = |b: usize| b * SEGMENT_BLOCK..((b + 1) * SEGMENT_BLOCK).min(segments.len());
+    let first = block_of(first_block)
+        .min_by(|&x, &y| box_bound(&boxes[x], q).total_cmp(&box_bound(&boxes[y], q)))?;
+    // `min` keeps the other operand where one is NaN: a NaN d² leaves the limit at ∞
+    let mut limit = f64::INFINITY.min(point_on(&segments[first]).0);
     let mut best: Option<(f64, usize, f64, Vector2<f64>)> = None;
     let mut best_d2 = f64::INFINITY;
-    for (seg, &bound) in segments.iter().zip(bounds.iter()) {
-        if bound > upper {
+    for (b, &block_bound) in bounds.iter().enumerate() {
+        if block_bound > limit {
             continue;
         }
-        let (d2, t, c) = point_on(seg);
-        if d2 < best_d2 {
-            best_d2 = d2;
-            best = Some((d2, seg.0, t, c));
+        for i in block_of(b) {
+            if box_bound(&boxes[i], q) > limit {
+                continue;
+            }
+            let seg = &segments[i];
+            let (d2, t, c) = point_on(seg);
+            if d2 < best_d2 {
+                best_d2 = d2;
+                limit = limit.min(d2);
+                best = Some((d2, seg.0, t, c));
+            }
         }
     }
     best
@@ -454,6 +512,7 @@ impl RefineCost<'_> {
                             .push([a.x.min(e.x), a.y.min(e.y), a.x.max(e.x), a.y.max(e.y)]);
                     }
                 }
+                block_boxes(&s.boxes, &mut s.blocks);
                 let coef = cfg.lambda_coverage * view.weight / view.skeleton.len() as f64;
                 if want_h {
                     h.segment.clear();
@@ -462,7 +521,8 @@ impl RefineCost<'_> {
                 for &(qu, qv) in view.skeleton {
                     let q = Vector2::new(qu, qv);
                     // Nearest point on the polyline.
-                    let best = nearest_on_polyline(q, &s.segments, &s.boxes, &mut s.bounds);
+                    let best =
+                        nearest_on_polyline(q, &s.segments, &s.boxes, &s.blocks, &mut s.bounds);
                     let Some((d2, k, t, c)) = best else { continue };
                     // Geman–McClure τ d²/(d² + τ²): a skeleton pixel far from the spline (another
                     // part of the DLO that the spline does not reach yet, a blob) pulls with a
@@ -836,7 +896,8 @@ fn build_cost<'a>(
             projected: Vec::with_capacity(64),
             segments: Vec::with_capacity(64),
             boxes: Vec::with_capacity(64),
-            bounds: Vec::with_capacity(64),
+            blocks: Vec::with_capacity(8),
+            bounds: Vec::with_capacity(8),
             hessian: Hessian::default(),
         }),
         bases,
@@ -1321,11 +1382,18 @@ mod tests {
             let e = a + ab;
             boxes.push([a.x.min(e.x), a.y.min(e.y), a.x.max(e.x), a.y.max(e.y)]);
         }
-        let mut bounds = Vec::new();
+        let (mut blocks, mut bounds) = (Vec::new(), Vec::new());
+        block_boxes(&boxes, &mut blocks);
         for &(u, v) in queries {
             let q = Vector2::new(u, v);
             assert_eq!(
-                bits(nearest_on_polyline(q, &segments, &boxes, &mut bounds)),
+                bits(nearest_on_polyline(
+                    q,
+                    &segments,
+                    &boxes,
+                    &blocks,
+                    &mut bounds
+                )),
                 bits(nearest_brute(q, &segments)),
                 "q = {q:?}"
             );
@@ -1352,6 +1420,12 @@ mod tests {
         check(&points, &queries);
         check(&[], &queries);
         check(&[(3.0, 4.0)], &queries);
+        // a NaN and an infinite vertex (their segments' d² is NaN), in blocks of their own and
+        // shared with finite segments
+        let mut odd: Vec<(f64, f64)> = (0..20).map(|i| (f64::from(i), f64::from(i % 3))).collect();
+        odd[3] = (f64::NAN, 1.0);
+        odd[12] = (f64::INFINITY, 2.0);
+        check(&odd, &queries);
     }
 
     proptest! {
