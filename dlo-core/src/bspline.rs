@@ -326,13 +326,27 @@ impl BSpline {
         self.derivative1(u).norm()
     }
 
-    /// 8-point Gauss–Legendre estimate of `∫_a^b |g'|`.
-    fn gauss_legendre(&self, a: f64, b: f64) -> f64 {
+    /// [`BSpline::speed`] bit for bit, where `u` is expected in the non-empty span `i`
+    /// (`[t_i, t_{i+1})`, `DEGREE ≤ i < n`): there `u` is inside the domain (its clamp is itself)
+    /// and `span(u)` is `i`, so the search for the span is skipped; elsewhere (a node rounded
+    /// onto the span's end, NaN) it is done.
+    #[inline]
+    fn speed_in_span(&self, i: usize, u: f64) -> f64 {
+        if self.knots[i] <= u && u < self.knots[i + 1] {
+            let d = ders_basis::<2>(&self.knots, i, u);
+            self.combine(i - DEGREE, &d[1]).norm()
+        } else {
+            self.speed(u)
+        }
+    }
+
+    /// 8-point Gauss–Legendre estimate of `∫_a^b |g'|`, `[a, b]` inside the non-empty span `i`.
+    fn gauss_legendre(&self, i: usize, a: f64, b: f64) -> f64 {
         let c = 0.5 * (a + b);
         let h = 0.5 * (b - a);
         let mut sum = 0.0;
         for (x, w) in GL_NODES.iter().zip(GL_WEIGHTS.iter()) {
-            sum += w * (self.speed(c - h * x) + self.speed(c + h * x));
+            sum += w * (self.speed_in_span(i, c - h * x) + self.speed_in_span(i, c + h * x));
         }
         sum * h
     }
@@ -346,21 +360,24 @@ impl BSpline {
         if b <= a {
             return 0.0;
         }
-        let first = self.span(self.clamp_param(0.5 * (a + b))) - DEGREE;
+        let span = self.span(self.clamp_param(0.5 * (a + b)));
+        let first = span - DEGREE;
         let polygon: f64 = (0..DEGREE)
             .map(|j| (self.control_points[first + j + 1] - self.control_points[first + j]).norm())
             .sum();
         if polygon <= 0.0 {
             return 0.0;
         }
-        let whole = self.gauss_legendre(a, b);
+        let whole = self.gauss_legendre(span, a, b);
         let tol = (ARC_REL_TOL * whole.abs()).max(1e-14 * polygon);
         let mut budget = ARC_MAX_SUBDIVISIONS;
-        self.integrate_rec(a, b, whole, tol, ARC_MAX_DEPTH, &mut budget)
+        self.integrate_rec(span, a, b, whole, tol, ARC_MAX_DEPTH, &mut budget)
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn integrate_rec(
         &self,
+        span: usize,
         a: f64,
         b: f64,
         whole: f64,
@@ -369,15 +386,15 @@ impl BSpline {
         budget: &mut usize,
     ) -> f64 {
         let m = 0.5 * (a + b);
-        let left = self.gauss_legendre(a, m);
-        let right = self.gauss_legendre(m, b);
+        let left = self.gauss_legendre(span, a, m);
+        let right = self.gauss_legendre(span, m, b);
         let both = left + right;
         if depth == 0 || *budget == 0 || (both - whole).abs() <= tol || m <= a || m >= b {
             return both;
         }
         *budget -= 1;
-        self.integrate_rec(a, m, left, 0.5 * tol, depth - 1, budget)
-            + self.integrate_rec(m, b, right, 0.5 * tol, depth - 1, budget)
+        self.integrate_rec(span, a, m, left, 0.5 * tol, depth - 1, budget)
+            + self.integrate_rec(span, m, b, right, 0.5 * tol, depth - 1, budget)
     }
 
     /// Total arc length of the curve over its domain (m).
@@ -1051,6 +1068,21 @@ mod tests {
 
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(64))]
+
+        #[test]
+        fn the_speed_in_a_span_is_the_speed_bit_for_bit(
+            s in arb_spline(),
+            us in prop::collection::vec(-0.2f64..1.2, 1..20),
+        ) {
+            // at random parameters, at every knot and its floating-point neighbours, and NaN
+            let at_knots = s.knots.iter().flat_map(|&t| [t, t.next_down(), t.next_up()]);
+            let all: Vec<f64> = us.into_iter().chain(at_knots).chain([f64::NAN, -0.0]).collect();
+            for (i, _, _) in s.nonempty_spans() {
+                for &u in &all {
+                    prop_assert_eq!(s.speed_in_span(i, u).to_bits(), s.speed(u).to_bits(), "span {} u {}", i, u);
+                }
+            }
+        }
 
         #[test]
         fn partition_of_unity_and_derivative_sums(s in arb_spline(), u in 0.0f64..=1.0) {
