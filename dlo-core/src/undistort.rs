@@ -207,13 +207,18 @@ impl UndistortMap {
         let xs: Vec<f64> = (0..width)
             .map(|u| camera.pixel_to_normalized(Point2::new(u as f64, 0.0)).x)
             .collect();
+        // a row's distorted positions first, in a loop of its own that the compiler vectorises
+        let mut raw_row = vec![Point2::origin(); if identity { 0 } else { width }];
         for (v, row) in source_rows.iter_mut().enumerate() {
             let y = camera.pixel_to_normalized(Point2::new(0.0, v as f64)).y;
-            for ((u, column), &x) in source_columns.iter_mut().enumerate().zip(&xs) {
+            for (raw, &x) in raw_row.iter_mut().zip(&xs) {
+                *raw = camera.distort_normalized_to_pixel(Vector2::new(x, y));
+            }
+            for (u, column) in source_columns.iter_mut().enumerate() {
                 let s = if identity {
                     [u as f32, v as f32]
                 } else {
-                    let raw = camera.distort_normalized_to_pixel(Vector2::new(x, y));
+                    let raw = raw_row[u];
                     [snap(raw.x) as f32, snap(raw.y) as f32]
                 };
                 if let Some((x0, y0)) = corner(s) {
