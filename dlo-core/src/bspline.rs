@@ -288,8 +288,9 @@ impl BSpline {
 
     /// The first derivative `g'(u)` (u clamped into the domain).
     pub fn derivative1(&self, u: f64) -> Vector3<f64> {
-        let (first, d) = self.basis_derivatives::<2>(u);
-        self.combine(first, &d[1])
+        let u = self.clamp_param(u);
+        let span = self.span(u);
+        self.combine(span - DEGREE, &first_derivative_basis(&self.knots, span, u))
     }
 
     /// The second derivative `g''(u)` (u clamped into the domain).
@@ -333,8 +334,8 @@ impl BSpline {
     #[inline]
     fn speed_in_span(&self, i: usize, u: f64) -> f64 {
         if self.knots[i] <= u && u < self.knots[i + 1] {
-            let d = ders_basis::<2>(&self.knots, i, u);
-            self.combine(i - DEGREE, &d[1]).norm()
+            let d = first_derivative_basis(&self.knots, i, u);
+            self.combine(i - DEGREE, &d).norm()
         } else {
             self.speed(u)
         }
@@ -680,6 +681,49 @@ impl BSpline {
         let (a, b) = self.domain();
         0.5 * (a + b)
     }
+}
+
+/// The first derivatives of the 4 non-zero cubic basis functions at `u` in `span`, bit for bit
+/// `ders_basis::<2>(knots, span, u)[1]`, with only the operations that row needs: A2.3 for
+/// `k = 1` reads the degree-2 basis and the degree-3 knot differences (`1/d` and `−1/d`, the
+/// same reciprocal negated — division rounds symmetrically), not the degree-3 basis. Six
+/// divisions instead of twelve, for the arc length's speed `|g'|` (issue 14).
+#[inline]
+fn first_derivative_basis(knots: &[f64], span: usize, u: f64) -> [f64; 4] {
+    const P: usize = DEGREE;
+    let mut ndu = [[0.0f64; P]; P];
+    let mut left = [0.0f64; P + 1];
+    let mut right = [0.0f64; P + 1];
+    ndu[0][0] = 1.0;
+    // ders_basis' first two rows, unchanged
+    for j in 1..P {
+        left[j] = u - knots[span + 1 - j];
+        right[j] = knots[span + j] - u;
+        let mut saved = 0.0;
+        for r in 0..j {
+            ndu[j][r] = right[r + 1] + left[j - r];
+            let temp = ndu[r][j - 1] / ndu[j][r];
+            ndu[r][j] = saved + right[r + 1] * temp;
+            saved = left[j - r] * temp;
+        }
+        ndu[j][j] = saved;
+    }
+    left[P] = u - knots[span + 1 - P];
+    right[P] = knots[span + P] - u;
+    let inv: [f64; P] = std::array::from_fn(|r| 1.0 / (right[r + 1] + left[P - r]));
+    let mut ders = [0.0f64; P + 1];
+    for (r, out) in ders.iter_mut().enumerate() {
+        // A2.3's `d`: assigned from the left term where there is one, else from 0
+        let mut d = 0.0;
+        if r >= 1 {
+            d = inv[r - 1] * ndu[r - 1][P - 1];
+        }
+        if r < P {
+            d += -inv[r] * ndu[r][P - 1];
+        }
+        *out = d * P as f64;
+    }
+    ders
 }
 
 /// De Boor's triangular scheme with derivatives for degree 3 (The NURBS Book, algorithm A2.3),
@@ -1068,6 +1112,21 @@ mod tests {
 
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(64))]
+
+        #[test]
+        fn the_first_derivative_basis_is_a2_3s_bit_for_bit(
+            s in arb_spline(),
+            us in prop::collection::vec(-0.2f64..1.2, 1..20),
+        ) {
+            let at_knots = s.knots.iter().flat_map(|&t| [t, t.next_down(), t.next_up()]);
+            for u in us.into_iter().chain(at_knots).chain([-0.0]) {
+                let u = s.clamp_param(u);
+                let span = s.span(u);
+                let fast = first_derivative_basis(&s.knots, span, u).map(f64::to_bits);
+                let full = ders_basis::<2>(&s.knots, span, u)[1].map(f64::to_bits);
+                prop_assert_eq!(fast, full, "u {}", u);
+            }
+        }
 
         #[test]
         fn the_speed_in_a_span_is_the_speed_bit_for_bit(
