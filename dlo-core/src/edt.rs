@@ -58,7 +58,7 @@ pub fn distance_to_background(mask: &Mask) -> Grid<f32> {
 /// is no such pixel.
 fn distance_to_sites(mask: &Mask, site: bool) -> Option<Grid<f32>> {
     let (w, h) = (mask.width(), mask.height());
-    if !mask.data().contains(&site) {
+    if !crate::grid::contains_value(mask.data(), site) {
         return None;
     }
     // Column pass, done row by row so that memory is walked contiguously: the 1-D distance to

@@ -159,7 +159,7 @@ impl Mask {
             .data
             .chunks_exact(w)
             .enumerate()
-            .filter(|(_, row)| row.contains(&true));
+            .filter(|(_, row)| any_set(row));
         let (v0, first) = rows.next()?;
         let mut u0 = first.iter().position(|&b| b).unwrap_or(0);
         let mut u1 = first.iter().rposition(|&b| b).unwrap_or(0);
@@ -186,6 +186,18 @@ impl Mask {
             .filter(|(_, &b)| b)
             .map(move |(i, _)| (i % w, i / w))
     }
+}
+
+/// Whether any of `pixels` is `value`: the standard library's `memchr` over the bytes (a bool is
+/// one byte, 0 or 1), where `[bool]::contains` compares one element at a time. Most of a mask's
+/// rows are all background, and a bounding box or an EDT's check reads each of them whole.
+pub(crate) fn contains_value(pixels: &[bool], value: bool) -> bool {
+    bytemuck::cast_slice::<bool, u8>(pixels).contains(&u8::from(value))
+}
+
+/// Whether any of `pixels` is foreground ([`contains_value`]).
+fn any_set(pixels: &[bool]) -> bool {
+    contains_value(pixels, true)
 }
 
 #[cfg(test)]
@@ -219,6 +231,31 @@ mod tests {
         m.set(6, 2, true);
         assert_eq!(m.bounding_box(), Some((0, 1, 6, 4)));
         assert_eq!(Mask::filled(0, 3, true).bounding_box(), None);
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn the_bounding_box_holds_the_foreground_exactly(
+            w in 1usize..40,
+            h in 1usize..30,
+            set in proptest::collection::vec((0usize..40, 0usize..30), 0..12),
+        ) {
+            let mut m = Mask::filled(w, h, false);
+            for &(u, v) in &set {
+                if u < w && v < h {
+                    m.set(u, v, true);
+                }
+            }
+            let fg: Vec<(usize, usize)> = m.foreground().collect();
+            let expected = (!fg.is_empty()).then(|| {
+                let u0 = fg.iter().map(|p| p.0).min().unwrap();
+                let u1 = fg.iter().map(|p| p.0).max().unwrap();
+                (u0, fg[0].1, u1, fg[fg.len() - 1].1)
+            });
+            proptest::prop_assert_eq!(m.bounding_box(), expected);
+            proptest::prop_assert_eq!(contains_value(m.data(), true), !fg.is_empty());
+            proptest::prop_assert_eq!(contains_value(m.data(), false), fg.len() < w * h);
+        }
     }
 
     #[test]
