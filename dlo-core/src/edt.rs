@@ -201,10 +201,23 @@ impl Envelope {
             if to <= from {
                 continue;
             }
-            for (q, o) in (from as i64..).zip(&mut out[from..to]) {
-                let dq = q - para.root;
-                // exact below 2^24 (image sides up to ~2900 px), then correctly rounded
-                *o = ((dq * dq + para.height) as f32).sqrt().to_bits();
+            // exact below 2^24 (image sides up to ~2900 px), then correctly rounded; the same
+            // integer converts to the same f32 from i32 as from i64, and in i32 the loop is
+            // vectorised (no SSE2 conversion from i64): where q − root and the height fit, as
+            // they do on any camera image (sides below 2^15 px)
+            let narrow = n < 1 << 15 && para.height < 1 << 30;
+            if let (true, Ok(root), Ok(height)) =
+                (narrow, i32::try_from(para.root), i32::try_from(para.height))
+            {
+                for (q, o) in (from as i32..).zip(&mut out[from..to]) {
+                    let dq = q - root;
+                    *o = ((dq * dq + height) as f32).sqrt().to_bits();
+                }
+            } else {
+                for (q, o) in (from as i64..).zip(&mut out[from..to]) {
+                    let dq = q - para.root;
+                    *o = ((dq * dq + para.height) as f32).sqrt().to_bits();
+                }
             }
             from = to;
         }
@@ -341,6 +354,31 @@ mod tests {
                 m.set(u, v, true);
             }
             assert_close(&distance_to_foreground(&m).unwrap(), &brute_force(&m, true), 1e-4);
+        }
+
+        /// The transform is exact: the f32 square root of the smallest integer squared distance,
+        /// bit for bit, whichever loop wrote it.
+        #[test]
+        fn is_the_rounded_root_of_the_integer_squared_distance(
+            (w, h, sites) in (1usize..300, 1usize..12).prop_flat_map(|(w, h)| {
+                (Just(w), Just(h), prop::collection::vec((0..w, 0..h), 1..6))
+            }),
+        ) {
+            let mut m = Mask::filled(w, h, false);
+            for &(u, v) in &sites {
+                m.set(u, v, true);
+            }
+            let d = distance_to_foreground(&m).unwrap();
+            for v in 0..h {
+                for u in 0..w {
+                    let d2 = sites
+                        .iter()
+                        .map(|&(a, b)| (a.abs_diff(u).pow(2) + b.abs_diff(v).pow(2)) as i64)
+                        .min()
+                        .unwrap();
+                    prop_assert_eq!(d.at(u, v).to_bits(), (d2 as f32).sqrt().to_bits(), "({}, {})", u, v);
+                }
+            }
         }
     }
 }
