@@ -17,22 +17,39 @@ use crate::grid::{Grid, Mask};
 use crate::skeleton::{groups, is_junction, neighbour_code, Branch, RING};
 
 /// 3×3 majority filter: a pixel is set when at least 5 of the 9 pixels of its window are
-/// (pixels outside the image count as unset). Separable: column sums of 3, then row sums of 3.
+/// (pixels outside the image count as unset). Separable: column sums of 3, then row sums of 3,
+/// each written as whole-row additions of bytes that the compiler vectorises.
 pub fn majority_filter(mask: &Mask) -> Mask {
     let (w, h) = (mask.width(), mask.height());
-    let data = mask.data();
-    let mut columns = vec![0u8; w * h];
+    if w == 0 || h == 0 {
+        return mask.clone();
+    }
+    let data: &[u8] = bytemuck::cast_slice(mask.data());
+    // columns[v·w + u]: the set pixels among (u, v − 1), (u, v), (u, v + 1)
+    let mut columns = data.to_vec();
     for v in 0..h {
-        let rows = v.saturating_sub(1)..(v + 2).min(h);
-        for (u, c) in columns[v * w..(v + 1) * w].iter_mut().enumerate() {
-            *c = rows.clone().map(|r| u8::from(data[r * w + u])).sum();
+        let row = &mut columns[v * w..(v + 1) * w];
+        if v > 0 {
+            for (c, &above) in row.iter_mut().zip(&data[(v - 1) * w..v * w]) {
+                *c += above;
+            }
+        }
+        if v + 1 < h {
+            for (c, &below) in row.iter_mut().zip(&data[(v + 1) * w..(v + 2) * w]) {
+                *c += below;
+            }
         }
     }
-    let mut out = Vec::with_capacity(w * h);
-    for row in columns.chunks_exact(w.max(1)) {
-        for u in 0..w {
-            let n: u8 = row[u.saturating_sub(1)..(u + 2).min(w)].iter().sum();
-            out.push(n >= 5);
+    let mut out = vec![false; w * h];
+    for (row, o) in columns.chunks_exact(w).zip(out.chunks_exact_mut(w)) {
+        if w == 1 {
+            o[0] = row[0] >= 5;
+            continue;
+        }
+        o[0] = row[0] + row[1] >= 5;
+        o[w - 1] = row[w - 2] + row[w - 1] >= 5;
+        for (o, c) in o[1..w - 1].iter_mut().zip(row.windows(3)) {
+            *o = c[0] + c[1] + c[2] >= 5;
         }
     }
     Grid::from_vec(w, h, out).unwrap_or_else(|| mask.clone())
@@ -202,6 +219,7 @@ pub fn chain_branches(mut pieces: Vec<Branch>, limits: &JoinLimits) -> Option<Br
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::{Just, Strategy};
 
     fn line(u0: usize, u1: usize, v: usize) -> Branch {
         Branch {
@@ -220,9 +238,35 @@ mod tests {
         assert!((1..39).all(|u| (8..12).all(|v| *f.at(u, v))));
     }
 
+    fn assert_majority_is_the_window_count(m: &Mask) {
+        let f = majority_filter(m);
+        assert_eq!((f.width(), f.height()), (m.width(), m.height()));
+        for v in 0..m.height() as i64 {
+            for u in 0..m.width() as i64 {
+                let n = (-1..=1)
+                    .flat_map(|dv| (-1..=1).map(move |du| (u + du, v + dv)))
+                    .filter(|&(x, y)| m.contains(x, y) && *m.at(x as usize, y as usize))
+                    .count();
+                assert_eq!(*f.at(u as usize, v as usize), n >= 5, "({u}, {v})");
+            }
+        }
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn majority_filter_is_the_window_count_on_any_mask(
+            (w, h, bits) in (1usize..30, 1usize..20).prop_flat_map(|(w, h)| {
+                (Just(w), Just(h), proptest::collection::vec(proptest::bool::weighted(0.55), w * h))
+            }),
+        ) {
+            assert_majority_is_the_window_count(&Mask::from_vec(w, h, bits).unwrap());
+        }
+    }
+
     #[test]
     fn majority_filter_matches_the_window_count() {
         let m = Grid::from_fn(23, 17, |u, v| (u * 7 + v * 13 + u * v) % 5 < 2);
+        assert_majority_is_the_window_count(&m);
         let f = majority_filter(&m);
         for v in 0..17i64 {
             for u in 0..23i64 {
