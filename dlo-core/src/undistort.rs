@@ -29,7 +29,7 @@
 //! ```
 
 use crate::camera::Camera;
-use crate::grid::{Grid, Mask};
+use crate::grid::{contains_value, Grid, Mask};
 use crate::rounding::{floor_f32, F64_INTEGRAL};
 use nalgebra::{Point2, Vector2};
 
@@ -77,19 +77,23 @@ pub struct UndistortMap {
     /// fault in than the few operations it saved a remap, which blends only the pixels around
     /// the DLO (issue 14).
     source: Vec<[f32; 2]>,
-    /// Per output row, a range `(first, last)` of source rows that holds every source row its
-    /// taps read: the rows of its bilinear corners and the rows below them, whether or not those
-    /// neighbours have non-zero weight or lie inside the source ([`NO_SOURCE`] when no pixel of
-    /// the row has a finite source). A superset is all [`UndistortMap::remap_mask`] needs, and
-    /// it costs two `min`/`max` per pixel in the map's one pass, where the exact range cost a
-    /// second pass over the taps that made the map's build slower (issue 14).
-    source_rows: Vec<(i64, i64)>,
-    /// The same per output column, of source columns.
-    source_columns: Vec<(i64, i64)>,
+    /// Per [`TILE`] × [`TILE`] tile of the output (row-major, `⌈width / TILE⌉` a row), the
+    /// ranges `[columns, rows]`, each `(first, last)`, of the source that holds every pixel its
+    /// pixels' taps read: their bilinear corners and the pixels right of and below them, whether
+    /// or not those neighbours have non-zero weight or lie inside the source ([`NO_SOURCE`] when
+    /// no pixel of the tile has a finite source). [`UndistortMap::remap_mask`] skips a tile
+    /// whose ranges hold no foreground: most of the mask's bounding box, away from the DLO. A
+    /// superset costs four `min`/`max` per pixel in the map's one pass (issue 14: per output
+    /// row and column, as before, it left the whole bounding box to blend).
+    tiles: Vec<[(i64, i64); 2]>,
 }
 
-/// The range of a row or column of the map none of whose pixels has a finite source: it meets
-/// no range of the source image.
+/// The side of the map's output tiles and of the source blocks [`UndistortMap::remap_mask`]
+/// marks as holding foreground (pixels).
+const TILE: usize = 8;
+
+/// The range of a tile of the map none of whose pixels has a finite source: it meets no range
+/// of the source image.
 const NO_SOURCE: (i64, i64) = (i64::MAX, i64::MIN);
 
 /// `range` widened to hold `lo` and `lo + 1`.
@@ -193,8 +197,8 @@ fn snap(x: f64) -> f64 {
 impl UndistortMap {
     /// Builds the map for `camera`: output size = camera size, output K = camera K.
     ///
-    /// One pass over the pixels computes each source coordinate and the row and column ranges
-    /// of its bilinear neighbours, so that nothing is stored and then read back. The source
+    /// One pass over the pixels computes each source coordinate and its tile's ranges of
+    /// bilinear neighbours, so that nothing is stored and then read back. The source
     /// coordinate is [`Camera::distort_pixel`]'s, bit for bit, with K⁻¹ taken once per column
     /// and once per row (a coordinate of K⁻¹ depends only on the same coordinate of the pixel)
     /// instead of two divisions per pixel.
@@ -202,19 +206,20 @@ impl UndistortMap {
         let (width, height) = (camera.width(), camera.height());
         let identity = camera.distortion().is_zero();
         let mut source = Vec::with_capacity(width * height);
-        let mut source_rows = vec![NO_SOURCE; height];
-        let mut source_columns = vec![NO_SOURCE; width];
         let xs: Vec<f64> = (0..width)
             .map(|u| camera.pixel_to_normalized(Point2::new(u as f64, 0.0)).x)
             .collect();
+        let tiles_wide = width.div_ceil(TILE);
+        let mut tiles = vec![[NO_SOURCE; 2]; tiles_wide * height.div_ceil(TILE)];
         // a row's distorted positions first, in a loop of its own that the compiler vectorises
         let mut raw_row = vec![Point2::origin(); if identity { 0 } else { width }];
-        for (v, row) in source_rows.iter_mut().enumerate() {
+        for v in 0..height {
+            let tile_row = &mut tiles[v / TILE * tiles_wide..(v / TILE + 1) * tiles_wide];
             let y = camera.pixel_to_normalized(Point2::new(0.0, v as f64)).y;
             for (raw, &x) in raw_row.iter_mut().zip(&xs) {
                 *raw = camera.distort_normalized_to_pixel(Vector2::new(x, y));
             }
-            for (u, column) in source_columns.iter_mut().enumerate() {
+            for u in 0..width {
                 let s = if identity {
                     [u as f32, v as f32]
                 } else {
@@ -222,8 +227,9 @@ impl UndistortMap {
                     [snap(raw.x) as f32, snap(raw.y) as f32]
                 };
                 if let Some((x0, y0)) = corner(s) {
-                    widen(row, y0);
-                    widen(column, x0);
+                    let tile = &mut tile_row[u / TILE];
+                    widen(&mut tile[0], x0);
+                    widen(&mut tile[1], y0);
                 }
                 source.push(s);
             }
@@ -232,8 +238,7 @@ impl UndistortMap {
             width,
             height,
             source,
-            source_rows,
-            source_columns,
+            tiles,
         }
     }
 
@@ -370,29 +375,60 @@ impl UndistortMap {
         let Some((c0, r0, c1, r1)) = src.bounding_box() else {
             return Ok(out);
         };
-        // `NO_SOURCE` meets nothing: its start is above any `hi`
-        let meets =
-            |range: (i64, i64), lo: usize, hi: usize| range.0 <= hi as i64 && range.1 >= lo as i64;
-        let columns: Vec<usize> = (0..w)
-            .filter(|&u| meets(self.source_columns[u], c0, c1))
-            .collect();
+        // Which TILE × TILE blocks of the source hold foreground (only the bounding box's).
+        let (blocks_wide, blocks_high) = (w.div_ceil(TILE), h.div_ceil(TILE));
+        let mut occupied = vec![false; blocks_wide * blocks_high];
+        for r in r0..=r1 {
+            let row = &data[r * w..(r + 1) * w];
+            let marks = &mut occupied[r / TILE * blocks_wide..(r / TILE + 1) * blocks_wide];
+            for b in c0 / TILE..=c1 / TILE {
+                if !marks[b] {
+                    marks[b] = contains_value(&row[b * TILE..((b + 1) * TILE).min(w)], true);
+                }
+            }
+        }
+        // The blocks a source range `[lo, hi]` meets inside `[box_lo, box_hi]` (the bounding
+        // box), or `None`; `NO_SOURCE` meets nothing.
+        let blocks = |range: (i64, i64), box_lo: usize, box_hi: usize| {
+            let lo = range.0.max(box_lo as i64);
+            let hi = range.1.min(box_hi as i64);
+            (lo <= hi).then_some((lo as usize / TILE, hi as usize / TILE))
+        };
+        let tiles_wide = w.div_ceil(TILE);
         let pixels = out.data_mut();
-        for v in (0..h).filter(|&v| meets(self.source_rows[v], r0, r1)) {
-            for &u in &columns {
-                let i = v * w + u;
-                if let Some((base, _, _)) = self.interior(self.source[i]) {
-                    // most pixels of the box read no foreground: background, as their blend is 0
-                    if !(data[base] | data[base + 1] | data[base + w] | data[base + w + 1]) {
-                        continue;
+        for (t, &[columns, rows]) in self.tiles.iter().enumerate() {
+            // a tile none of whose taps reads a foreground pixel is background, as its blends
+            // are 0: skipped
+            let (Some((bx0, bx1)), Some((by0, by1))) =
+                (blocks(columns, c0, c1), blocks(rows, r0, r1))
+            else {
+                continue;
+            };
+            if !(by0..=by1).any(|by| {
+                occupied[by * blocks_wide + bx0..=by * blocks_wide + bx1]
+                    .iter()
+                    .any(|&b| b)
+            }) {
+                continue;
+            }
+            let (tu, tv) = (t % tiles_wide * TILE, t / tiles_wide * TILE);
+            for v in tv..(tv + TILE).min(h) {
+                for u in tu..(tu + TILE).min(w) {
+                    let i = v * w + u;
+                    if let Some((base, _, _)) = self.interior(self.source[i]) {
+                        // most pixels read no foreground: background, as their blend is 0
+                        if !(data[base] | data[base + 1] | data[base + w] | data[base + w + 1]) {
+                            continue;
+                        }
                     }
-                }
-                let mut acc = 0.0f32;
-                for t in self.taps_at(i) {
-                    if t.weight > 0.0 && t.inside() && data[t.index as usize] {
-                        acc += t.weight;
+                    let mut acc = 0.0f32;
+                    for t in self.taps_at(i) {
+                        if t.weight > 0.0 && t.inside() && data[t.index as usize] {
+                            acc += t.weight;
+                        }
                     }
+                    pixels[i] = acc >= 0.5;
                 }
-                pixels[v * w + u] = acc >= 0.5;
             }
         }
         Ok(out)
@@ -746,14 +782,10 @@ mod tests {
                 .filter(|t| t.weight > 0.0 && t.inside())
             {
                 let (x, y) = ((t.index as usize % w) as i64, (t.index as usize / w) as i64);
-                let (rows, columns) = (map.source_rows[v], map.source_columns[u]);
+                let [columns, rows] = map.tiles[v / TILE * w.div_ceil(TILE) + u / TILE];
                 assert!(
-                    rows.0 <= y && y <= rows.1,
-                    "({u}, {v}) reads row {y}: {rows:?}"
-                );
-                assert!(
-                    columns.0 <= x && x <= columns.1,
-                    "({u}, {v}) reads column {x}: {columns:?}"
+                    rows.0 <= y && y <= rows.1 && columns.0 <= x && x <= columns.1,
+                    "({u}, {v}) reads ({x}, {y}) outside its tile's {columns:?} × {rows:?}"
                 );
             }
         }
@@ -937,8 +969,7 @@ mod tests {
                 width: w,
                 height: h,
                 source,
-                source_rows: vec![NO_SOURCE; h],
-                source_columns: vec![NO_SOURCE; w],
+                tiles: Vec::new(),
             };
             for (i, &s) in map.source.iter().enumerate() {
                 let (fast, general) = (map.taps_at(i), taps(s, w, h));
