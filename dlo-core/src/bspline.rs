@@ -683,20 +683,26 @@ impl BSpline {
     }
 }
 
-/// The first derivatives of the 4 non-zero cubic basis functions at `u` in `span`, bit for bit
-/// `ders_basis::<2>(knots, span, u)[1]`, with only the operations that row needs: A2.3 for
-/// `k = 1` reads the degree-2 basis and the degree-3 knot differences (`1/d` and `−1/d`, the
-/// same reciprocal negated — division rounds symmetrically), not the degree-3 basis. Six
-/// divisions instead of twelve, for the arc length's speed `|g'|` (issue 14).
+/// A2.3's table `ndu` up to degree `degree` (≤ 3) at `u` in `span`, with its `left` and
+/// `right` knot distances: the lower triangle holds the knot differences, the upper one the
+/// basis functions (`ndu[r][j]`, degree `j`).
 #[inline]
-fn first_derivative_basis(knots: &[f64], span: usize, u: f64) -> [f64; 4] {
-    const P: usize = DEGREE;
-    let mut ndu = [[0.0f64; P]; P];
-    let mut left = [0.0f64; P + 1];
-    let mut right = [0.0f64; P + 1];
+#[allow(clippy::type_complexity)]
+fn basis_triangle(
+    knots: &[f64],
+    span: usize,
+    u: f64,
+    degree: usize,
+) -> (
+    [[f64; DEGREE + 1]; DEGREE + 1],
+    [f64; DEGREE + 1],
+    [f64; DEGREE + 1],
+) {
+    let mut ndu = [[0.0f64; DEGREE + 1]; DEGREE + 1];
+    let mut left = [0.0f64; DEGREE + 1];
+    let mut right = [0.0f64; DEGREE + 1];
     ndu[0][0] = 1.0;
-    // ders_basis' first two rows, unchanged
-    for j in 1..P {
+    for j in 1..=degree {
         left[j] = u - knots[span + 1 - j];
         right[j] = knots[span + j] - u;
         let mut saved = 0.0;
@@ -708,6 +714,19 @@ fn first_derivative_basis(knots: &[f64], span: usize, u: f64) -> [f64; 4] {
         }
         ndu[j][j] = saved;
     }
+    (ndu, left, right)
+}
+
+/// The first derivatives of the 4 non-zero cubic basis functions at `u` in `span`, bit for bit
+/// `ders_basis::<2>(knots, span, u)[1]`, with only the operations that row needs: A2.3 for
+/// `k = 1` reads the degree-2 basis and the degree-3 knot differences (`1/d` and `−1/d`, the
+/// same reciprocal negated — division rounds symmetrically), not the degree-3 basis. Six
+/// divisions instead of twelve, for the arc length's speed `|g'|` (issue 14).
+#[inline]
+fn first_derivative_basis(knots: &[f64], span: usize, u: f64) -> [f64; 4] {
+    const P: usize = DEGREE;
+    // ders_basis' rows up to degree 2, unchanged
+    let (ndu, mut left, mut right) = basis_triangle(knots, span, u, P - 1);
     left[P] = u - knots[span + 1 - P];
     right[P] = knots[span + P] - u;
     let inv: [f64; P] = std::array::from_fn(|r| 1.0 / (right[r + 1] + left[P - r]));
@@ -731,23 +750,7 @@ fn first_derivative_basis(knots: &[f64], span: usize, u: f64) -> [f64; 4] {
 #[inline]
 fn ders_basis<const ND: usize>(knots: &[f64], span: usize, u: f64) -> [[f64; 4]; ND] {
     const P: usize = DEGREE;
-    let mut ndu = [[0.0f64; P + 1]; P + 1];
-    let mut left = [0.0f64; P + 1];
-    let mut right = [0.0f64; P + 1];
-    ndu[0][0] = 1.0;
-    for j in 1..=P {
-        left[j] = u - knots[span + 1 - j];
-        right[j] = knots[span + j] - u;
-        let mut saved = 0.0;
-        for r in 0..j {
-            // Lower triangle: knot differences; upper triangle: basis functions.
-            ndu[j][r] = right[r + 1] + left[j - r];
-            let temp = ndu[r][j - 1] / ndu[j][r];
-            ndu[r][j] = saved + right[r + 1] * temp;
-            saved = left[j - r] * temp;
-        }
-        ndu[j][j] = saved;
-    }
+    let (ndu, _, _) = basis_triangle(knots, span, u, P);
     let mut ders = [[0.0f64; 4]; ND];
     if ND == 0 {
         return ders;
