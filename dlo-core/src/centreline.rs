@@ -267,16 +267,6 @@ mod tests {
     fn majority_filter_matches_the_window_count() {
         let m = Grid::from_fn(23, 17, |u, v| (u * 7 + v * 13 + u * v) % 5 < 2);
         assert_majority_is_the_window_count(&m);
-        let f = majority_filter(&m);
-        for v in 0..17i64 {
-            for u in 0..23i64 {
-                let n = (-1..=1)
-                    .flat_map(|dv| (-1..=1).map(move |du| (u + du, v + dv)))
-                    .filter(|&(x, y)| m.contains(x, y) && *m.at(x as usize, y as usize))
-                    .count();
-                assert_eq!(*f.at(u as usize, v as usize), n >= 5, "({u}, {v})");
-            }
-        }
     }
 
     #[test]

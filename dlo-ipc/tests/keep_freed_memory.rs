@@ -29,6 +29,15 @@ fn faults_of_a_working_set() -> i64 {
 }
 
 fn main() {
+    if !cfg!(all(target_os = "linux", target_env = "gnu")) {
+        // no glibc, no mallopt: the tuning says it changed nothing
+        assert!(
+            !keep_freed_memory(),
+            "keep_freed_memory claims a tuning off glibc"
+        );
+        println!("keep_freed_memory: not glibc, nothing tuned");
+        return;
+    }
     // glibc's defaults: the freed top of the heap goes back to the kernel, and every new working
     // set faults its pages in again
     for round in 0..3 {
