@@ -330,6 +330,9 @@ impl Ports {
             let state = *sample.payload();
             if view_due(&state, self.captured) {
                 self.captured = Some(state.last_done_seq);
+                // A frame follows (rendered, or copied from a recording): its readers learn
+                // how long after this it comes and are polling by then (`dlo_ipc::wake`).
+                self.frames_sent.announce();
                 return Ok(Some(state));
             }
         }

@@ -126,6 +126,14 @@ pub struct GraphSection {
         skip_serializing_if = "is_default_wake_spin_us"
     )]
     pub wake_spin_us: u64,
+    /// How long (µs) a wake-up wait polls for a publication its publisher announced, 0 to
+    /// [`MAX_WAKE_SPIN_US`] (default [`DEFAULT_WAKE_ANNOUNCED_SPIN_US`]; 0: block again until
+    /// it comes). See `dlo_ipc::wake`, "An announced publication".
+    #[serde(
+        default = "default_wake_announced_spin_us",
+        skip_serializing_if = "is_default_wake_announced_spin_us"
+    )]
+    pub wake_announced_spin_us: u64,
 }
 
 /// `[graph] wake_spin_us` when the file gives none: [`dlo_ipc::wake::DEFAULT_SPIN`].
@@ -133,6 +141,19 @@ pub const DEFAULT_WAKE_SPIN_US: u64 = dlo_ipc::wake::DEFAULT_SPIN.as_micros() as
 
 /// The largest `[graph] wake_spin_us`: [`dlo_ipc::wake::MAX_SPIN`].
 pub const MAX_WAKE_SPIN_US: u64 = dlo_ipc::wake::MAX_SPIN.as_micros() as u64;
+
+/// `[graph] wake_announced_spin_us` when the file gives none:
+/// [`dlo_ipc::wake::DEFAULT_ANNOUNCED_SPIN`].
+pub const DEFAULT_WAKE_ANNOUNCED_SPIN_US: u64 =
+    dlo_ipc::wake::DEFAULT_ANNOUNCED_SPIN.as_micros() as u64;
+
+fn default_wake_announced_spin_us() -> u64 {
+    DEFAULT_WAKE_ANNOUNCED_SPIN_US
+}
+
+fn is_default_wake_announced_spin_us(v: &u64) -> bool {
+    *v == DEFAULT_WAKE_ANNOUNCED_SPIN_US
+}
 
 fn default_wake_spin_us() -> u64 {
     DEFAULT_WAKE_SPIN_US
@@ -149,6 +170,7 @@ impl GraphSection {
             prefix: prefix.into(),
             episode,
             wake_spin_us: DEFAULT_WAKE_SPIN_US,
+            wake_announced_spin_us: DEFAULT_WAKE_ANNOUNCED_SPIN_US,
         }
     }
 
@@ -157,10 +179,18 @@ impl GraphSection {
         Duration::from_micros(self.wake_spin_us)
     }
 
+    /// The spin for an announced publication of the wake-up waits (`wake_announced_spin_us`).
+    pub fn wake_announced_spin(&self) -> Duration {
+        Duration::from_micros(self.wake_announced_spin_us)
+    }
+
     /// The process's iceoryx2 node `name` on this run's prefix, its wake-up waits spinning for
-    /// [`GraphSection::wake_spin`]: how every process of the graph makes its node.
+    /// [`GraphSection::wake_spin`] and [`GraphSection::wake_announced_spin`]: how every process
+    /// of the graph makes its node.
     pub fn node(&self, name: &str) -> Result<GraphNode, GraphError> {
-        Ok(GraphNode::new(&self.prefix, name)?.with_wake_spin(self.wake_spin()))
+        Ok(GraphNode::new(&self.prefix, name)?
+            .with_wake_spin(self.wake_spin())
+            .with_wake_announced_spin(self.wake_announced_spin()))
     }
 }
 
@@ -497,6 +527,15 @@ impl GraphConfig {
                 ),
             ));
         }
+        if self.graph.wake_announced_spin_us > MAX_WAKE_SPIN_US {
+            return Err(invalid(
+                "graph.wake_announced_spin_us",
+                format!(
+                    "is {}: must be 0 to {MAX_WAKE_SPIN_US} µs (a tenth of a wake-up tick; 0 blocks again)",
+                    self.graph.wake_announced_spin_us
+                ),
+            ));
+        }
         let r = &self.rt_loop;
         if !(r
             .second_view
@@ -761,6 +800,37 @@ pub(crate) mod tests {
         .unwrap_err()
         .to_string();
         assert!(e.contains("wake_spin_us") || e.contains("-5"), "{e}");
+    }
+
+    #[test]
+    fn the_announced_spin_defaults_round_trips_reaches_the_node_and_is_bounded() {
+        let path = Path::new("/run/graph.toml");
+        let text = toml::to_string_pretty(&sample()).unwrap();
+        assert!(!text.contains("wake_announced_spin_us"), "{text}");
+        let back = GraphConfig::from_toml_str(&text, path).unwrap();
+        assert_eq!(
+            back.graph.wake_announced_spin(),
+            dlo_ipc::wake::DEFAULT_ANNOUNCED_SPIN
+        );
+        let mut config = sample();
+        config.graph.prefix = format!("dlo_cfg_announce_{}_", std::process::id());
+        config.graph.wake_announced_spin_us = 250;
+        let text = toml::to_string_pretty(&config).unwrap();
+        let back = GraphConfig::from_toml_str(&text, path).unwrap();
+        let node = back.graph.node("announce").unwrap();
+        assert_eq!(node.wake_announced_spin(), Duration::from_micros(250));
+        assert_eq!(node.wake_spin(), dlo_ipc::wake::DEFAULT_SPIN);
+        drop(node);
+        dlo_ipc::graph::cleanup(&config.graph.prefix).unwrap();
+        config.graph.wake_announced_spin_us = MAX_WAKE_SPIN_US + 1;
+        let text = toml::to_string_pretty(&config).unwrap();
+        let e = GraphConfig::from_toml_str(&text, path)
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            "/run/graph.toml: `graph.wake_announced_spin_us` is 1001: must be 0 to 1000 µs (a tenth of a wake-up tick; 0 blocks again)"
+        );
     }
 
     #[test]

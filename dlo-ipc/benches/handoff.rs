@@ -1,6 +1,7 @@
 //! The frame hand-off benchmark: how long it takes to hand a camera frame (RGB8 pixels behind a
 //! real [`FrameHeader`]) from the camera process to the perception-worker, for frame sizes from
-//! 64×48 to 1920×1080, over three transports (iceoryx2 polled, woken and spun before blocking), in one run:
+//! 64×48 to 1920×1080, over three transports (iceoryx2 — polled, woken, spun before blocking,
+//! idle between frames and announced —, crossbeam and memcpy), in one run:
 //!
 //! ```text
 //! cargo bench -p dlo-ipc --bench handoff -- [--out DIR] [--iterations N] [--warmup N] [--spin-us N]
@@ -48,6 +49,14 @@
 //!   next frame is sent once the producer has written it after the previous acknowledgement
 //!   (the `iceoryx2_producer` time), so sizes whose write takes longer than the spin fall back
 //!   to the woken figure. Measured after the `iceoryx2_woken` frames, on the same service.
+//! * `iceoryx2_idle` — waited for as `iceoryx2_spun`, but the producer pauses 2 ms
+//!   (`dlo_ipc::handoff::IDLE_GAP`) after each acknowledgement, so the consumer has blocked in the
+//!   kernel when the frame comes: the graph's case, whose frames come tens of milliseconds apart.
+//! * `iceoryx2_announced` — as `iceoryx2_idle`, the producer announcing each frame
+//!   (`dlo_ipc::Notify::announce`) before its 2 ms of production, as the graph's camera does
+//!   before it renders: the consumer learns the delay from an announcement to its frame and
+//!   blocks until shortly before the next one is due, then polls for it (`dlo_ipc::wake`, "An
+//!   announced publication"; the window is `dlo_ipc::wake::DEFAULT_ANNOUNCED_SPIN` either side).
 //! * `crossbeam` — two threads of one process and a bounded `crossbeam-channel` carrying the
 //!   header and a `Box<[u8]>` frame from a pool of two, recycled through a return channel (no
 //!   allocation in the loop). From the stamp right before `send()` to the stamp right after the
@@ -122,14 +131,18 @@ enum Transport {
     Iceoryx2LoanSend,
     Iceoryx2Woken,
     Iceoryx2Spun,
+    Iceoryx2Idle,
+    Iceoryx2Announced,
     Crossbeam,
     Memcpy,
 }
 
-const TRANSPORTS: [Transport; 7] = [
+const TRANSPORTS: [Transport; 9] = [
     Transport::Iceoryx2,
     Transport::Iceoryx2Woken,
     Transport::Iceoryx2Spun,
+    Transport::Iceoryx2Idle,
+    Transport::Iceoryx2Announced,
     Transport::Iceoryx2Producer,
     Transport::Iceoryx2LoanSend,
     Transport::Crossbeam,
@@ -144,6 +157,8 @@ impl Transport {
             Transport::Iceoryx2LoanSend => "iceoryx2_loan_send",
             Transport::Iceoryx2Woken => "iceoryx2_woken",
             Transport::Iceoryx2Spun => "iceoryx2_spun",
+            Transport::Iceoryx2Idle => "iceoryx2_idle",
+            Transport::Iceoryx2Announced => "iceoryx2_announced",
             Transport::Crossbeam => "crossbeam",
             Transport::Memcpy => "memcpy",
         }
@@ -199,10 +214,12 @@ type ConsumerCommand<'a> = &'a dyn Fn(&[String]) -> Command;
 
 /// Measures the iceoryx2 hand-off for every size of `plan` ([`handoff::measure_iceoryx2`],
 /// shared with the ros-adapter's transport benchmark), with the consumer process started by
-/// `command`: five measurements per size (`iceoryx2`, `iceoryx2_producer`,
+/// `command`: seven measurements per size (`iceoryx2`, `iceoryx2_producer`,
 /// `iceoryx2_loan_send` from the first `plan.frames()` frames, the consumer spinning;
 /// `iceoryx2_woken` from as many more, the consumer blocked on the wake-up event;
-/// `iceoryx2_spun` from as many more, the consumer polling the event for `plan.spin` first).
+/// `iceoryx2_spun` from as many more, the consumer polling the event for `plan.spin` first;
+/// `iceoryx2_idle` and `iceoryx2_announced` from as many more each, every frame after a pause,
+/// the second part announced).
 fn measure_iceoryx2(
     plan: &Plan,
     prefix: &str,
@@ -210,7 +227,7 @@ fn measure_iceoryx2(
 ) -> anyhow::Result<Vec<Measurement>> {
     let samples =
         handoff::measure_iceoryx2(&plan.sizes, plan.frames(), plan.spin, prefix, command)?;
-    let mut results = Vec::with_capacity(5 * samples.len());
+    let mut results = Vec::with_capacity(7 * samples.len());
     for s in samples {
         for (transport, ns) in [
             (Transport::Iceoryx2, &s.handoff_ns),
@@ -218,6 +235,8 @@ fn measure_iceoryx2(
             (Transport::Iceoryx2LoanSend, &s.loan_send_ns),
             (Transport::Iceoryx2Woken, &s.woken_ns),
             (Transport::Iceoryx2Spun, &s.spun_ns),
+            (Transport::Iceoryx2Idle, &s.idle_ns),
+            (Transport::Iceoryx2Announced, &s.announced_ns),
         ] {
             let mut m = Measurement::new(transport, s.size)?;
             for (index, ns) in ns.iter().enumerate() {

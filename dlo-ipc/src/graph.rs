@@ -13,7 +13,7 @@ use iceoryx2::node::{Node, NodeState, NodeView};
 use iceoryx2::prelude::*;
 use iceoryx2::service::ipc;
 
-use crate::wake::{DEFAULT_SPIN, MAX_SPIN};
+use crate::wake::{DEFAULT_ANNOUNCED_SPIN, DEFAULT_SPIN, MAX_SPIN};
 use crate::Iceoryx2Error;
 
 /// Setting up the node failed.
@@ -63,6 +63,8 @@ pub struct GraphNode {
     pub name: String,
     /// How long the wake-up waits of its ports spin before they block ([`crate::wake`]).
     wake_spin: Duration,
+    /// How long they poll for an announced publication ([`crate::wake`]).
+    wake_announced_spin: Duration,
 }
 
 impl GraphNode {
@@ -87,6 +89,7 @@ impl GraphNode {
             prefix: prefix.to_string(),
             name: name.to_string(),
             wake_spin: DEFAULT_SPIN,
+            wake_announced_spin: DEFAULT_ANNOUNCED_SPIN,
         })
     }
 
@@ -102,6 +105,21 @@ impl GraphNode {
     /// The spin before blocking of the wake-up listeners made on this node.
     pub fn wake_spin(&self) -> Duration {
         self.wake_spin
+    }
+
+    /// This node with `spin` as the spin for an announced publication of the wake-up
+    /// listeners made on it afterwards (clamped to [`MAX_SPIN`]; default
+    /// [`DEFAULT_ANNOUNCED_SPIN`]). A listener can still be given its own
+    /// ([`crate::WakeOn::with_announced_spin`]).
+    #[must_use]
+    pub fn with_wake_announced_spin(mut self, spin: Duration) -> Self {
+        self.wake_announced_spin = spin.min(MAX_SPIN);
+        self
+    }
+
+    /// The spin for an announced publication of the wake-up listeners made on this node.
+    pub fn wake_announced_spin(&self) -> Duration {
+        self.wake_announced_spin
     }
 }
 

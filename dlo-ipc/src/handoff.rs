@@ -24,6 +24,14 @@
 //!   [`crate::wake::DEFAULT_SPIN`]) before it blocks. The producer writes each frame after the
 //!   consumer's acknowledgement of the previous one, so whether a frame comes within the spin
 //!   depends on how long its write takes (tens of µs at 640 × 480, more at larger sizes).
+//! * `idle_ns` — as many frames again, waited for as `spun_ns`, but the producer pauses
+//!   [`IDLE_GAP`] (the frame's production) after each acknowledgement before it loans the
+//!   next frame, so the consumer has blocked in the kernel when the frame comes: the graph's
+//!   frames, which come tens of milliseconds apart.
+//! * `announced_ns` — as `idle_ns`, with the producer announcing each frame
+//!   ([`crate::Notify::announce`]) before its production, as the graph's camera does: the
+//!   consumer learns the delay from announcement to frame and polls for the frame from shortly
+//!   before it is due (`crate::wake`, "An announced publication").
 //!
 //! The consumer checks each frame's header, length, first and last byte (never the whole
 //! frame) and exits when it has acknowledged every frame, when the producer is gone, or after
@@ -127,6 +135,41 @@ const ACKS: ServiceSpec = ServiceSpec {
 pub const PEER_TIMEOUT: Duration = Duration::from_secs(30);
 /// Empty polls between two looks at the peer process and the deadline.
 const POLLS_PER_CHECK: u32 = 4096;
+
+/// The producer's pause before each frame of the `idle` and `announced` parts (the frame's
+/// production): longer than any spin ([`crate::wake::MAX_SPIN`]), so the consumer has blocked
+/// when the frame comes, unless it expects the frame.
+pub const IDLE_GAP: Duration = Duration::from_millis(2);
+
+/// The parts of a size's frames, in the order they are sent; each part is one count of frames.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Part {
+    /// The consumer polls its subscriber.
+    Polled,
+    /// The consumer blocks on the wake-up event at once.
+    Woken,
+    /// The consumer spins first, the producer sends the next frame when it has written it.
+    Spun,
+    /// The consumer spins first, the producer pauses [`IDLE_GAP`] before each frame.
+    Idle,
+    /// As [`Part::Idle`], the producer announcing each frame before it writes it.
+    Announced,
+}
+
+const PARTS: [Part; 5] = [
+    Part::Polled,
+    Part::Woken,
+    Part::Spun,
+    Part::Idle,
+    Part::Announced,
+];
+
+impl Part {
+    /// The part frame `index` of `per_part` frames per part belongs to.
+    fn of(index: usize, per_part: usize) -> Part {
+        PARTS[(index / per_part.max(1)).min(PARTS.len() - 1)]
+    }
+}
 
 /// The hand-off failed.
 #[derive(Debug, thiserror::Error)]
@@ -261,8 +304,8 @@ type AckSubscriber = Subscriber<ipc::Service, Ack, ()>;
 pub struct ConsumerPlan {
     /// The run's iceoryx2 prefix.
     pub prefix: String,
-    /// Sizes in the order the producer sends them, with the number of frames of each (a
-    /// third of them polled, a third woken, a third spun).
+    /// Sizes in the order the producer sends them, with the number of frames of each (a fifth
+    /// of them for each part: polled, woken, spun, idle, announced).
     pub frames: Vec<(FrameSize, usize)>,
     /// The spin before blocking of the spun third.
     pub spin: Duration,
@@ -334,9 +377,10 @@ impl ConsumerPlan {
 }
 
 /// The consumer process: opens every frame service, acknowledges readiness, then receives and
-/// acknowledges every planned frame (the first third of each size's frames polled, the second
-/// waited for on the wake-up event without a spin, the last with the plan's spin). Leaves early, with an error, when the producer
-/// process is gone or nothing arrives for [`PEER_TIMEOUT`].
+/// acknowledges every planned frame (the first fifth of each size's frames polled, the second
+/// waited for on the wake-up event without a spin, the rest with the plan's spin: the spun,
+/// idle and announced parts). Leaves early, with an error, when the producer process is gone
+/// or nothing arrives for [`PEER_TIMEOUT`].
 pub fn run_consumer(plan: &ConsumerPlan) -> Result<(), HandoffError> {
     let parent = std::os::unix::process::parent_id();
     let node = GraphNode::new(&plan.prefix, "handoff-consumer")?;
@@ -354,21 +398,17 @@ pub fn run_consumer(plan: &ConsumerPlan) -> Result<(), HandoffError> {
             .subscriber_builder()
             .create()
             .map_err(|e| PortError::create(&spec, "subscriber", e))?;
-        let wake = WakeOn::new(&node, &spec)?;
+        let wake = WakeOn::new(&node, &spec)?.with_spin(plan.spin);
         subscribers.push((service, subscriber, wake));
     }
     send_ack(&ack_publisher, Ack::new(AckStatus::Ready, 0, 0))?;
 
     for ((size, count), (_, subscriber, wake)) in plan.frames.iter().zip(&subscribers) {
         let spec = size.spec();
-        let third = *count as u64 / 3;
+        let per_part = *count / PARTS.len();
         for frame_id in 0..*count as u64 {
-            let woken = frame_id >= third;
-            let spin = if frame_id >= 2 * third {
-                plan.spin
-            } else {
-                Duration::ZERO
-            };
+            let part = Part::of(frame_id as usize, per_part);
+            let woken = part != Part::Polled;
             let deadline = Deadline::after(PEER_TIMEOUT);
             let mut polls = 0u32;
             let sample = loop {
@@ -378,8 +418,12 @@ pub fn run_consumer(plan: &ConsumerPlan) -> Result<(), HandoffError> {
                 {
                     break sample;
                 }
-                if woken {
-                    wake.wait_spinning(PEER_TIMEOUT, spin)?;
+                if part == Part::Woken {
+                    wake.wait_spinning(PEER_TIMEOUT, Duration::ZERO)?;
+                    polls = POLLS_PER_CHECK - 1;
+                } else if woken {
+                    // As the graph's readers wait: polling shared memory, not the socket.
+                    wake.wait_for(PEER_TIMEOUT, || subscriber.has_samples().unwrap_or(true))?;
                     polls = POLLS_PER_CHECK - 1;
                 }
                 polls += 1;
@@ -535,11 +579,17 @@ pub struct Iceoryx2Samples {
     pub woken_ns: Vec<u64>,
     /// `send()` to `receive()`, the consumer polling the event for the spin, then blocking.
     pub spun_ns: Vec<u64>,
+    /// `send()` to `receive()`, waited for as `spun_ns`, each frame [`IDLE_GAP`] after the
+    /// previous acknowledgement.
+    pub idle_ns: Vec<u64>,
+    /// As `idle_ns`, each frame announced before its loan.
+    pub announced_ns: Vec<u64>,
 }
 
-/// Measures the iceoryx2 hand-off of `frames` frames per size (and as many more woken, and as
-/// many more woken after spinning for `spin`), the consumer process started by `command` with
-/// the `--consumer` arguments it is given, on `prefix` (the caller cleans it up).
+/// Measures the iceoryx2 hand-off of `frames` frames per size (and as many more for each of the
+/// woken, spun, idle and announced parts, the consumer spinning for `spin` in the last three;
+/// see the module docs), the consumer process started by `command` with the `--consumer`
+/// arguments it is given, on `prefix` (the caller cleans it up).
 pub fn measure_iceoryx2(
     sizes: &[FrameSize],
     frames: usize,
@@ -570,7 +620,7 @@ pub fn measure_iceoryx2(
 
     let consumer_plan = ConsumerPlan {
         prefix: prefix.to_string(),
-        frames: sizes.iter().map(|s| (*s, 3 * frames)).collect(),
+        frames: sizes.iter().map(|s| (*s, PARTS.len() * frames)).collect(),
         spin,
     };
     let child = command(&consumer_plan.to_args())
@@ -600,11 +650,21 @@ pub fn measure_iceoryx2(
             loan_send_ns: Vec::with_capacity(frames),
             woken_ns: Vec::with_capacity(frames),
             spun_ns: Vec::with_capacity(frames),
+            idle_ns: Vec::with_capacity(frames),
+            announced_ns: Vec::with_capacity(frames),
         };
         let bytes = size.bytes();
-        for frame in 0..3 * frames {
+        for frame in 0..PARTS.len() * frames {
             let frame_id = frame as u64;
-            let woken_third = frame >= frames;
+            let part = Part::of(frame, frames);
+            // The frame's production (a camera's exposure and read-out, a renderer's shading),
+            // announced before it starts in the announced part.
+            if part == Part::Announced {
+                notify.announce();
+            }
+            if matches!(part, Part::Idle | Part::Announced) {
+                std::thread::sleep(IDLE_GAP);
+            }
             let loan_ns = monotonic_ns();
             let mut sample = publisher
                 .loan_slice_uninit(bytes)
@@ -617,7 +677,7 @@ pub fn measure_iceoryx2(
             sample
                 .send()
                 .map_err(|e| PortError::transfer(&spec, "send", e))?;
-            if woken_third {
+            if part != Part::Polled {
                 notify.notify();
             }
             let sent_ns = monotonic_ns();
@@ -649,13 +709,24 @@ pub fn measure_iceoryx2(
                 }
                 s => return Err(HandoffError::Frame(format!("unexpected ack status {s}"))),
             }
-            if frame >= 2 * frames {
-                samples.spun_ns.push(ack.latency_ns);
-                continue;
-            }
-            if woken_third {
-                samples.woken_ns.push(ack.latency_ns);
-                continue;
+            match part {
+                Part::Polled => {}
+                Part::Woken => {
+                    samples.woken_ns.push(ack.latency_ns);
+                    continue;
+                }
+                Part::Spun => {
+                    samples.spun_ns.push(ack.latency_ns);
+                    continue;
+                }
+                Part::Idle => {
+                    samples.idle_ns.push(ack.latency_ns);
+                    continue;
+                }
+                Part::Announced => {
+                    samples.announced_ns.push(ack.latency_ns);
+                    continue;
+                }
             }
             samples.handoff_ns.push(ack.latency_ns);
             samples.producer_ns.push(sent_ns - loan_ns);

@@ -33,6 +33,28 @@
 //! for a [`TICK`]) blocks at once until its next publication, so a reader idling for seconds
 //! costs no spinning at all, and a busy one at most one spin per publication.
 //!
+//! # An announced publication
+//! A spin after the previous publication does not help a reader whose publications come tens
+//! of milliseconds apart (the graph's frames): it has blocked long before the next one, and the
+//! kernel's wake-up (60–90 µs at the median on this project's 2-core VM after an idle pause,
+//! 150–200 µs at the p99) lies inside every hand-off. A publisher that knows a publication is
+//! coming *announces* it ([`Notify::announce`]) when its production starts: the camera before
+//! it renders or copies a frame, the perception-worker before it writes a mask. A reader
+//! remembers, per port, how long its last [`DELAYS`] announcements took to be published, blocks
+//! until the median of those delays less the port's announced spin ([`WakeOn::with_announced_spin`],
+//! [`GraphNode::wake_announced_spin`], by default [`DEFAULT_ANNOUNCED_SPIN`], at most [`MAX_SPIN`])
+//! and polls from then on until as long after it; a publication outside that window is seen as
+//! before, by the kernel's wake-up. The blocking part waits in `ppoll` on the listener's socket,
+//! whose timer is precise (iceoryx2's `timed_wait` rounds to whole timer ticks, milliseconds).
+//! A reader that can tell from shared memory whether its sample is there ([`WakeOn::wait_for`]
+//! with the subscriber's `has_samples`) polls that instead of the socket, so a publication is
+//! seen within a poll of shared memory rather than of a system call.
+//!
+//! What it costs: at most twice the announced spin of polling per announced publication, none
+//! for an idle graph (nothing is announced). An announcement whose publication never comes
+//! stays pending until the next publication or announcement after its window. An
+//! announcement and a publication taken by the same poll count as the publication.
+//!
 //! ```
 //! use std::time::Duration;
 //! use dlo_ipc::{GraphNode, Notify, WakeOn};
@@ -57,7 +79,8 @@ use std::time::Duration;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::{
-    CallbackProgression, SignalHandlingMode, WaitSet, WaitSetBuilder, WaitSetGuard,
+    CallbackProgression, EventId, FileDescriptorBased, SignalHandlingMode, WaitSet, WaitSetBuilder,
+    WaitSetGuard,
 };
 use iceoryx2::service::ipc;
 use shm_schema::services::{self, ServiceSpec};
@@ -123,6 +146,38 @@ pub const DEFAULT_SPIN: Duration = Duration::from_micros(50);
 /// a noticeable share of a core polling, and a longer wait is what blocking is for.
 pub const MAX_SPIN: Duration = Duration::from_millis(1);
 
+/// How long a reader polls for an announced publication unless its node or port says
+/// otherwise (see the module docs, "An announced publication"): [`MAX_SPIN`], longer than the
+/// camera's write of a 1280 × 960 frame (≈ 0.75 ms). The spin ends when the publication comes.
+pub const DEFAULT_ANNOUNCED_SPIN: Duration = MAX_SPIN;
+
+/// The event of a publication ([`Notify::notify`]).
+const SENT: EventId = EventId::new(0);
+
+/// The event of a publication to come ([`Notify::announce`]).
+const ANNOUNCED: EventId = EventId::new(1);
+
+/// What one look at a listener found.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+struct Seen {
+    /// A publication was notified.
+    sent: bool,
+    /// A publication was announced.
+    announced: bool,
+    /// A signal interrupted the wait.
+    interrupted: bool,
+}
+
+impl Seen {
+    fn take(&mut self, id: EventId) {
+        if id == ANNOUNCED {
+            self.announced = true;
+        } else {
+            self.sent = true;
+        }
+    }
+}
+
 /// The notifier of one service's wake-up event: held by a publisher of the service.
 #[derive(Debug)]
 pub struct Notify {
@@ -143,7 +198,16 @@ impl Notify {
     /// see the sample at their next timeout instead.
     pub fn notify(&self) {
         // Ignored on purpose, see above: the wake-up is a latency hint, never the data path.
-        let _ = self.notifier.notify();
+        let _ = self.notifier.notify_with_custom_event_id(SENT);
+    }
+
+    /// Tells the readers of the service that a publication follows within their announced
+    /// spin (at most [`MAX_SPIN`]; call it right before writing a large sample into its loan),
+    /// so that a blocked reader is awake and polling when it comes (the module docs, "An
+    /// announced publication"). The publication is notified as always ([`Notify::notify`]).
+    /// A failure is ignored, as [`Notify::notify`]'s is.
+    pub fn announce(&self) {
+        let _ = self.notifier.notify_with_custom_event_id(ANNOUNCED);
     }
 }
 
@@ -154,13 +218,41 @@ pub struct WakeOn {
     service: &'static str,
     /// How long a wait polls before it blocks (at most [`MAX_SPIN`]).
     spin: Duration,
+    /// The half-width of the polling window around an announced publication (at most
+    /// [`MAX_SPIN`]).
+    announced_spin: Duration,
     /// Whether the last wait ended by a publication, so that the next one spins first.
     active: Cell<bool>,
+    /// When the pending announcement was seen ([`monotonic_ns`]), while one is.
+    announced_at: Cell<Option<u64>>,
+    /// The last [`DELAYS`] delays from an announcement to its publication (ns), as seen here.
+    delays: Cell<[u64; DELAYS]>,
+    /// How many of `delays` hold a delay, and where the next goes.
+    delays_len: Cell<usize>,
+    delays_next: Cell<usize>,
+    /// Publications seen while polling and while blocked (the effect of the spins).
+    polled: Cell<u64>,
+    blocked: Cell<u64>,
+    /// `ready` reported a publication whose notification had not come yet: that notification
+    /// is not another publication.
+    owed: Cell<bool>,
+}
+
+/// How many announcement → publication delays a port remembers for its prediction.
+const DELAYS: usize = 5;
+
+/// With a `ready` check ([`WakeOn::wait_for`]), a poll looks at the listener's socket once in
+/// this many polls (to consume notifications and see announcements).
+pub const SOCKET_EVERY: u32 = 1024;
+
+fn nanos(d: Duration) -> u64 {
+    u64::try_from(d.as_nanos()).unwrap_or(u64::MAX)
 }
 
 impl WakeOn {
     /// Opens (or creates) the wake-up event of `spec` on `node`'s prefix and its listener; its
-    /// waits spin for the node's [`GraphNode::wake_spin`] before they block.
+    /// waits spin for the node's [`GraphNode::wake_spin`] before they block, and for its
+    /// [`GraphNode::wake_announced_spin`] around an announced publication.
     pub fn new(node: &GraphNode, spec: &ServiceSpec) -> Result<Self, WakeError> {
         let listener = open(node, spec)?
             .listener_builder()
@@ -170,7 +262,15 @@ impl WakeOn {
             listener,
             service: spec.name,
             spin: node.wake_spin(),
+            announced_spin: node.wake_announced_spin(),
             active: Cell::new(true),
+            announced_at: Cell::new(None),
+            delays: Cell::new([0; DELAYS]),
+            delays_len: Cell::new(0),
+            delays_next: Cell::new(0),
+            polled: Cell::new(0),
+            blocked: Cell::new(0),
+            owed: Cell::new(false),
         })
     }
 
@@ -187,6 +287,57 @@ impl WakeOn {
         self.spin
     }
 
+    /// This port with its own polling window for an announced publication: it polls from
+    /// `spin` before the predicted publication to `spin` after it (clamped to [`MAX_SPIN`];
+    /// zero: an announcement changes nothing, the wait blocks until the publication).
+    #[must_use]
+    pub fn with_announced_spin(mut self, spin: Duration) -> Self {
+        self.announced_spin = spin.min(MAX_SPIN);
+        self
+    }
+
+    /// The half-width of this port's polling window around an announced publication.
+    pub fn announced_spin(&self) -> Duration {
+        self.announced_spin
+    }
+
+    /// How many publications this port's waits saw while polling (in the spin after a
+    /// publication or in an announced publication's window), and how many while blocked (the
+    /// kernel woke it): what the spins achieve on this port.
+    pub fn publications_seen(&self) -> (u64, u64) {
+        (self.polled.get(), self.blocked.get())
+    }
+
+    /// The delay from an announcement to its publication this port expects (ns): the median
+    /// of the last [`DELAYS`]; `None` before the first.
+    fn predicted_delay(&self) -> Option<u64> {
+        let len = self.delays_len.get();
+        if len == 0 {
+            return None;
+        }
+        let mut d = self.delays.get();
+        d[..len].sort_unstable();
+        Some(if len % 2 == 1 {
+            d[len / 2]
+        } else {
+            d[len / 2 - 1] / 2 + d[len / 2] / 2
+        })
+    }
+
+    /// The polling window (ns, from and until) of the pending announcement, if one is.
+    fn window(&self) -> Option<(u64, u64)> {
+        let at = self.announced_at.get()?;
+        let half = nanos(self.announced_spin);
+        Some(match self.predicted_delay() {
+            Some(d) => (
+                at.saturating_add(d).saturating_sub(half),
+                at.saturating_add(d).saturating_add(half),
+            ),
+            // No delay seen yet: poll at once, as long as the window is wide.
+            None => (at, at.saturating_add(half)),
+        })
+    }
+
     /// Waits until a publisher of the service notifies, `timeout` passes, or [`TICK`] passes,
     /// whichever is first, and consumes every notification that has arrived. An interrupting
     /// signal ends the wait early (the caller looks at the stop flag). `true`: woken by a
@@ -194,8 +345,9 @@ impl WakeOn {
     /// itself does not).
     ///
     /// It first polls for the port's [`spin`](Self::spin) (never beyond `timeout`), if the
-    /// previous wait ended by a notification, and blocks only when nothing came meanwhile (see
-    /// the module docs).
+    /// previous wait ended by a notification, and blocks only when nothing came meanwhile. After
+    /// an announcement ([`Notify::announce`]) it blocks until shortly before the publication
+    /// is due and polls from then on (see the module docs, "An announced publication").
     pub fn wait(&self, timeout: Duration) -> Result<bool, WakeError> {
         self.wait_spinning(timeout, self.spin)
     }
@@ -203,49 +355,183 @@ impl WakeOn {
     /// [`WakeOn::wait`] with `spin` (clamped to [`MAX_SPIN`]) instead of the port's spin for
     /// this one wait.
     pub fn wait_spinning(&self, timeout: Duration, spin: Duration) -> Result<bool, WakeError> {
-        let timeout = timeout.min(TICK);
-        let spin = if self.active.get() {
-            timeout.min(spin).min(MAX_SPIN)
-        } else {
-            Duration::ZERO
-        };
-        if self.spin_for(spin)? {
-            return Ok(true);
-        }
-        let woken = match self.listener.timed_wait(|_| {}, timeout - spin) {
-            Ok(n) => n > 0,
-            Err(ListenerWaitError::InterruptSignal) => false,
-            Err(e) => return Err(self.failed(e)),
-        };
-        self.active.set(woken);
-        Ok(woken)
+        self.wait_until_ready(timeout, spin, None)
     }
 
-    /// Polls the listener for up to `spin`; `true` when a notification came (consumed).
-    fn spin_for(&self, spin: Duration) -> Result<bool, WakeError> {
-        if spin.is_zero() {
-            return Ok(false);
-        }
-        let spin_ns = u64::try_from(spin.as_nanos()).unwrap_or(u64::MAX);
+    /// [`WakeOn::wait`] for a reader that can tell cheaply whether its sample is there
+    /// (`ready`, e.g. its subscriber's `has_samples`, which reads shared memory): while it
+    /// polls, it asks `ready` instead of the listener's socket (a system call, 2–5 µs on a
+    /// virtual machine) and looks at the socket only every [`SOCKET_EVERY`] polls, so that a
+    /// publication is seen within a poll of shared memory. `ready` is the truth: when it says
+    /// yes the wait returns `true`, whether or not the notification has come yet (the one
+    /// still to come is then not taken for another publication).
+    pub fn wait_for(
+        &self,
+        timeout: Duration,
+        mut ready: impl FnMut() -> bool,
+    ) -> Result<bool, WakeError> {
+        self.wait_until_ready(timeout, self.spin, Some(&mut ready))
+    }
+
+    fn wait_until_ready(
+        &self,
+        timeout: Duration,
+        spin: Duration,
+        mut ready: Option<&mut dyn FnMut() -> bool>,
+    ) -> Result<bool, WakeError> {
+        let timeout = timeout.min(TICK);
         let start = monotonic_ns();
+        let end = start.saturating_add(nanos(timeout));
+        if self.active.get() && self.announced_at.get().is_none() {
+            let spin = timeout.min(spin).min(MAX_SPIN);
+            if !spin.is_zero() {
+                let seen = self.poll_until(start.saturating_add(nanos(spin)), true, &mut ready)?;
+                if self.saw(seen, true) {
+                    return Ok(true);
+                }
+            }
+        }
         loop {
-            if self.drain()? {
+            let now = monotonic_ns();
+            if now >= end {
+                self.active.set(false);
+                return Ok(false);
+            }
+            let (seen, polling) = match self.window() {
+                Some((from, until)) if now >= from && now < until => {
+                    (self.poll_until(until.min(end), false, &mut ready)?, true)
+                }
+                Some((from, _)) if now < from => (self.block_until(from.min(end))?, false),
+                _ => (self.block_until(end)?, false),
+            };
+            if self.saw(seen, polling) {
                 return Ok(true);
             }
-            if monotonic_ns().saturating_sub(start) >= spin_ns {
+            if seen.interrupted {
+                self.active.set(false);
                 return Ok(false);
+            }
+        }
+    }
+
+    /// Takes what a look at the listener found: `true` for a publication (its delay from the
+    /// pending announcement remembered); an announcement becomes the pending one unless one
+    /// is pending whose window has not passed yet.
+    fn saw(&self, seen: Seen, polling: bool) -> bool {
+        let now = monotonic_ns();
+        if seen.sent {
+            if let Some(at) = self.announced_at.take() {
+                let mut delays = self.delays.get();
+                let next = self.delays_next.get();
+                delays[next] = now.saturating_sub(at);
+                self.delays.set(delays);
+                self.delays_next.set((next + 1) % DELAYS);
+                self.delays_len.set((self.delays_len.get() + 1).min(DELAYS));
+            }
+            let counter = if polling { &self.polled } else { &self.blocked };
+            counter.set(counter.get() + 1);
+            self.active.set(true);
+            return true;
+        }
+        if seen.announced && self.window().is_none_or(|(_, until)| now >= until) {
+            self.announced_at.set(Some(now));
+        }
+        false
+    }
+
+    /// Polls the listener until `until` ([`monotonic_ns`]; once at least), a publication, or
+    /// — when `stop_on_announcement` — an announcement; what it saw (consumed). With `ready`,
+    /// a poll asks it and the listener only every [`SOCKET_EVERY`] polls.
+    fn poll_until(
+        &self,
+        until: u64,
+        stop_on_announcement: bool,
+        ready: &mut Option<&mut dyn FnMut() -> bool>,
+    ) -> Result<Seen, WakeError> {
+        let mut all = Seen::default();
+        let mut polls = 0u32;
+        loop {
+            if let Some(ready) = ready.as_mut() {
+                if ready() {
+                    // Its notification (in the socket, or on its way) is taken by a later
+                    // look, not for another publication; no system call before returning.
+                    self.owed.set(true);
+                    all.sent = true;
+                    return Ok(all);
+                }
+            }
+            if ready.is_none() || polls.is_multiple_of(SOCKET_EVERY) {
+                let seen = self.drain()?;
+                all.sent |= seen.sent;
+                all.announced |= seen.announced;
+                if all.sent || (all.announced && stop_on_announcement) {
+                    return Ok(all);
+                }
+            }
+            polls = polls.wrapping_add(1);
+            if monotonic_ns() >= until {
+                return Ok(all);
             }
             std::hint::spin_loop();
         }
     }
 
-    /// Consumes the notifications that have arrived, without blocking; `true` if there were any.
-    fn drain(&self) -> Result<bool, WakeError> {
-        match self.listener.try_wait(|_| {}) {
-            Ok(n) => Ok(n > 0),
-            Err(ListenerWaitError::InterruptSignal) => Ok(false),
+    /// Blocks until `until` ([`monotonic_ns`]) or a notification; what it saw (consumed).
+    ///
+    /// It waits in `ppoll` on the listener's socket rather than in iceoryx2's `timed_wait`,
+    /// whose timeout is the socket's `SO_RCVTIMEO`: the kernel rounds that up to whole timer
+    /// ticks (a 0.1 ms wait measured 7.5 ms here, a 4 ms one 8 ms), too coarse for a window
+    /// around an announced publication. `ppoll`'s timeout is a high-resolution timer.
+    fn block_until(&self, until: u64) -> Result<Seen, WakeError> {
+        let left = until.saturating_sub(monotonic_ns());
+        let timeout = libc::timespec {
+            tv_sec: libc::time_t::try_from(left / 1_000_000_000).unwrap_or(libc::time_t::MAX),
+            // Below 10⁹, so it fits any `c_long`.
+            tv_nsec: (left % 1_000_000_000) as libc::c_long,
+        };
+        let mut fd = libc::pollfd {
+            // SAFETY: the descriptor is only polled, never closed or read here; the listener
+            // owns it and outlives this call.
+            fd: unsafe { self.listener.file_descriptor().native_handle() },
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        // SAFETY: one valid `pollfd`, a valid timeout, no signal mask.
+        let ready = unsafe { libc::ppoll(&mut fd, 1, &timeout, std::ptr::null()) };
+        if ready < 0 {
+            let error = std::io::Error::last_os_error();
+            if error.kind() == std::io::ErrorKind::Interrupted {
+                return Ok(Seen {
+                    interrupted: true,
+                    ..Seen::default()
+                });
+            }
+            return Err(WakeError::Wait {
+                service: self.service,
+                source: Box::new(error),
+            });
+        }
+        self.drain()
+    }
+
+    /// Consumes the notifications that have arrived, without blocking; what they were.
+    fn drain(&self) -> Result<Seen, WakeError> {
+        let mut seen = Seen::default();
+        match self
+            .listener
+            .try_wait(|activation| seen.take(activation.id))
+        {
+            Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(self.settle(seen)),
             Err(e) => Err(self.failed(e)),
         }
+    }
+
+    /// `seen` less the notification of a publication that `ready` already reported.
+    fn settle(&self, mut seen: Seen) -> Seen {
+        if seen.sent && self.owed.replace(false) {
+            seen.sent = false;
+        }
+        seen
     }
 
     fn failed(&self, e: ListenerWaitError) -> WakeError {
@@ -321,7 +607,9 @@ impl std::fmt::Debug for WakeOnAny<'_> {
 impl WakeOnAny<'_> {
     /// Blocks until a publisher of any of the services notifies, `timeout` passes, or [`TICK`]
     /// passes, whichever is first, and consumes every notification that has arrived on any of
-    /// them. `true`: woken by a notification.
+    /// them. `true`: woken by a notification. An announcement ([`Notify::announce`]) ends the
+    /// wait too, `false`: the caller polls, finds nothing yet and waits again, woken by the
+    /// publication (a set of services is waited on by the recorder, which does not spin).
     pub fn wait(&self, timeout: Duration) -> Result<bool, WakeError> {
         self.set
             .waitset
@@ -335,7 +623,7 @@ impl WakeOnAny<'_> {
             })?;
         let mut woken = false;
         for l in &self.set.listeners {
-            woken |= l.drain()?;
+            woken |= l.drain()?.sent;
         }
         Ok(woken)
     }
@@ -501,6 +789,168 @@ mod tests {
         let woken = (0..100).any(|_| wake.wait(Duration::from_secs(1)).unwrap());
         notifier.join().unwrap();
         woken
+    }
+
+    #[test]
+    fn an_announced_publication_is_awaited_and_an_announcement_alone_is_not_one() {
+        let p = prefix("announce");
+        let a = GraphNode::new(&p, "a").unwrap();
+        let b = GraphNode::new(&p, "b").unwrap();
+        assert_eq!(b.wake_announced_spin(), DEFAULT_ANNOUNCED_SPIN);
+        let notify = Notify::new(&a, &MASKS).unwrap();
+        let wake = WakeOn::new(&b, &MASKS)
+            .unwrap()
+            .with_announced_spin(Duration::from_micros(300));
+        assert_eq!(wake.announced_spin(), Duration::from_micros(300));
+        // Announced and sent before the wait: one publication, taken at once.
+        notify.announce();
+        notify.notify();
+        assert!(wake.wait(Duration::from_secs(5)).unwrap());
+        assert!(!wake.wait(Duration::from_millis(1)).unwrap(), "consumed");
+        assert_eq!(wake.delays_len.get(), 0, "no announcement was pending");
+        // An announcement alone: polled for, then blocked for until the timeout — it is not a
+        // publication, and it stays pending for the publication to come.
+        notify.announce();
+        let t0 = monotonic_ns();
+        assert!(!wake.wait(Duration::from_millis(3)).unwrap());
+        assert!(monotonic_ns() - t0 >= 3_000_000);
+        assert!(wake.announced_at.get().is_some());
+        // The publication: its delay from the announcement is remembered.
+        notify.notify();
+        assert!(wake.wait(Duration::from_secs(5)).unwrap());
+        assert!(wake.announced_at.get().is_none());
+        assert_eq!(wake.delays_len.get(), 1);
+        assert!(wake.predicted_delay().unwrap() >= 3_000_000);
+        // Bounded like the spin.
+        let wake = wake.with_announced_spin(Duration::from_secs(1));
+        assert_eq!(wake.announced_spin(), MAX_SPIN);
+        let c = GraphNode::new(&p, "c")
+            .unwrap()
+            .with_wake_announced_spin(Duration::from_secs(1));
+        assert_eq!(c.wake_announced_spin(), MAX_SPIN);
+        // A wait on several services ends on an announcement without calling it a publication.
+        let set = WakeSet::new(&b, &[MASKS]).unwrap();
+        let any = set.attach().unwrap();
+        notify.announce();
+        assert!(!any.wait(Duration::from_secs(5)).unwrap());
+        notify.notify();
+        assert!(any.wait(Duration::from_secs(5)).unwrap());
+    }
+
+    #[test]
+    fn the_predicted_delay_is_the_median_of_the_last_five() {
+        let p = prefix("median");
+        let b = GraphNode::new(&p, "b").unwrap();
+        let wake = WakeOn::new(&b, &MASKS).unwrap();
+        assert_eq!(wake.predicted_delay(), None);
+        assert_eq!(wake.window(), None, "nothing announced");
+        let push = |d: u64| {
+            wake.announced_at.set(Some(1_000_000_000));
+            let mut delays = wake.delays.get();
+            delays[wake.delays_next.get()] = d;
+            wake.delays.set(delays);
+            wake.delays_next.set((wake.delays_next.get() + 1) % DELAYS);
+            wake.delays_len.set((wake.delays_len.get() + 1).min(DELAYS));
+        };
+        push(10);
+        assert_eq!(wake.predicted_delay(), Some(10));
+        push(30);
+        assert_eq!(wake.predicted_delay(), Some(20));
+        for d in [1_000, 20, 5_000_000, 40] {
+            push(d);
+        }
+        // The last five: 30, 1000, 20, 5e6, 40 → 40; the first is forgotten.
+        assert_eq!(wake.predicted_delay(), Some(40));
+        let half = nanos(DEFAULT_ANNOUNCED_SPIN);
+        assert_eq!(
+            wake.window(),
+            Some((1_000_000_040 - half, 1_000_000_040 + half))
+        );
+    }
+
+    /// A waiter (no spin after a publication; `announced_spin` around an announced one) and
+    /// another thread that publishes `rounds` times: it announces, works `production`
+    /// (busy, so that its time is exact), stamps and notifies. Every wait must return woken,
+    /// never before the stamp; returns the publications seen (polling, blocked).
+    fn announced_from_another_thread(
+        name: &str,
+        announced_spin: Duration,
+        production: Duration,
+        rounds: usize,
+    ) -> (u64, u64) {
+        use std::sync::atomic::{AtomicU64, Ordering};
+        let p = prefix(name);
+        let b = GraphNode::new(&p, "b").unwrap();
+        let wake = WakeOn::new(&b, &CAMERA_FRAMES)
+            .unwrap()
+            .with_spin(Duration::ZERO)
+            .with_announced_spin(announced_spin);
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel::<()>();
+        let (next_tx, next_rx) = std::sync::mpsc::channel::<()>();
+        let stamp = std::sync::Arc::new(AtomicU64::new(u64::MAX));
+        let (p2, stamp2) = (p.clone(), stamp.clone());
+        let publisher = std::thread::spawn(move || {
+            let a = GraphNode::new(&p2, "a").unwrap();
+            let notify = Notify::new(&a, &CAMERA_FRAMES).unwrap();
+            ready_tx.send(()).unwrap();
+            for _ in 0..rounds {
+                if next_rx.recv().is_err() {
+                    return;
+                }
+                // Long enough for the waiter to block.
+                std::thread::sleep(Duration::from_millis(2));
+                notify.announce();
+                let t0 = monotonic_ns();
+                while monotonic_ns() - t0 < nanos(production) {
+                    std::hint::spin_loop();
+                }
+                stamp2.store(monotonic_ns(), Ordering::SeqCst);
+                notify.notify();
+            }
+        });
+        ready_rx.recv().unwrap();
+        for round in 0..rounds {
+            stamp.store(u64::MAX, Ordering::SeqCst);
+            next_tx.send(()).unwrap();
+            let deadline = monotonic_ns() + 5_000_000_000;
+            let mut woken = false;
+            while !woken && monotonic_ns() < deadline {
+                woken = wake.wait(Duration::from_secs(1)).unwrap();
+            }
+            let returned = monotonic_ns();
+            assert!(woken, "{name}: publication {round} was not seen");
+            let stamped = stamp.load(Ordering::SeqCst);
+            assert!(
+                returned >= stamped,
+                "{name}: a wait returned {} ns before publication {round}",
+                stamped.saturating_sub(returned)
+            );
+        }
+        publisher.join().unwrap();
+        wake.publications_seen()
+    }
+
+    #[test]
+    fn an_announced_publication_is_polled_for_when_it_is_due() {
+        // 3 ms of production, a window of ±1 ms around it once one delay is known: the waiter
+        // blocks, wakes before the publication and polls for it. On a loaded machine a wake-up
+        // may come late, so some, not all, must be seen polling.
+        let (polled, blocked) =
+            announced_from_another_thread("announce_due", MAX_SPIN, Duration::from_millis(3), 12);
+        assert_eq!(polled + blocked, 12);
+        assert!(
+            polled >= 1,
+            "none of 12 was seen polling ({blocked} blocked)"
+        );
+        // Without a window an announcement changes nothing: every publication wakes a blocked
+        // wait.
+        let (polled, blocked) = announced_from_another_thread(
+            "announce_none",
+            Duration::ZERO,
+            Duration::from_millis(1),
+            4,
+        );
+        assert_eq!((polled, blocked), (0, 4));
     }
 
     #[test]

@@ -192,7 +192,8 @@ pub fn serve<P: Perception>(
             .receive()
             .map_err(|e| PortError::transfer(&CAMERA_FRAMES, "receive", e))?
         else {
-            on_frames.wait(TICK)?;
+            // Polls shared memory, not the socket, while it spins (`WakeOn::wait_for`).
+            on_frames.wait_for(TICK, || frames.has_samples().unwrap_or(true))?;
             continue;
         };
         let header = *sample.user_header();
@@ -207,6 +208,9 @@ pub fn serve<P: Perception>(
                 expected,
             });
         }
+        // A mask follows this frame: its readers learn how long after this it comes (the
+        // inference) and are polling by then (`dlo_ipc::wake`, "An announced publication").
+        masks_sent.announce();
         // Depth until the DLO is found: the first view that shows it is the anchor.
         let with_depth = summary.found == 0;
         let started_ns = monotonic_ns();

@@ -440,7 +440,8 @@ pub fn run(config: &GraphConfig) -> Result<OptimiserSummary, OptimiserError> {
             .receive()
             .map_err(|e| PortError::transfer(&MASKS, "receive", e))?
         else {
-            on_masks.wait(TICK)?;
+            // Polls shared memory, not the socket, while it spins (`WakeOn::wait_for`).
+            on_masks.wait_for(TICK, || masks.has_samples().unwrap_or(true))?;
             continue;
         };
         let mask_header = *m.user_header();
