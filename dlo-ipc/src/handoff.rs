@@ -152,7 +152,7 @@ enum Part {
     Spun,
     /// The consumer spins first, the producer pauses [`IDLE_GAP`] before each frame.
     Idle,
-    /// As [`Part::Idle`], the producer announcing each frame before it writes it.
+    /// As [`Part::Idle`], the producer announcing each frame before its pause.
     Announced,
 }
 
@@ -307,7 +307,7 @@ pub struct ConsumerPlan {
     /// Sizes in the order the producer sends them, with the number of frames of each (a fifth
     /// of them for each part: polled, woken, spun, idle, announced).
     pub frames: Vec<(FrameSize, usize)>,
-    /// The spin before blocking of the spun third.
+    /// The spin before blocking of the spun, idle and announced parts.
     pub spin: Duration,
 }
 
@@ -582,7 +582,7 @@ pub struct Iceoryx2Samples {
     /// `send()` to `receive()`, waited for as `spun_ns`, each frame [`IDLE_GAP`] after the
     /// previous acknowledgement.
     pub idle_ns: Vec<u64>,
-    /// As `idle_ns`, each frame announced before its loan.
+    /// As `idle_ns`, each frame announced before the producer's pause.
     pub announced_ns: Vec<u64>,
 }
 

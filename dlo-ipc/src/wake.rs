@@ -39,8 +39,9 @@
 //! kernel's wake-up (60–90 µs at the median on this project's 2-core VM after an idle pause,
 //! 150–200 µs at the p99) lies inside every hand-off. A publisher that knows a publication is
 //! coming *announces* it ([`Notify::announce`]) when its production starts: the camera before
-//! it renders or copies a frame, the perception-worker before it writes a mask. A reader
-//! remembers, per port, how long its last [`DELAYS`] announcements took to be published, blocks
+//! it renders or copies a frame, the perception-worker when it has received the frame a mask
+//! will come from (before inference). A reader
+//! remembers, per port, how long its last five announcements took to be published, blocks
 //! until the median of those delays less the port's announced spin ([`WakeOn::with_announced_spin`],
 //! [`GraphNode::wake_announced_spin`], by default [`DEFAULT_ANNOUNCED_SPIN`], at most [`MAX_SPIN`])
 //! and polls from then on until as long after it; a publication outside that window is seen as
