@@ -276,7 +276,7 @@ pub fn serve_recording(
         };
         let mut header = frame.header;
         header.stamp_ns = monotonic_ns();
-        ports.publish(header, frame.truth, frame.pixels.len(), |i| frame.pixels[i])?;
+        ports.publish(header, frame.truth, &frame.pixels)?;
         summary.frames += 1;
     }
     Ok(summary)
@@ -339,14 +339,13 @@ impl Ports {
         Ok(None)
     }
 
-    /// Publishes the camera truth (if any) and then the frame, its `len` pixel bytes written
-    /// straight into the loan by `pixel`.
+    /// Publishes the camera truth (if any) and then the frame, its `pixels` copied into the
+    /// loan in one `memcpy` (rather than by a closure per byte).
     fn publish(
         &self,
         header: FrameHeader,
         truth: Option<SimTruth>,
-        len: usize,
-        pixel: impl Fn(usize) -> u8,
+        pixels: &[u8],
     ) -> Result<(), PortError> {
         if let Some(mut truth) = truth {
             truth.stamp_ns = monotonic_ns();
@@ -357,10 +356,10 @@ impl Ports {
         }
         let mut loan = self
             .frames
-            .loan_slice_uninit(len)
+            .loan_slice_uninit(pixels.len())
             .map_err(|e| PortError::transfer(&CAMERA_FRAMES, "loan", e))?;
         *loan.user_header_mut() = header;
-        loan.write_from_fn(pixel)
+        loan.write_from_slice(pixels)
             .send()
             .map_err(|e| PortError::transfer(&CAMERA_FRAMES, "send", e))?;
         self.frames_sent.notify();
@@ -440,10 +439,11 @@ pub fn serve(
                 0,
             )
         });
-        let pixels = capture.rgb.data();
-        ports.publish(header, camera_truth, pixels.len() * 3, |i| {
-            pixels[i / 3][i % 3]
-        })?;
+        ports.publish(
+            header,
+            camera_truth,
+            bytemuck::cast_slice(capture.rgb.data()),
+        )?;
         summary.frames += 1;
     }
     Ok(summary)
