@@ -177,14 +177,20 @@ impl Mask {
         Some((u0, v0, u1, v1))
     }
 
-    /// The foreground pixels as `(u, v)`, in row-major order.
+    /// The foreground pixels as `(u, v)`, in row-major order. Rows without foreground (most of
+    /// a mask's) are passed over by [`contains_value`]'s `memchr` rather than pixel by pixel.
     pub fn foreground(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
         let w = self.width;
         self.data
-            .iter()
+            .chunks_exact(w.max(1))
             .enumerate()
-            .filter(|(_, &b)| b)
-            .map(move |(i, _)| (i % w, i / w))
+            .filter(|(_, row)| contains_value(row, true))
+            .flat_map(|(v, row)| {
+                row.iter()
+                    .enumerate()
+                    .filter(|(_, &b)| b)
+                    .map(move |(u, _)| (u, v))
+            })
     }
 }
 
@@ -253,6 +259,16 @@ mod tests {
                 (u0, fg[0].1, u1, fg[fg.len() - 1].1)
             });
             proptest::prop_assert_eq!(m.bounding_box(), expected);
+            // The row-skipping foreground is the pixel-by-pixel scan it replaced, in order.
+            let scanned: Vec<(usize, usize)> = m
+                .data()
+                .iter()
+                .enumerate()
+                .filter(|(_, &b)| b)
+                .map(|(i, _)| (i % w, i / w))
+                .collect();
+            proptest::prop_assert_eq!(&fg, &scanned);
+
             proptest::prop_assert_eq!(contains_value(m.data(), true), !fg.is_empty());
             proptest::prop_assert_eq!(contains_value(m.data(), false), fg.len() < w * h);
         }
