@@ -445,35 +445,21 @@ impl BSpline {
             .saturating_sub(1);
         let (lo, hi) = table.spans[k];
         let len = table.cum[k + 1] - table.cum[k];
-        self.solve_in_span(hi, len, s - table.cum[k], total, (lo, 0.0))
-            .0
+        self.solve_in_span(lo, hi, len, s - table.cum[k], total)
     }
 
-    /// Solves `∫_lo^u |g'| = target` for `u ∈ [lo, hi]`, the span `[lo, hi]` of arc length
-    /// `len` (Newton, safeguarded by bisection), starting from `(a0, f0)`, a parameter of the
-    /// span at or before the solution and its `∫_lo^a0 |g'|` (`(lo, 0)`: from the span's
-    /// start). Returns `u` and its `∫_lo^u |g'|`
-    /// as the solver knows it (`target` within `1e-13 · total`).
-    fn solve_in_span(
-        &self,
-        hi: f64,
-        len: f64,
-        target: f64,
-        total: f64,
-        (a0, f0): (f64, f64),
-    ) -> (f64, f64) {
-        if target <= f0 || len <= 0.0 {
-            return (a0, f0);
+    /// Solves `∫_lo^u |g'| = target` for `u ∈ [lo, hi]` (Newton, safeguarded by bisection).
+    fn solve_in_span(&self, lo: f64, hi: f64, len: f64, target: f64, total: f64) -> f64 {
+        if target <= 0.0 || len <= 0.0 {
+            return lo;
         }
         if target >= len {
-            return (hi, len);
+            return hi;
         }
         let tol = 1e-13 * total;
-        let (mut a, mut b) = (a0, hi);
-        // From the span's start (`a0 = lo`, `f0 = 0`) this is `lo + (hi − lo) · target / len`
-        // and `∫_lo^u − target`, bit for bit.
-        let mut u = a0 + (hi - a0) * ((target - f0) / (len - f0));
-        let mut f = f0 + self.integrate_speed(a0, u) - target;
+        let (mut a, mut b) = (lo, hi);
+        let mut u = lo + (hi - lo) * (target / len);
+        let mut f = self.integrate_speed(lo, u) - target;
         for _ in 0..200 {
             if f.abs() <= tol {
                 break;
@@ -500,7 +486,7 @@ impl BSpline {
             };
             u = next;
         }
-        (u, f + target)
+        u
     }
 
     /// Parameter whose arc length from the domain start is `s` (clamped to `[0, L]`; NaN → 0).
@@ -550,76 +536,6 @@ impl BSpline {
         }
         out.push(b);
         out
-    }
-
-    /// [`BSpline::resample_by_arc_length`]'s points found by marching
-    /// ([`BSpline::params_at_increasing_arc_lengths`]): the same count, and the same arc
-    /// lengths to the solver's tolerance (`1e-13` of the length), but not bit for bit the same
-    /// parameters.
-    pub fn march_by_arc_length(&self, spacing: f64) -> Vec<f64> {
-        let (a, b) = self.domain();
-        let table = self.arc_table();
-        let total = table.total();
-        if spacing.is_nan() || spacing <= 0.0 || total <= 0.0 {
-            return vec![a, b];
-        }
-        let spacing = spacing.max(total / (MAX_RESAMPLE - 1) as f64);
-        let end = total * (1.0 - 1e-12);
-        let count = (1..)
-            .take_while(|&k| (k as f64 * spacing) < end && k < MAX_RESAMPLE - 1)
-            .count();
-        let mut out = Vec::with_capacity(count + 2);
-        out.push(a);
-        out.extend(self.march_with_table(&table, (1..=count).map(|k| k as f64 * spacing)));
-        out.push(b);
-        out
-    }
-
-    /// The parameters at `lengths` (arc lengths from the domain start, clamped to `[0, L]`),
-    /// found by marching where they increase: within a span, a length's solve starts from the
-    /// one before it and integrates only the step between them, instead of from the span's
-    /// start again (an adaptive integral over a growing interval per point, which is what
-    /// [`BSpline::params_at_arc_lengths`] does). The same arc lengths to the solver's tolerance
-    /// (`1e-13` of the length), not bit for bit the same parameters.
-    pub fn params_at_increasing_arc_lengths(
-        &self,
-        lengths: impl IntoIterator<Item = f64>,
-    ) -> Vec<f64> {
-        let table = self.arc_table();
-        self.march_with_table(&table, lengths).collect()
-    }
-
-    fn march_with_table<'a>(
-        &'a self,
-        table: &'a ArcTable,
-        lengths: impl IntoIterator<Item = f64> + 'a,
-    ) -> impl Iterator<Item = f64> + 'a {
-        let (a, b) = self.domain();
-        let total = table.total();
-        let nspans = table.spans.len();
-        // The span of the last solve, its parameter and its arc length from the span's start.
-        let mut at: Option<(usize, f64, f64)> = None;
-        lengths.into_iter().map(move |s| {
-            if s.is_nan() || s <= 0.0 || total <= 0.0 {
-                return a;
-            }
-            if s >= total {
-                return b;
-            }
-            let j = table.cum[..nspans]
-                .partition_point(|&c| c <= s)
-                .saturating_sub(1);
-            let (lo, hi) = table.spans[j];
-            let len = table.cum[j + 1] - table.cum[j];
-            let target = s - table.cum[j];
-            let start = match at {
-                Some((span, u, f)) if span == j && f <= target => (u, f),
-                _ => (lo, 0.0),
-            };
-            let (u, f) = self.solve_in_span(hi, len, target, total, start);
-            at = Some((j, u, f));
-            u
-        })
     }
 
     /// `n` parameters equally spaced in arc length, both ends included (`n < 2` is taken as 2).
@@ -1307,42 +1223,6 @@ mod tests {
                 if k + 2 < us.len() {
                     prop_assert!((d - spacing).abs() <= 1e-9, "{d} vs {spacing}");
                 }
-            }
-        }
-
-        #[test]
-        fn marching_finds_the_resampled_arc_lengths(s in arb_spline(), spacing in 0.01f64..0.7) {
-            let marched = s.march_by_arc_length(spacing);
-            let solved = s.resample_by_arc_length(spacing);
-            prop_assert_eq!(marched.len(), solved.len());
-            let (u0, _) = s.domain();
-            let l = s.arc_length();
-            for (k, (m, r)) in marched.iter().zip(&solved).enumerate() {
-                let at_m = s.arc_length_between(u0, *m);
-                let at_r = s.arc_length_between(u0, *r);
-                prop_assert!((at_m - at_r).abs() <= 1e-11 * l.max(1e-300), "point {}: {} vs {}", k, at_m, at_r);
-                if k + 1 < marched.len() {
-                    prop_assert!((at_m - k as f64 * spacing).abs() <= 1e-11 * l, "point {}", k);
-                }
-            }
-        }
-
-        #[test]
-        fn marching_finds_any_lengths_to_the_tolerance(
-            s in arb_spline(),
-            fracs in proptest::collection::vec(-0.2f64..1.2, 1..40),
-        ) {
-            let l = s.arc_length();
-            let mut lengths: Vec<f64> = fracs.iter().map(|f| f * l).collect();
-            // Mostly increasing, as a window's are; a few steps back and the edge cases too.
-            lengths.sort_by(f64::total_cmp);
-            lengths.extend([0.3 * l, 0.0, l, f64::NAN, -1.0, 2.0 * l + 1.0, 0.9 * l]);
-            let marched = s.params_at_increasing_arc_lengths(lengths.iter().copied());
-            let (u0, _) = s.domain();
-            for (u, &len) in marched.iter().zip(&lengths) {
-                let solved = s.param_at_arc_length(len);
-                let (at_m, at_s) = (s.arc_length_between(u0, *u), s.arc_length_between(u0, solved));
-                prop_assert!((at_m - at_s).abs() <= 1e-11 * l.max(1e-300), "at {}: {} vs {}", len, at_m, at_s);
             }
         }
 

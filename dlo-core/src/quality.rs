@@ -201,12 +201,10 @@ pub const BEND_STEP_M: f64 = 0.0005;
 
 /// The tightest bend radius of `spline` (m), of its shape and not of its parametrisation: at
 /// points [`BEND_STEP_M`] apart along the curve, the circle through three neighbours, `s / (2
-/// sin(θ/2))` for the turn `θ` between the two steps. The points are found by marching along
-/// the curve ([`BSpline::march_by_arc_length`]: their arc lengths are exact to `1e-13` of the
-/// length, which moves a radius by far less than a micrometre).
+/// sin(θ/2))` for the turn `θ` between the two steps.
 pub fn min_bend_radius(spline: &BSpline) -> f64 {
     let points: Vec<Point3<f64>> = spline
-        .march_by_arc_length(BEND_STEP_M)
+        .resample_by_arc_length(BEND_STEP_M)
         .into_iter()
         .map(|u| spline.point(u))
         .collect();
@@ -235,15 +233,14 @@ fn bend_radius_over(points: &[Point3<f64>]) -> f64 {
 }
 
 /// The parameters of the part of `spline` within `half_m` of the parameter `u` along its
-/// length, [`BEND_STEP_M`] apart (found by marching, exact to `1e-13` of the length).
+/// length, [`BEND_STEP_M`] apart.
 pub fn window(spline: &BSpline, u: f64, half_m: f64) -> Vec<f64> {
     let (u0, _) = spline.domain();
     let total = spline.arc_length();
     let at = spline.arc_length_between(u0, u);
     let (from, to) = ((at - half_m).max(0.0), (at + half_m).min(total));
     let n = (((to - from) / BEND_STEP_M).ceil() as usize).max(1);
-    spline
-        .params_at_increasing_arc_lengths((0..=n).map(|i| from + (to - from) * i as f64 / n as f64))
+    spline.params_at_arc_lengths((0..=n).map(|i| from + (to - from) * i as f64 / n as f64))
 }
 
 /// The largest angle (degrees) between two views' camera centres seen from `at`.
