@@ -7,7 +7,9 @@
 //!   `Reconstructor::prepare` (remap + thinning + EDTs) of the raw frame;
 //! - `refine_cycle/*`: one refinement cycle against six views, from the spline of the previous
 //!   cycle, per configuration;
-//! - `reconstruct/*`: the whole six-frame `pipeline::reconstruct`, per configuration.
+//! - `reconstruct/*`: the whole six-frame `pipeline::reconstruct`, per configuration;
+//! - `arc_resample/bend_step`: the quality gate's 0.5 mm resampling of `default`'s spline
+//!   (`resample_by_arc_length`), which its bend radius measures.
 //!
 //! Run with `cargo bench -p hsr-sim --bench pipeline`.
 
@@ -134,5 +136,33 @@ fn bench_reconstruct(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench_mask, bench_refine_cycle, bench_reconstruct);
+/// The quality gate's 0.5 mm resampling of the reconstructed spline (`default`), for its bend
+/// radius: one Newton solve per point, each step an adaptive Gauss–Legendre integral.
+fn bench_arc_resample(c: &mut Criterion) {
+    let ep = episode();
+    let clock = MonotonicClock::new();
+    let spline = reconstruct(
+        ep.camera.clone(),
+        &ep.frames,
+        &ep.depth,
+        Config::default_config(),
+        &clock,
+    )
+    .expect("reconstruct")
+    .spline;
+    let step = dlo_core::quality::BEND_STEP_M;
+    let mut group = c.benchmark_group("arc_resample");
+    group.bench_function("bend_step", |bch| {
+        bch.iter(|| black_box(&spline).resample_by_arc_length(step));
+    });
+    group.finish();
+}
+
+criterion_group!(
+    benches,
+    bench_mask,
+    bench_refine_cycle,
+    bench_reconstruct,
+    bench_arc_resample
+);
 criterion_main!(benches);
