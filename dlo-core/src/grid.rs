@@ -178,7 +178,7 @@ impl Mask {
     }
 
     /// The foreground pixels as `(u, v)`, in row-major order. Rows without foreground (most of
-    /// a mask's) are passed over by [`contains_value`]'s `memchr` rather than pixel by pixel.
+    /// a mask's) are passed over by the standard library's `memchr` rather than pixel by pixel.
     pub fn foreground(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
         let w = self.width;
         self.data

@@ -126,9 +126,9 @@ pub struct GraphSection {
         skip_serializing_if = "is_default_wake_spin_us"
     )]
     pub wake_spin_us: u64,
-    /// How long (µs) a wake-up wait polls for a publication its publisher announced, 0 to
-    /// [`MAX_WAKE_SPIN_US`] (default [`DEFAULT_WAKE_ANNOUNCED_SPIN_US`]; 0: block again until
-    /// it comes). See `dlo_ipc::wake`, "An announced publication".
+    /// How long (µs) before and after an announced publication's predicted time a wake-up wait
+    /// polls for it, 0 to [`MAX_WAKE_SPIN_US`] (default [`DEFAULT_WAKE_ANNOUNCED_SPIN_US`]; 0:
+    /// it blocks until the publication). See `dlo_ipc::wake`, "An announced publication".
     #[serde(
         default = "default_wake_announced_spin_us",
         skip_serializing_if = "is_default_wake_announced_spin_us"
@@ -179,7 +179,8 @@ impl GraphSection {
         Duration::from_micros(self.wake_spin_us)
     }
 
-    /// The spin for an announced publication of the wake-up waits (`wake_announced_spin_us`).
+    /// The polling window's half-width around an announced publication
+    /// (`wake_announced_spin_us`).
     pub fn wake_announced_spin(&self) -> Duration {
         Duration::from_micros(self.wake_announced_spin_us)
     }
@@ -531,7 +532,7 @@ impl GraphConfig {
             return Err(invalid(
                 "graph.wake_announced_spin_us",
                 format!(
-                    "is {}: must be 0 to {MAX_WAKE_SPIN_US} µs (a tenth of a wake-up tick; 0 blocks again)",
+                    "is {}: must be 0 to {MAX_WAKE_SPIN_US} µs (a tenth of a wake-up tick; 0: no polling window)",
                     self.graph.wake_announced_spin_us
                 ),
             ));
@@ -829,7 +830,7 @@ pub(crate) mod tests {
             .to_string();
         assert_eq!(
             e,
-            "/run/graph.toml: `graph.wake_announced_spin_us` is 1001: must be 0 to 1000 µs (a tenth of a wake-up tick; 0 blocks again)"
+            "/run/graph.toml: `graph.wake_announced_spin_us` is 1001: must be 0 to 1000 µs (a tenth of a wake-up tick; 0: no polling window)"
         );
     }
 
