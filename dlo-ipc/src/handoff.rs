@@ -709,24 +709,16 @@ pub fn measure_iceoryx2(
                 }
                 s => return Err(HandoffError::Frame(format!("unexpected ack status {s}"))),
             }
-            match part {
-                Part::Polled => {}
-                Part::Woken => {
-                    samples.woken_ns.push(ack.latency_ns);
-                    continue;
-                }
-                Part::Spun => {
-                    samples.spun_ns.push(ack.latency_ns);
-                    continue;
-                }
-                Part::Idle => {
-                    samples.idle_ns.push(ack.latency_ns);
-                    continue;
-                }
-                Part::Announced => {
-                    samples.announced_ns.push(ack.latency_ns);
-                    continue;
-                }
+            let waited = match part {
+                Part::Polled => None,
+                Part::Woken => Some(&mut samples.woken_ns),
+                Part::Spun => Some(&mut samples.spun_ns),
+                Part::Idle => Some(&mut samples.idle_ns),
+                Part::Announced => Some(&mut samples.announced_ns),
+            };
+            if let Some(latencies) = waited {
+                latencies.push(ack.latency_ns);
+                continue;
             }
             samples.handoff_ns.push(ack.latency_ns);
             samples.producer_ns.push(sent_ns - loan_ns);

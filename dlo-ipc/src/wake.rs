@@ -226,11 +226,8 @@ pub struct WakeOn {
     active: Cell<bool>,
     /// When the pending announcement was seen ([`monotonic_ns`]), while one is.
     announced_at: Cell<Option<u64>>,
-    /// The last [`DELAYS`] delays from an announcement to its publication (ns), as seen here.
-    delays: Cell<[u64; DELAYS]>,
-    /// How many of `delays` hold a delay, and where the next goes.
-    delays_len: Cell<usize>,
-    delays_next: Cell<usize>,
+    /// The last delays from an announcement to its publication, as seen here.
+    delays: Cell<Delays>,
     /// Publications seen while polling and while blocked (the effect of the spins).
     polled: Cell<u64>,
     blocked: Cell<u64>,
@@ -241,6 +238,40 @@ pub struct WakeOn {
 
 /// How many announcement → publication delays a port remembers for its prediction.
 const DELAYS: usize = 5;
+
+/// The last [`DELAYS`] announcement → publication delays of a port (ns), oldest overwritten.
+#[derive(Debug, Clone, Copy, Default)]
+struct Delays {
+    values: [u64; DELAYS],
+    /// How many of `values` hold a delay.
+    len: usize,
+    /// Where the next delay goes.
+    next: usize,
+}
+
+impl Delays {
+    fn push(&mut self, delay: u64) {
+        self.values[self.next] = delay;
+        self.next = (self.next + 1) % DELAYS;
+        self.len = (self.len + 1).min(DELAYS);
+    }
+
+    /// The median of the delays held; `None` before the first.
+    fn median(&self) -> Option<u64> {
+        if self.len == 0 {
+            return None;
+        }
+        let mut d = self.values;
+        let d = &mut d[..self.len];
+        d.sort_unstable();
+        let half = self.len / 2;
+        Some(if self.len % 2 == 1 {
+            d[half]
+        } else {
+            d[half - 1] / 2 + d[half] / 2
+        })
+    }
+}
 
 /// With a `ready` check ([`WakeOn::wait_for`]), a poll looks at the listener's socket once in
 /// this many polls (to consume notifications and see announcements).
@@ -266,9 +297,7 @@ impl WakeOn {
             announced_spin: node.wake_announced_spin(),
             active: Cell::new(true),
             announced_at: Cell::new(None),
-            delays: Cell::new([0; DELAYS]),
-            delays_len: Cell::new(0),
-            delays_next: Cell::new(0),
+            delays: Cell::new(Delays::default()),
             polled: Cell::new(0),
             blocked: Cell::new(0),
             owed: Cell::new(false),
@@ -312,17 +341,7 @@ impl WakeOn {
     /// The delay from an announcement to its publication this port expects (ns): the median
     /// of the last [`DELAYS`]; `None` before the first.
     fn predicted_delay(&self) -> Option<u64> {
-        let len = self.delays_len.get();
-        if len == 0 {
-            return None;
-        }
-        let mut d = self.delays.get();
-        d[..len].sort_unstable();
-        Some(if len % 2 == 1 {
-            d[len / 2]
-        } else {
-            d[len / 2 - 1] / 2 + d[len / 2] / 2
-        })
+        self.delays.get().median()
     }
 
     /// The polling window (ns, from and until) of the pending announcement, if one is.
@@ -423,11 +442,8 @@ impl WakeOn {
         if seen.sent {
             if let Some(at) = self.announced_at.take() {
                 let mut delays = self.delays.get();
-                let next = self.delays_next.get();
-                delays[next] = now.saturating_sub(at);
+                delays.push(now.saturating_sub(at));
                 self.delays.set(delays);
-                self.delays_next.set((next + 1) % DELAYS);
-                self.delays_len.set((self.delays_len.get() + 1).min(DELAYS));
             }
             let counter = if polling { &self.polled } else { &self.blocked };
             counter.set(counter.get() + 1);
@@ -808,7 +824,7 @@ mod tests {
         notify.notify();
         assert!(wake.wait(Duration::from_secs(5)).unwrap());
         assert!(!wake.wait(Duration::from_millis(1)).unwrap(), "consumed");
-        assert_eq!(wake.delays_len.get(), 0, "no announcement was pending");
+        assert_eq!(wake.delays.get().len, 0, "no announcement was pending");
         // An announcement alone: polled for, then blocked for until the timeout — it is not a
         // publication, and it stays pending for the publication to come.
         notify.announce();
@@ -820,7 +836,7 @@ mod tests {
         notify.notify();
         assert!(wake.wait(Duration::from_secs(5)).unwrap());
         assert!(wake.announced_at.get().is_none());
-        assert_eq!(wake.delays_len.get(), 1);
+        assert_eq!(wake.delays.get().len, 1);
         assert!(wake.predicted_delay().unwrap() >= 3_000_000);
         // Bounded like the spin.
         let wake = wake.with_announced_spin(Duration::from_secs(1));
@@ -848,10 +864,8 @@ mod tests {
         let push = |d: u64| {
             wake.announced_at.set(Some(1_000_000_000));
             let mut delays = wake.delays.get();
-            delays[wake.delays_next.get()] = d;
+            delays.push(d);
             wake.delays.set(delays);
-            wake.delays_next.set((wake.delays_next.get() + 1) % DELAYS);
-            wake.delays_len.set((wake.delays_len.get() + 1).min(DELAYS));
         };
         push(10);
         assert_eq!(wake.predicted_delay(), Some(10));
