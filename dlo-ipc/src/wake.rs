@@ -344,9 +344,13 @@ impl WakeOn {
         self.delays.get().median()
     }
 
-    /// The polling window (ns, from and until) of the pending announcement, if one is.
+    /// The polling window (ns, from and until) of the pending announcement, if one is and the
+    /// port has a window at all (a zero announced spin has none: the wait blocks through).
     fn window(&self) -> Option<(u64, u64)> {
         let at = self.announced_at.get()?;
+        if self.announced_spin.is_zero() {
+            return None;
+        }
         let half = nanos(self.announced_spin);
         Some(match self.predicted_delay() {
             Some(d) => (
@@ -881,6 +885,9 @@ mod tests {
             wake.window(),
             Some((1_000_000_040 - half, 1_000_000_040 + half))
         );
+        let wake = wake.with_announced_spin(Duration::ZERO);
+        assert_eq!(wake.predicted_delay(), Some(40));
+        assert_eq!(wake.window(), None, "a zero spin has no window");
     }
 
     /// A waiter (no spin after a publication; `announced_spin` around an announced one) and

@@ -243,7 +243,7 @@ pub fn serve<P: Perception>(
                 d.width() as u32,
                 d.height() as u32,
             );
-            let loan = loan.write_from_fn(|i| values[i]);
+            let loan = loan.write_from_slice(values);
             loan.send()
                 .map_err(|e| PortError::transfer(&DEPTH, "send", e))?;
             depth_sent.notify();

@@ -66,6 +66,33 @@ impl Rgb8View<'_> {
         let channel = if self.bgr { 2 - channel } else { channel };
         self.data[row * self.step + rest - rest % 3 + channel]
     }
+
+    /// The packed RGB8 image as one slice, where the message's bytes already are that: `rgb8`
+    /// with rows of exactly `3 × width` bytes. `None` for `bgr8` or padded rows; then
+    /// [`bytes`](Self::bytes) converts.
+    pub fn packed(&self) -> Option<&[u8]> {
+        let len = self.len();
+        (!self.bgr && self.step == self.width as usize * 3).then(|| &self.data[..len])
+    }
+
+    /// The packed RGB8 image's bytes in order, the same as [`byte`](Self::byte) for `0..len()`
+    /// but row by row, without a division per byte.
+    pub fn bytes(&self) -> impl Iterator<Item = u8> + '_ {
+        let row_len = self.width as usize * 3;
+        let bgr = self.bgr;
+        (0..self.height as usize).flat_map(move |row| {
+            let start = row * self.step;
+            self.data[start..start + row_len]
+                .chunks_exact(3)
+                .flat_map(move |p| {
+                    if bgr {
+                        [p[2], p[1], p[0]]
+                    } else {
+                        [p[0], p[1], p[2]]
+                    }
+                })
+        })
+    }
 }
 
 /// The pixels of `image` (from `topic`) as RGB8: `rgb8` as it is, `bgr8` with red and blue
@@ -331,10 +358,32 @@ mod tests {
         let v = rgb8_view(&rgb, "/cam").unwrap();
         let bytes: Vec<u8> = (0..v.len()).map(|i| v.byte(i)).collect();
         assert_eq!(bytes, [0, 1, 2, 3, 4, 5, 8, 9, 10, 11, 12, 13]);
+        assert_eq!(v.bytes().collect::<Vec<u8>>(), bytes);
+        assert_eq!(v.packed(), None, "padded rows are not one slice");
         let bgr = image("bgr8", 2, 2, 8);
         let v = rgb8_view(&bgr, "/cam").unwrap();
         let bytes: Vec<u8> = (0..v.len()).map(|i| v.byte(i)).collect();
         assert_eq!(bytes, [2, 1, 0, 5, 4, 3, 10, 9, 8, 13, 12, 11]);
+        assert_eq!(v.bytes().collect::<Vec<u8>>(), bytes);
+        assert_eq!(v.packed(), None, "bgr8 is converted");
+        let bgr = image("bgr8", 2, 2, 6);
+        let v = rgb8_view(&bgr, "/cam").unwrap();
+        assert_eq!(
+            v.bytes().collect::<Vec<u8>>(),
+            [2, 1, 0, 5, 4, 3, 8, 7, 6, 11, 10, 9]
+        );
+        assert_eq!(v.packed(), None);
+    }
+
+    #[test]
+    fn packed_rgb8_is_the_message_bytes_up_to_the_image() {
+        // Rows of exactly 3 x width; a longer buffer than the image is cut to the image.
+        let mut rgb = image("rgb8", 2, 2, 6);
+        rgb.data.extend([99, 98]);
+        let v = rgb8_view(&rgb, "/cam").unwrap();
+        let expected: Vec<u8> = (0..12).collect();
+        assert_eq!(v.packed(), Some(&expected[..]));
+        assert_eq!(v.bytes().collect::<Vec<u8>>(), expected);
     }
 
     #[test]

@@ -306,7 +306,10 @@ impl Shm {
         Ok(())
     }
 
-    /// The frame: `header` and the image's pixels as RGB8, written straight into the loan.
+    /// The frame: `header` and the image's pixels as RGB8, written straight into the loan (one
+    /// copy for a packed `rgb8` image, converted row by row otherwise). Its readers are told
+    /// before the copy ([`Notify::announce`]), so that they are awake and polling when it is
+    /// published.
     fn send_frame(
         &self,
         header: FrameHeader,
@@ -324,8 +327,15 @@ impl Shm {
             .loan_slice_uninit(view.len())
             .map_err(|e| PortError::transfer(&CAMERA_FRAMES, "loan", e))?;
         *loan.user_header_mut() = header;
-        loan.write_from_fn(|i| view.byte(i))
-            .send()
+        self.frames_sent.announce();
+        let loan = match view.packed() {
+            Some(bytes) => loan.write_from_slice(bytes),
+            None => {
+                let mut bytes = view.bytes();
+                loan.write_from_fn(|_| bytes.next().unwrap_or(0))
+            }
+        };
+        loan.send()
             .map_err(|e| PortError::transfer(&CAMERA_FRAMES, "send", e))?;
         self.frames_sent.notify();
         Ok(())

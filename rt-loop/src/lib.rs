@@ -205,8 +205,10 @@ impl Ports {
                 .publisher_builder()
                 .create()
                 .map_err(|e| PortError::create(&CYCLE_EVENTS, "publisher", e))?,
-            on_frames: WakeOn::new(node, &CAMERA_FRAMES)?,
-            on_masks: WakeOn::new(node, &MASKS)?,
+            // The rt-loop only stamps a frame's or a mask's arrival in its cycle; it does not
+            // poll for their announced publications (the consumers that work on them do).
+            on_frames: WakeOn::new(node, &CAMERA_FRAMES)?.with_announced_spin(Duration::ZERO),
+            on_masks: WakeOn::new(node, &MASKS)?.with_announced_spin(Duration::ZERO),
             on_splines: WakeOn::new(node, &SPLINE_STATES)?,
             on_robot: WakeOn::new(node, &ROBOT_STATE)?,
             commands_sent: Notify::new(node, &MOTION_COMMANDS)?,

@@ -448,7 +448,7 @@ fn read_images(
             index: raw.index,
             reason: format!("`{}` {}", e.field, e.reason),
         })?;
-        out.insert(raw.index, (0..view.len()).map(|i| view.byte(i)).collect());
+        out.insert(raw.index, view.bytes().collect());
         Ok(())
     })?;
     Ok(out)
