@@ -164,6 +164,12 @@ pub struct RefineConfig {
     /// file gives none.
     #[serde(default)]
     pub solver: RefineSolver,
+    /// Levenberg–Marquardt ends a stage before its budget once it has stalled:
+    /// [`STALL_STEPS`](crate::solver::STALL_STEPS) accepted steps in a row each lowered the cost
+    /// by less than this fraction of it ([`crate::solver::Stall`]). 0 (when the file gives none):
+    /// only the budget ends it. L-BFGS has its own tests.
+    #[serde(default)]
+    pub lm_stall_rel: f64,
     /// Translation-only stage.
     pub rigid: StageConfig,
     /// All control points, sparse samples.
@@ -390,6 +396,11 @@ impl Config {
             "a finite value >= 0",
         )?;
         check(
+            non_negative(r.lm_stall_rel) && r.lm_stall_rel < 1.0,
+            "refine.lm_stall_rel",
+            "a finite value >= 0 and < 1 (a fraction of the cost)",
+        )?;
+        check(
             r.plane_scale_m.is_finite() && r.plane_scale_m > 0.0,
             "refine.plane_scale_m",
             "a finite value > 0 (m)",
@@ -531,6 +542,7 @@ mod tests {
         assert_eq!(c.refine.lambda_plane, 0.0);
         // SciPy's L-BFGS-B, unbounded, with the thesis' budget
         assert_eq!(c.refine.solver, RefineSolver::Lbfgs);
+        assert_eq!(c.refine.lm_stall_rel, 0.0);
         assert_eq!(
             (
                 c.refine.rigid.max_iters,
@@ -561,6 +573,8 @@ mod tests {
         // the same samples per stage; Levenberg–Marquardt's steps, each one evaluation, instead
         // of L-BFGS's iterations with their line searches
         assert_eq!(d.refine.solver, RefineSolver::LevenbergMarquardt);
+        // which stops a stage once it creeps
+        assert!(d.refine.lm_stall_rel > 0.0);
         for (ds, ts) in [
             (d.refine.rigid, t.refine.rigid),
             (d.refine.coarse, t.refine.coarse),
@@ -591,6 +605,10 @@ mod tests {
         let text = DEFAULT_TOML.replace("surface_sigma_m = 0.0015", "surface_sigma_m = 0.2");
         let err = Config::from_toml_str(&text).unwrap_err().to_string();
         assert!(err.contains("grasp.descent.surface_sigma_m"), "{err}");
+        let text = DEFAULT_TOML.replace("lm_stall_rel = 1e-4", "lm_stall_rel = 1.0");
+        assert_ne!(text, DEFAULT_TOML);
+        let err = Config::from_toml_str(&text).unwrap_err().to_string();
+        assert!(err.contains("refine.lm_stall_rel"), "{err}");
     }
 
     #[test]

@@ -58,7 +58,7 @@ use crate::config::{RefineConfig, RefineSolver, StageConfig};
 use crate::grid::Grid;
 use crate::pose::{CameraOptical, Pose, World};
 use crate::sampling::sample_bilinear;
-use crate::solver::{minimize, minimize_lm, GaussNewton, Objective, Solution};
+use crate::solver::{minimize, minimize_lm_until, GaussNewton, Objective, Solution, Stall};
 
 /// One view as the refinement sees it.
 #[derive(Debug, Clone, Copy)]
@@ -904,10 +904,14 @@ fn build_cost<'a>(
     }
 }
 
-fn solve(cost: &RefineCost<'_>, x0: Vec<f64>, max_iters: u64, solver: RefineSolver) -> Solution {
-    match solver {
+/// A stage's minimisation with `config`'s solver, at most `max_iters` iterations or trial
+/// steps; Levenberg–Marquardt also ends once it has stalled (`lm_stall_rel`).
+fn solve(cost: &RefineCost<'_>, x0: Vec<f64>, max_iters: u64, config: &RefineConfig) -> Solution {
+    match config.solver {
         RefineSolver::Lbfgs => minimize(cost, x0, max_iters),
-        RefineSolver::LevenbergMarquardt => minimize_lm(cost, x0, max_iters),
+        RefineSolver::LevenbergMarquardt => {
+            minimize_lm_until(cost, x0, max_iters, Stall::after(config.lm_stall_rel))
+        }
     }
 }
 
@@ -949,7 +953,7 @@ pub fn refine_with_height(
         cost.hold_height(&current, prior);
     }
     report.chamfer_before_px = cost.chamfer_px(current.control_points());
-    let sol = solve(&cost, vec![0.0; 3], config.rigid.max_iters, config.solver);
+    let sol = solve(&cost, vec![0.0; 3], config.rigid.max_iters, config);
     let t = Vector3::new(sol.x[0], sol.x[1], sol.x[2]);
     for c in current.control_points_mut() {
         *c += t;
@@ -973,7 +977,7 @@ pub fn refine_with_height(
             .iter()
             .flat_map(|c| [c.x, c.y, c.z])
             .collect();
-        let sol = solve(&cost, x0, stage.max_iters, config.solver);
+        let sol = solve(&cost, x0, stage.max_iters, config);
         for (c, x) in current
             .control_points_mut()
             .iter_mut()
@@ -1133,7 +1137,7 @@ mod tests {
         // the pull flattens: a Gauss–Newton step lowers the cost
         let mut h = DMatrix::zeros(x.len(), x.len());
         cost.linearize(&x, &mut g, &mut h);
-        let lm = minimize_lm(&cost, x.clone(), 10);
+        let lm = crate::solver::minimize_lm(&cost, x.clone(), 10);
         assert!(lm.cost < value / 10.0, "{lm:?}");
     }
 

@@ -140,11 +140,49 @@ pub fn minimize<O: Objective>(objective: &O, x0: Vec<f64>, max_iters: u64) -> So
 /// short enough to trust lowers the cost.
 const LM_MAX_DAMPING: f64 = 1e12;
 
+/// When [`minimize_lm_until`] takes a minimisation to have stalled: `steps` accepted steps in a
+/// row each lowered the cost by less than `rel` of it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stall {
+    /// The relative decrease below which a step counts as stalled (0: none does).
+    pub rel: f64,
+    /// How many stalled steps in a row end the minimisation.
+    pub steps: u32,
+}
+
+impl Stall {
+    /// No stall test: only the budget and the other tests of [`minimize_lm`] end it.
+    pub const NEVER: Stall = Stall { rel: 0.0, steps: 1 };
+
+    /// Stalled after [`STALL_STEPS`] steps of less than `rel` each.
+    pub fn after(rel: f64) -> Stall {
+        Stall {
+            rel,
+            steps: STALL_STEPS,
+        }
+    }
+}
+
+/// The stalled steps in a row that end a stage ([`Stall::after`]): one step of little gain may
+/// precede a large one (the damping had to fall first), three in a row rarely do.
+pub const STALL_STEPS: u32 = 3;
+
 /// Minimises `objective` from `x0` with Levenberg–Marquardt, at most `max_iters` trial steps
 /// (each one evaluation, after the one at `x0`). Stops when a step lowers the cost by less than
 /// [`COST_TOLERANCE`], the gradient vanishes, or no damped step lowers it. Never fails, never
 /// returns a point worse than `x0`. `iterations` counts the accepted steps.
 pub fn minimize_lm<O: GaussNewton>(objective: &O, x0: Vec<f64>, max_iters: u64) -> Solution {
+    minimize_lm_until(objective, x0, max_iters, Stall::NEVER)
+}
+
+/// [`minimize_lm`] that also stops once it has stalled ([`Stall`]): it then creeps along a flat
+/// valley, each step buying less than `stall.rel` of the cost.
+pub fn minimize_lm_until<O: GaussNewton>(
+    objective: &O,
+    x0: Vec<f64>,
+    max_iters: u64,
+    stall: Stall,
+) -> Solution {
     let n = x0.len();
     let mut x = DVector::from_vec(x0);
     let mut grad = DVector::zeros(n);
@@ -157,6 +195,7 @@ pub fn minimize_lm<O: GaussNewton>(objective: &O, x0: Vec<f64>, max_iters: u64) 
     let scale = |h: &DMatrix<f64>| h.diagonal().iter().fold(0.0f64, |m, d| m.max(*d));
     let mut mu = 1e-3 * scale(&hessian).max(f64::MIN_POSITIVE);
     let mut nu = 2.0;
+    let mut stalled = 0u32;
     while cost.is_finite() && n > 0 && evaluations <= max_iters {
         if grad.amax() <= 1e-12 {
             break;
@@ -189,6 +228,11 @@ pub fn minimize_lm<O: GaussNewton>(objective: &O, x0: Vec<f64>, max_iters: u64) 
         let gain = (cost - trial_cost) / predicted;
         if trial_cost.is_finite() && trial_cost < cost && gain > 0.0 {
             let decrease = cost - trial_cost;
+            stalled = if decrease < stall.rel * trial_cost {
+                stalled + 1
+            } else {
+                0
+            };
             x = trial;
             cost = trial_cost;
             std::mem::swap(&mut grad, &mut trial_grad);
@@ -196,7 +240,7 @@ pub fn minimize_lm<O: GaussNewton>(objective: &O, x0: Vec<f64>, max_iters: u64) 
             iterations += 1;
             mu *= (1.0 - (2.0 * gain - 1.0).powi(3)).max(1.0 / 3.0);
             nu = 2.0;
-            if decrease < COST_TOLERANCE {
+            if decrease < COST_TOLERANCE || stalled >= stall.steps.max(1) {
                 break;
             }
         } else {
@@ -297,6 +341,41 @@ mod tests {
             h.copy_from(&nalgebra::Matrix2::new(4.0, 1.0, 1.0, 2.0));
             self.evaluate(x, g)
         }
+    }
+
+    /// `1 + (x − 1)²` with a Gauss–Newton Hessian 1000× too steep: every step goes a
+    /// thousandth of the way, lowering the cost by about 0.1 % of it (the excess decays by a
+    /// factor 0.998 a step).
+    struct Creeping;
+    impl Objective for Creeping {
+        fn evaluate(&self, x: &[f64], g: &mut [f64]) -> f64 {
+            g[0] = 2.0 * (x[0] - 1.0);
+            1.0 + (x[0] - 1.0).powi(2)
+        }
+    }
+    impl GaussNewton for Creeping {
+        fn linearize(&self, x: &[f64], g: &mut [f64], h: &mut DMatrix<f64>) -> f64 {
+            h[(0, 0)] = 2000.0;
+            self.evaluate(x, g)
+        }
+    }
+
+    #[test]
+    fn a_stalled_minimisation_ends_after_three_small_steps_not_at_its_budget() {
+        // Without a stall test the creep runs its whole budget (each step gains ~1e-3 of the
+        // cost, far above COST_TOLERANCE).
+        let never = minimize_lm(&Creeping, vec![0.0], 100);
+        assert_eq!(never.evaluations, 101, "{never:?}");
+        assert_eq!(never.iterations, 100, "{never:?}");
+        // Steps of ~1e-3 each are stalled below 1e-2: three of them, then it stops.
+        let stalled = minimize_lm_until(&Creeping, vec![0.0], 100, Stall::after(1e-2));
+        assert_eq!(stalled.iterations, STALL_STEPS as u64, "{stalled:?}");
+        assert_eq!(stalled.evaluations, 1 + STALL_STEPS as u64, "{stalled:?}");
+        let first_three = minimize_lm(&Creeping, vec![0.0], STALL_STEPS as u64);
+        assert_eq!(stalled, first_three, "the same steps, only fewer");
+        // Above the limit they are not stalled: the budget ends it.
+        let going = minimize_lm_until(&Creeping, vec![0.0], 100, Stall::after(1e-4));
+        assert_eq!(going, never);
     }
 
     #[test]
