@@ -61,6 +61,10 @@ const ARC_MAX_DEPTH: u32 = 40;
 const ARC_MAX_SUBDIVISIONS: usize = 2000;
 /// Samples per non-empty knot span in the coarse scan of [`BSpline::closest_point`].
 const CLOSEST_SAMPLES_PER_SPAN: usize = 16;
+/// Panels per non-empty span of [`BSpline::resample_by_arc_length_tabulated`]'s arc-length
+/// table: a panel is short enough that one 8-point Gauss–Legendre rule over a part of it is exact
+/// to rounding for a cubic's speed, and the Hermite guess is within a Newton step of the point.
+pub const ARC_PANELS: usize = 8;
 /// Upper bound on the number of parameters [`BSpline::resample_by_arc_length`] returns.
 pub const MAX_RESAMPLE: usize = 10_000_000;
 
@@ -536,6 +540,145 @@ impl BSpline {
         }
         out.push(b);
         out
+    }
+
+    /// [`BSpline::resample_by_arc_length`] to within the arc-length quadrature's accuracy, not
+    /// bit for bit, at a fraction of its cost, for a dense resampling (the quality gate's bend
+    /// measure at 0.5 mm).
+    ///
+    /// Each non-empty span is cut into [`ARC_PANELS`] panels whose lengths are integrated as the
+    /// exact resampling integrates a span (adaptively), so the panels' ends lie where its points
+    /// would. A point inside a panel starts from the cubic Hermite interpolant of `u(s)` on the
+    /// panel (its slope is one over the speed) and is corrected by Newton steps. Each step
+    /// integrates only from the previous point or the panel's start, over a fraction of a panel,
+    /// with one 8-point Gauss–Legendre rule, where that rule over the whole panel already agrees
+    /// with the adaptive integral to 1e-13 (the speed is smooth there; a panel near a cusp is
+    /// solved for as the exact resampling does). The exact resampling instead integrates
+    /// adaptively from the span's start for every Newton step of every point.
+    ///
+    /// Its points lie at `k · spacing` along the curve as the exact resampling's do, to the
+    /// quadrature's accuracy (1e-10 of the length; a property test checks both). The point count
+    /// can differ by one only when the length is a whole number of spacings to that accuracy.
+    pub fn resample_by_arc_length_tabulated(&self, spacing: f64) -> Vec<f64> {
+        let (a, b) = self.domain();
+        // (span, u0, u1, arc length at u0, panel length, speed at u0, speed at u1)
+        let mut panels: Vec<(usize, f64, f64, f64, f64, f64, f64)> = Vec::new();
+        let mut total = 0.0;
+        for (i, lo, hi) in self.nonempty_spans() {
+            let mut u0 = lo;
+            let mut v0 = self.speed_in_span(i, lo);
+            for j in 1..=ARC_PANELS {
+                let u1 = if j == ARC_PANELS {
+                    hi
+                } else {
+                    lo + (hi - lo) * j as f64 / ARC_PANELS as f64
+                };
+                let len = self.integrate_speed(u0, u1);
+                let v1 = self.speed(u1);
+                panels.push((i, u0, u1, total, len, v0, v1));
+                total += len;
+                (u0, v0) = (u1, v1);
+            }
+        }
+        if spacing.is_nan() || spacing <= 0.0 || total <= 0.0 {
+            return vec![a, b];
+        }
+        let spacing = spacing.max(total / (MAX_RESAMPLE - 1) as f64);
+        let end = total * (1.0 - 1e-12);
+        let tol = 1e-13 * total;
+        let mut out = vec![a];
+        let mut k = 1usize;
+        for &(i, u0, u1, s0, len, v0, v1) in &panels {
+            // One rule over the whole panel as good as the adaptive integral: the speed is smooth
+            // on the panel's scale (no near-cusp), and over a part of it the rule is better still.
+            // Elsewhere the points are solved for as the exact resampling does.
+            let smooth = (self.gauss_legendre(i, u0, u1) - len).abs() <= 1e-13 * len;
+            // the last point placed in this panel: Newton's increments start from it
+            let (mut from_u, mut from_s) = (u0, 0.0);
+            loop {
+                let s = k as f64 * spacing;
+                if s >= end || s >= s0 + len || out.len() >= MAX_RESAMPLE - 1 {
+                    break;
+                }
+                let target = s - s0;
+                let u = if smooth {
+                    let panel = (u0, u1, len, v0, v1);
+                    self.invert_in_panel(i, panel, (from_u, from_s), target, tol)
+                } else {
+                    (self.solve_in_span(u0, u1, len, target, total), target)
+                };
+                out.push(u.0);
+                (from_u, from_s) = u;
+                k += 1;
+            }
+            if k as f64 * spacing >= end || out.len() >= MAX_RESAMPLE - 1 {
+                break;
+            }
+        }
+        out.push(b);
+        out
+    }
+
+    /// The parameter `u` of the panel `(u0, u1, len, v0, v1)` of span `i` (`v` its speeds at the
+    /// ends) whose arc length from `u0` is `target` (`0 ≤ target < len`), and that arc length as
+    /// computed; `from` is a point of the panel at or before it with its arc length from `u0`.
+    /// Newton from the panel's Hermite interpolant of `u(s)`, safeguarded by bisection; every
+    /// integral is one Gauss–Legendre rule, so the panel must be smooth (see the caller).
+    fn invert_in_panel(
+        &self,
+        i: usize,
+        (u0, u1, len, v0, v1): (f64, f64, f64, f64, f64),
+        (from_u, from_s): (f64, f64),
+        target: f64,
+        tol: f64,
+    ) -> (f64, f64) {
+        let h = u1 - u0;
+        let t = target / len;
+        let guess = if v0 > 0.0 && v1 > 0.0 {
+            // cubic Hermite on [0, len] of u(s): u(0) = u0, u(len) = u1, u' = 1 / speed
+            let (t2, t3) = (t * t, t * t * t);
+            (2.0 * t3 - 3.0 * t2 + 1.0) * u0
+                + (t3 - 2.0 * t2 + t) * len / v0
+                + (-2.0 * t3 + 3.0 * t2) * u1
+                + (t3 - t2) * len / v1
+        } else {
+            u0 + h * t
+        };
+        let (mut a, mut b) = (from_u, u1);
+        let mut u = if guess > a && guess < b {
+            guess
+        } else {
+            0.5 * (a + b)
+        };
+        // f(u) = ∫_u0^u speed − target, from the last point known
+        let mut f = from_s + self.gauss_legendre(i, from_u, u) - target;
+        for _ in 0..100 {
+            if f.abs() <= tol {
+                break;
+            }
+            if f < 0.0 {
+                a = u;
+            } else {
+                b = u;
+            }
+            if b - a <= 4.0 * f64::EPSILON * a.abs().max(b.abs()).max(1.0) {
+                break;
+            }
+            let speed = self.speed_in_span(i, u);
+            let newton = if speed > 0.0 { u - f / speed } else { f64::NAN };
+            let next = if newton > a && newton < b {
+                newton
+            } else {
+                0.5 * (a + b)
+            };
+            f += if next >= u {
+                self.gauss_legendre(i, u, next)
+            } else {
+                -self.gauss_legendre(i, next, u)
+            };
+            u = next;
+        }
+        (u, f + target)
     }
 
     /// `n` parameters equally spaced in arc length, both ends included (`n < 2` is taken as 2).
@@ -1223,6 +1366,33 @@ mod tests {
                 if k + 2 < us.len() {
                     prop_assert!((d - spacing).abs() <= 1e-9, "{d} vs {spacing}");
                 }
+            }
+        }
+
+        #[test]
+        fn the_tabulated_resampling_places_its_points_as_the_exact_one(
+            s in arb_spline(),
+            spacing in 0.0005f64..0.3,
+        ) {
+            let exact = s.resample_by_arc_length(spacing);
+            let fast = s.resample_by_arc_length_tabulated(spacing);
+            let l = s.arc_length();
+            prop_assert_eq!(fast[0], 0.0);
+            prop_assert_eq!(*fast.last().unwrap(), 1.0);
+            prop_assert!(fast.windows(2).all(|w| w[1] > w[0]));
+            let n = exact.len().min(fast.len());
+            prop_assert!(exact.len().abs_diff(fast.len()) <= 1, "{} vs {}", exact.len(), fast.len());
+            if exact.len() != fast.len() {
+                // only where the length is a whole number of spacings
+                let r = l / spacing;
+                prop_assert!((r - r.round()).abs() <= 1e-9 * r.max(1.0), "{} spacings", r);
+            }
+            // both at k · spacing along the curve, to the quadrature's 1e-11 relative tolerance
+            // (which the measuring integral has too)
+            for k in 1..n - 1 {
+                let want = k as f64 * spacing;
+                let (e, f) = (s.arc_length_between(0.0, exact[k]), s.arc_length_between(0.0, fast[k]));
+                prop_assert!((f - want).abs() <= 1e-10 * (1.0 + l), "point {}: {} vs {} (exact {})", k, f, want, e);
             }
         }
 

@@ -201,10 +201,12 @@ pub const BEND_STEP_M: f64 = 0.0005;
 
 /// The tightest bend radius of `spline` (m), of its shape and not of its parametrisation: at
 /// points [`BEND_STEP_M`] apart along the curve, the circle through three neighbours, `s / (2
-/// sin(θ/2))` for the turn `θ` between the two steps.
+/// sin(θ/2))` for the turn `θ` between the two steps. The points come from the tabulated
+/// resampling ([`BSpline::resample_by_arc_length_tabulated`]: the exact one's arc lengths to
+/// the quadrature's accuracy, at a quarter of its cost).
 pub fn min_bend_radius(spline: &BSpline) -> f64 {
     let points: Vec<Point3<f64>> = spline
-        .resample_by_arc_length(BEND_STEP_M)
+        .resample_by_arc_length_tabulated(BEND_STEP_M)
         .into_iter()
         .map(|u| spline.point(u))
         .collect();
@@ -600,6 +602,20 @@ mod tests {
             "{}",
             min_bend_radius(&fold)
         );
+        // The tabulated points read what the exact resampling's read, to 1e-9 (relative; a
+        // point's place along the curve moves a three-point radius only to second order).
+        for s in [spline(&circle), line, fold] {
+            let exact: Vec<Point3<f64>> = s
+                .resample_by_arc_length(BEND_STEP_M)
+                .into_iter()
+                .map(|u| s.point(u))
+                .collect();
+            let (fast, exact) = (min_bend_radius(&s), bend_radius_over(&exact));
+            assert!(
+                (fast - exact).abs() <= 1e-9 * exact || (fast > 1e3 && exact > 1e3),
+                "{fast} against {exact}"
+            );
+        }
     }
 
     #[test]

@@ -8,8 +8,9 @@
 //! - `refine_cycle/*`: one refinement cycle against six views, from the spline of the previous
 //!   cycle, per configuration;
 //! - `reconstruct/*`: the whole six-frame `pipeline::reconstruct`, per configuration;
-//! - `arc_resample/bend_step`: the quality gate's 0.5 mm resampling of `default`'s spline
-//!   (`resample_by_arc_length`), which its bend radius measures.
+//! - `arc_resample/bend_step`: a 0.5 mm resampling of `default`'s spline, exact
+//!   (`resample_by_arc_length`), and `bend_step_tabulated` from a table of panels
+//!   (`resample_by_arc_length_tabulated`), the one the quality gate's bend radius measures.
 //!
 //! Run with `cargo bench -p hsr-sim --bench pipeline`.
 
@@ -154,6 +155,9 @@ fn bench_arc_resample(c: &mut Criterion) {
     let mut group = c.benchmark_group("arc_resample");
     group.bench_function("bend_step", |bch| {
         bch.iter(|| black_box(&spline).resample_by_arc_length(step));
+    });
+    group.bench_function("bend_step_tabulated", |bch| {
+        bch.iter(|| black_box(&spline).resample_by_arc_length_tabulated(step));
     });
     group.finish();
 }
