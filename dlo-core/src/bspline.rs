@@ -461,36 +461,10 @@ impl BSpline {
             return hi;
         }
         let tol = 1e-13 * total;
-        let (mut a, mut b) = (lo, hi);
-        let mut u = lo + (hi - lo) * (target / len);
-        let mut f = self.integrate_speed(lo, u) - target;
-        for _ in 0..200 {
-            if f.abs() <= tol {
-                break;
-            }
-            if f < 0.0 {
-                a = u;
-            } else {
-                b = u;
-            }
-            if b - a <= 4.0 * f64::EPSILON * a.abs().max(b.abs()).max(1.0) {
-                break;
-            }
-            let speed = self.speed(u);
-            let newton = if speed > 0.0 { u - f / speed } else { f64::NAN };
-            let next = if newton > a && newton < b {
-                newton
-            } else {
-                0.5 * (a + b)
-            };
-            f += if next >= u {
-                self.integrate_speed(u, next)
-            } else {
-                -self.integrate_speed(next, u)
-            };
-            u = next;
-        }
-        u
+        let u = lo + (hi - lo) * (target / len);
+        let f = self.integrate_speed(lo, u) - target;
+        let integral = |x: f64, y: f64| self.integrate_speed(x, y);
+        newton_on_arc_length((lo, hi), (u, f), tol, 200, |u| self.speed(u), integral).0
     }
 
     /// Parameter whose arc length from the domain start is `s` (clamped to `[0, L]`; NaN → 0).
@@ -644,40 +618,21 @@ impl BSpline {
         } else {
             u0 + h * t
         };
-        let (mut a, mut b) = (from_u, u1);
-        let mut u = if guess > a && guess < b {
+        let u = if guess > from_u && guess < u1 {
             guess
         } else {
-            0.5 * (a + b)
+            0.5 * (from_u + u1)
         };
         // f(u) = ∫_u0^u speed − target, from the last point known
-        let mut f = from_s + self.gauss_legendre(i, from_u, u) - target;
-        for _ in 0..100 {
-            if f.abs() <= tol {
-                break;
-            }
-            if f < 0.0 {
-                a = u;
-            } else {
-                b = u;
-            }
-            if b - a <= 4.0 * f64::EPSILON * a.abs().max(b.abs()).max(1.0) {
-                break;
-            }
-            let speed = self.speed_in_span(i, u);
-            let newton = if speed > 0.0 { u - f / speed } else { f64::NAN };
-            let next = if newton > a && newton < b {
-                newton
-            } else {
-                0.5 * (a + b)
-            };
-            f += if next >= u {
-                self.gauss_legendre(i, u, next)
-            } else {
-                -self.gauss_legendre(i, next, u)
-            };
-            u = next;
-        }
+        let f = from_s + self.gauss_legendre(i, from_u, u) - target;
+        let (u, f) = newton_on_arc_length(
+            (from_u, u1),
+            (u, f),
+            tol,
+            100,
+            |u| self.speed_in_span(i, u),
+            |x, y| self.gauss_legendre(i, x, y),
+        );
         (u, f + target)
     }
 
@@ -824,6 +779,47 @@ impl BSpline {
         let (a, b) = self.domain();
         0.5 * (a + b)
     }
+}
+
+/// Newton's method on `f(u) = ∫ speed − target` inside the bracket `(a, b)`, from `u` with its
+/// value `f`, safeguarded by bisection: at most `steps` steps, until `|f| ≤ tol` or the bracket
+/// is spent. `speed` is `f`'s derivative, `integral(x, y)` the arc length over `[x, y]`
+/// (`x ≤ y`), which each step adds to `f`. Returns `u` and `f` there.
+fn newton_on_arc_length(
+    (mut a, mut b): (f64, f64),
+    (mut u, mut f): (f64, f64),
+    tol: f64,
+    steps: usize,
+    speed: impl Fn(f64) -> f64,
+    integral: impl Fn(f64, f64) -> f64,
+) -> (f64, f64) {
+    for _ in 0..steps {
+        if f.abs() <= tol {
+            break;
+        }
+        if f < 0.0 {
+            a = u;
+        } else {
+            b = u;
+        }
+        if b - a <= 4.0 * f64::EPSILON * a.abs().max(b.abs()).max(1.0) {
+            break;
+        }
+        let v = speed(u);
+        let newton = if v > 0.0 { u - f / v } else { f64::NAN };
+        let next = if newton > a && newton < b {
+            newton
+        } else {
+            0.5 * (a + b)
+        };
+        f += if next >= u {
+            integral(u, next)
+        } else {
+            -integral(next, u)
+        };
+        u = next;
+    }
+    (u, f)
 }
 
 /// A2.3's table `ndu` up to degree `degree` (≤ 3) at `u` in `span`, with its `left` and
