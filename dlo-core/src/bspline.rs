@@ -531,7 +531,8 @@ impl BSpline {
     /// adaptively from the span's start for every Newton step of every point.
     ///
     /// Its points lie at `k · spacing` along the curve as the exact resampling's do, to the
-    /// quadrature's accuracy (1e-10 of the length; a property test checks both). The point count
+    /// quadrature's accuracy (1e-10 of the length; a property test checks it, and found the exact
+    /// resampling 4e-8 off once in 3000 random splines, where this one was within). The point count
     /// can differ by one only when the length is a whole number of spacings to that accuracy.
     pub fn resample_by_arc_length_tabulated(&self, spacing: f64) -> Vec<f64> {
         let (a, b) = self.domain();
@@ -1383,8 +1384,8 @@ mod tests {
                 let r = l / spacing;
                 prop_assert!((r - r.round()).abs() <= 1e-9 * r.max(1.0), "{} spacings", r);
             }
-            // both at k · spacing along the curve, to the quadrature's 1e-11 relative tolerance
-            // (which the measuring integral has too)
+            // at k · spacing along the curve, to the quadrature's accuracy (the measuring integral
+            // has its 1e-11 relative tolerance too; the exact points are in the message)
             for k in 1..n - 1 {
                 let want = k as f64 * spacing;
                 let (e, f) = (s.arc_length_between(0.0, exact[k]), s.arc_length_between(0.0, fast[k]));
