@@ -465,7 +465,10 @@ pub fn run(config: &GraphConfig) -> Result<OptimiserSummary, OptimiserError> {
         }
         let step = optimiser.mask(&header, m.payload())?;
         drop(m);
-        if let Step::State(state) = step {
+        if let Step::State(mut state) = step {
+            // Stamped as it leaves, after the quality gate: the profile's mask → spline is then
+            // the whole of this process' work on the mask, and spline → command the rt-loop's.
+            state.stamp_ns = monotonic_ns();
             states
                 .send_copy(*state)
                 .map_err(|e| PortError::transfer(&SPLINE_STATES, "send", e))?;
