@@ -21,7 +21,9 @@
 //! **The contact-guarded grasp** (when the method's configuration has `[grasp.descent]`,
 //! [`Settings::descent`]): a `Grasp` goes first to `start_above_m` above the planned pose; at
 //! rest there the wrist force averaged over `samples` wrenches is the tare. Then hand goals of
-//! `step_m` straight down, the force averaged at rest after each: a rise over the tare beyond
+//! `step_m` straight down, the force averaged at rest after each (only wrenches stamped at or
+//! after the goal's result was taken: an earlier one may have been measured in motion and come
+//! late over its own connection): a rise over the tare beyond
 //! `contact_force_n` is the surface. One more goal puts the fingertips `press_m` into it (the
 //! rise over `contact_stiffness_n_per_m` is how far they are in), then the gripper closes. No
 //! contact down to `max_below_m` below the plan: the safe state, [`RobotFault::NoContact`], the
@@ -123,6 +125,10 @@ struct DescentRun {
     tare: Option<[f64; 3]>,
     /// Whether the arm is at rest and the wrenches are being averaged (else a step is out).
     reading: bool,
+    /// When the robot side reported the arm at rest (ROS ns): only wrenches stamped at or after
+    /// it are averaged. One stamped before it may have been measured while the arm still moved,
+    /// and reach the adapter after the result (topics are separate connections).
+    rest_after_ros_ns: i64,
     /// The sum of the wrenches read so far, and how many.
     sum: [f64; 3],
     read: u32,
@@ -499,7 +505,7 @@ impl Machine {
             return Ok(());
         }
         if let (Phase::Descending { seq, .. }, Some(run)) = (self.phase, self.descent.as_mut()) {
-            if run.reading {
+            if run.reading && convert::stamp_ns(&msg.header.stamp) >= run.rest_after_ros_ns {
                 for (s, f) in run.sum.iter_mut().zip(force) {
                     *s += f;
                 }
@@ -684,12 +690,14 @@ impl Machine {
                 self.phase = Phase::Descending { seq, deadline_ns };
                 if let Some(run) = self.descent.as_mut() {
                     run.reading = true;
+                    run.rest_after_ros_ns = now_ros_ns;
                 }
             }
             Phase::Moving { grasp: true, .. } | Phase::Lifting { .. } => close(self, out),
             Phase::Descending { .. } => {
                 if let Some(run) = self.descent.as_mut() {
                     run.reading = true;
+                    run.rest_after_ros_ns = now_ros_ns;
                 }
             }
             _ => {
@@ -782,6 +790,7 @@ impl Machine {
                         steps: 0,
                         tare: None,
                         reading: false,
+                        rest_after_ros_ns: i64::MAX,
                         sum: [0.0; 3],
                         read: 0,
                     });
@@ -1049,8 +1058,9 @@ mod tests {
         }
     }
 
-    fn wrench(force: [f64; 3]) -> geometry_msgs::WrenchStamped {
+    fn wrench(force: [f64; 3], stamp_ns: i64) -> geometry_msgs::WrenchStamped {
         let mut w = geometry_msgs::WrenchStamped::default();
+        w.header.stamp = rosrust::Time::from_nanos(stamp_ns);
         w.wrench.force = geometry_msgs::Vector3 {
             x: force[0],
             y: force[1],
@@ -1063,11 +1073,18 @@ mod tests {
     /// limit itself: only the difference to it counts).
     const AT_REST: [f64; 3] = [3.0, -4.0, -27.4];
 
-    /// The wrench `delta` away from [`AT_REST`], at `mono_ns`.
+    /// The wrench `delta` away from [`AT_REST`], received at `mono_ns` and stamped then (the
+    /// tests' ROS time runs with their monotonic clock).
     fn push(m: &mut Machine, delta: [f64; 3], mono_ns: u64) -> Vec<Action> {
+        push_stamped(m, delta, mono_ns, mono_ns as i64)
+    }
+
+    /// [`push`] with its own stamp (ROS ns).
+    fn push_stamped(m: &mut Machine, delta: [f64; 3], mono_ns: u64, stamp_ns: i64) -> Vec<Action> {
         let mut out = Vec::new();
         let f = [0, 1, 2].map(|i| AT_REST[i] + delta[i]);
-        m.on_wrench(&wrench(f), mono_ns, &mut out).unwrap();
+        m.on_wrench(&wrench(f, stamp_ns), mono_ns, &mut out)
+            .unwrap();
         out
     }
 
@@ -1275,6 +1292,46 @@ mod tests {
             }]
         );
         assert!(matches!(m.phase(), Phase::Closing { seq: 1, .. }));
+        assert!(m.safe_state().is_none());
+    }
+
+    #[test]
+    fn a_wrench_stamped_before_the_arm_came_to_rest_is_not_read_in_the_descent() {
+        let mut m = started([0.4, 0.0, 0.9], 5_000 * MS as i64);
+        m.settings.descent = Some(guarded());
+        let mut out = Vec::new();
+        m.on_command(
+            &command(1, MotionKind::Grasp, [0.5, 0.0, 0.620], 0),
+            0,
+            &mut out,
+        );
+        // At the start (its result at 200 ms): the tare from two wrenches at rest.
+        out.clear();
+        m.on_goal_result(true, (200 * MS) as i64, &mut out);
+        out.extend(push(&mut m, [0.0; 3], 210 * MS));
+        out.extend(push(&mut m, [0.0; 3], 220 * MS));
+        let first = goal_z(&out);
+        assert_eq!(first.len(), 1, "{out:?}");
+        // The first step's result at 300 ms. A wrench of 8 N measured while the arm was still
+        // moving (stamped 295 ms) arrives after it: averaged with one at rest it would read 4 N,
+        // a contact (over 3 N). It is not read; the two at rest say no contact: a step down.
+        out.clear();
+        m.on_goal_result(true, (300 * MS) as i64, &mut out);
+        let stale = (295 * MS) as i64;
+        out.extend(push_stamped(&mut m, [0.0, 0.0, 8.0], 301 * MS, stale));
+        out.extend(push(&mut m, [0.0; 3], 310 * MS));
+        assert_eq!(
+            goal_z(&out),
+            Vec::<f64>::new(),
+            "one wrench at rest read so far"
+        );
+        out.extend(push(&mut m, [0.0; 3], 320 * MS));
+        let next = goal_z(&out);
+        assert_eq!(next.len(), 1, "{out:?}");
+        assert!(
+            (first[0] - next[0] - 0.003).abs() < 1e-9,
+            "another 3 mm down, not the closing height: {first:?} then {next:?}"
+        );
         assert!(m.safe_state().is_none());
     }
 
