@@ -143,6 +143,22 @@ pub struct BSpline {
     control_points: Vec<Point3<f64>>,
 }
 
+/// A part of a non-empty span in [`BSpline::resample_by_arc_length_tabulated`]'s table.
+#[derive(Debug, Clone, Copy)]
+struct Panel {
+    /// The span's index (`[t_span, t_span+1)`).
+    span: usize,
+    /// Its parameter range.
+    u0: f64,
+    u1: f64,
+    /// The arc length from the domain start to `u0`, and the panel's own.
+    s0: f64,
+    len: f64,
+    /// The speed at `u0` and at `u1`.
+    v0: f64,
+    v1: f64,
+}
+
 /// Cumulative arc length over the non-empty spans, built once per resampling call.
 struct ArcTable {
     /// `(t_i, t_{i+1})` of every non-empty span, in order.
@@ -536,8 +552,7 @@ impl BSpline {
     /// can differ by one only when the length is a whole number of spacings to that accuracy.
     pub fn resample_by_arc_length_tabulated(&self, spacing: f64) -> Vec<f64> {
         let (a, b) = self.domain();
-        // (span, u0, u1, arc length at u0, panel length, speed at u0, speed at u1)
-        let mut panels: Vec<(usize, f64, f64, f64, f64, f64, f64)> = Vec::new();
+        let mut panels: Vec<Panel> = Vec::new();
         let mut total = 0.0;
         for (i, lo, hi) in self.nonempty_spans() {
             let mut u0 = lo;
@@ -550,7 +565,15 @@ impl BSpline {
                 };
                 let len = self.integrate_speed(u0, u1);
                 let v1 = self.speed(u1);
-                panels.push((i, u0, u1, total, len, v0, v1));
+                panels.push(Panel {
+                    span: i,
+                    u0,
+                    u1,
+                    s0: total,
+                    len,
+                    v0,
+                    v1,
+                });
                 total += len;
                 (u0, v0) = (u1, v1);
             }
@@ -563,7 +586,15 @@ impl BSpline {
         let tol = 1e-13 * total;
         let mut out = vec![a];
         let mut k = 1usize;
-        for &(i, u0, u1, s0, len, v0, v1) in &panels {
+        for panel in &panels {
+            let Panel {
+                span: i,
+                u0,
+                u1,
+                s0,
+                len,
+                ..
+            } = *panel;
             // One rule over the whole panel as good as the adaptive integral: the speed is smooth
             // on the panel's scale (no near-cusp), and over a part of it the rule is better still.
             // Elsewhere the points are solved for as the exact resampling does.
@@ -577,8 +608,7 @@ impl BSpline {
                 }
                 let target = s - s0;
                 let u = if smooth {
-                    let panel = (u0, u1, len, v0, v1);
-                    self.invert_in_panel(i, panel, (from_u, from_s), target, tol)
+                    self.invert_in_panel(panel, (from_u, from_s), target, tol)
                 } else {
                     (self.solve_in_span(u0, u1, len, target, total), target)
                 };
@@ -594,19 +624,27 @@ impl BSpline {
         out
     }
 
-    /// The parameter `u` of the panel `(u0, u1, len, v0, v1)` of span `i` (`v` its speeds at the
-    /// ends) whose arc length from `u0` is `target` (`0 ≤ target < len`), and that arc length as
-    /// computed; `from` is a point of the panel at or before it with its arc length from `u0`.
+    /// The parameter `u` of `panel` whose arc length from the panel's start is `target`
+    /// (`0 ≤ target < len`), and that arc length as computed; `from` is a point of the panel at
+    /// or before it with its arc length from the panel's start.
     /// Newton from the panel's Hermite interpolant of `u(s)`, safeguarded by bisection; every
     /// integral is one Gauss–Legendre rule, so the panel must be smooth (see the caller).
     fn invert_in_panel(
         &self,
-        i: usize,
-        (u0, u1, len, v0, v1): (f64, f64, f64, f64, f64),
+        panel: &Panel,
         (from_u, from_s): (f64, f64),
         target: f64,
         tol: f64,
     ) -> (f64, f64) {
+        let Panel {
+            span: i,
+            u0,
+            u1,
+            len,
+            v0,
+            v1,
+            ..
+        } = *panel;
         let h = u1 - u0;
         let t = target / len;
         let guess = if v0 > 0.0 && v1 > 0.0 {

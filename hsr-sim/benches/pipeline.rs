@@ -137,8 +137,9 @@ fn bench_reconstruct(c: &mut Criterion) {
     group.finish();
 }
 
-/// The quality gate's 0.5 mm resampling of the reconstructed spline (`default`), for its bend
-/// radius: one Newton solve per point, each step an adaptive Gauss–Legendre integral.
+/// A 0.5 mm resampling of the reconstructed spline (`default`): exact (one Newton solve per
+/// point, each step an adaptive Gauss–Legendre integral) and from the table of panels that the
+/// quality gate's bend radius uses.
 fn bench_arc_resample(c: &mut Criterion) {
     let ep = episode();
     let clock = MonotonicClock::new();

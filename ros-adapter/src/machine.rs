@@ -123,12 +123,11 @@ struct DescentRun {
     steps: u32,
     /// The force at rest at the start (N, the sensor's frame).
     tare: Option<[f64; 3]>,
-    /// Whether the arm is at rest and the wrenches are being averaged (else a step is out).
-    reading: bool,
-    /// When the robot side reported the arm at rest (ROS ns): only wrenches stamped at or after
-    /// it are averaged. One stamped before it may have been measured while the arm still moved,
-    /// and reach the adapter after the result (topics are separate connections).
-    rest_after_ros_ns: i64,
+    /// While the arm is at rest and the wrenches are being averaged (else a step is out): when
+    /// the robot side reported it at rest (ROS ns). Only wrenches stamped at or after that are
+    /// averaged: one stamped before may have been measured while the arm still moved, and reach
+    /// the adapter after the result (topics are separate connections).
+    at_rest_since_ros_ns: Option<i64>,
     /// The sum of the wrenches read so far, and how many.
     sum: [f64; 3],
     read: u32,
@@ -505,7 +504,11 @@ impl Machine {
             return Ok(());
         }
         if let (Phase::Descending { seq, .. }, Some(run)) = (self.phase, self.descent.as_mut()) {
-            if run.reading && convert::stamp_ns(&msg.header.stamp) >= run.rest_after_ros_ns {
+            let stamp_ns = convert::stamp_ns(&msg.header.stamp);
+            if run
+                .at_rest_since_ros_ns
+                .is_some_and(|since| stamp_ns >= since)
+            {
                 for (s, f) in run.sum.iter_mut().zip(force) {
                     *s += f;
                 }
@@ -528,7 +531,7 @@ impl Machine {
             return;
         };
         let plan = d.plan;
-        run.reading = false;
+        run.at_rest_since_ros_ns = None;
         run.sum = [0.0; 3];
         run.read = 0;
         let start = run.start.translation();
@@ -689,15 +692,13 @@ impl Machine {
                 self.start_contact_check();
                 self.phase = Phase::Descending { seq, deadline_ns };
                 if let Some(run) = self.descent.as_mut() {
-                    run.reading = true;
-                    run.rest_after_ros_ns = now_ros_ns;
+                    run.at_rest_since_ros_ns = Some(now_ros_ns);
                 }
             }
             Phase::Moving { grasp: true, .. } | Phase::Lifting { .. } => close(self, out),
             Phase::Descending { .. } => {
                 if let Some(run) = self.descent.as_mut() {
-                    run.reading = true;
-                    run.rest_after_ros_ns = now_ros_ns;
+                    run.at_rest_since_ros_ns = Some(now_ros_ns);
                 }
             }
             _ => {
@@ -789,8 +790,7 @@ impl Machine {
                         start,
                         steps: 0,
                         tare: None,
-                        reading: false,
-                        rest_after_ros_ns: i64::MAX,
+                        at_rest_since_ros_ns: None,
                         sum: [0.0; 3],
                         read: 0,
                     });
@@ -1229,18 +1229,21 @@ mod tests {
             .collect()
     }
 
+    /// A machine started (at ROS time `start_ros_ns`) with the guarded descent, given the grasp
+    /// command 1 to `palm`; the actions it answered with.
+    fn guarded_grasp(start_ros_ns: i64, palm: [f64; 3]) -> (Machine, Vec<Action>) {
+        let mut m = started([0.4, 0.0, 0.9], start_ros_ns);
+        m.settings.descent = Some(guarded());
+        let mut out = Vec::new();
+        m.on_command(&command(1, MotionKind::Grasp, palm, 0), 0, &mut out);
+        (m, out)
+    }
+
     /// Walks a guarded grasp at z `planned_z` down onto a table that the fingertips meet with
     /// the palm at `surface_z` (2000 N/m: the wrench rises along z when they press); returns the
     /// z of every goal, the actions at the end and the machine.
     fn walk_descent(planned_z: f64, surface_z: f64) -> (Vec<f64>, Vec<Action>, Machine) {
-        let mut m = started([0.4, 0.0, 0.9], 5_000 * MS as i64);
-        m.settings.descent = Some(guarded());
-        let mut out = Vec::new();
-        m.on_command(
-            &command(1, MotionKind::Grasp, [0.5, 0.0, planned_z], 0),
-            0,
-            &mut out,
-        );
+        let (mut m, mut out) = guarded_grasp(5_000 * MS as i64, [0.5, 0.0, planned_z]);
         let mut zs = goal_z(&out);
         let mut z = *zs.last().unwrap();
         let mut t = 200 * MS;
@@ -1297,14 +1300,7 @@ mod tests {
 
     #[test]
     fn a_wrench_stamped_before_the_arm_came_to_rest_is_not_read_in_the_descent() {
-        let mut m = started([0.4, 0.0, 0.9], 5_000 * MS as i64);
-        m.settings.descent = Some(guarded());
-        let mut out = Vec::new();
-        m.on_command(
-            &command(1, MotionKind::Grasp, [0.5, 0.0, 0.620], 0),
-            0,
-            &mut out,
-        );
+        let (mut m, mut out) = guarded_grasp(5_000 * MS as i64, [0.5, 0.0, 0.620]);
         // At the start (its result at 200 ms): the tare from two wrenches at rest.
         out.clear();
         m.on_goal_result(true, (200 * MS) as i64, &mut out);
@@ -1353,15 +1349,8 @@ mod tests {
 
     #[test]
     fn a_guarded_descent_whose_start_leaves_the_workspace_is_refused() {
-        let mut m = started([0.4, 0.0, 0.9], 1_000 * MS as i64);
-        m.settings.descent = Some(guarded());
-        let mut out = Vec::new();
         // 1.33 m is inside the box (1.35), its start 40 mm higher is not.
-        m.on_command(
-            &command(1, MotionKind::Grasp, [0.5, 0.0, 1.33], 0),
-            0,
-            &mut out,
-        );
+        let (_, out) = guarded_grasp(1_000 * MS as i64, [0.5, 0.0, 1.33]);
         let (fault, reason) = fault_of(&out).expect("the safe state");
         assert_eq!(fault, RobotFault::OutsideWorkspace);
         assert!(reason.contains("guarded descent's start"), "{reason}");

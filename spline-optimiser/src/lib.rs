@@ -100,7 +100,8 @@ pub struct Optimiser {
 pub enum Step {
     /// Nothing to publish yet (the anchor of the initialisation).
     Kept,
-    /// A state to publish.
+    /// A state to publish; its `stamp_ns` is 0 until it is published (`run` stamps it as it
+    /// leaves, after the quality gate).
     State(Box<SplineState>),
 }
 
@@ -149,7 +150,6 @@ impl Optimiser {
         ids.truncate(MAX_FRAMES);
         let _ = state.set_frame_ids(&ids);
         state.answers_frame = self.frame_ids.last().copied().unwrap_or_default();
-        state.stamp_ns = monotonic_ns();
         state
     }
 
@@ -273,7 +273,6 @@ impl Optimiser {
         state.grasp = grasp_to_wire(&grasp, &hover);
         state.dropped_views = estimator.dropped().len() as u32;
         state.answers_frame = frame;
-        state.stamp_ns = monotonic_ns();
         Ok(Some(state))
     }
 
