@@ -40,7 +40,8 @@ pub enum EdtError {
 /// # Errors
 /// [`EdtError::EmptyMask`] when the mask has no foreground pixel (including a 0×0 mask).
 pub fn distance_to_foreground(mask: &Mask) -> Result<Grid<f32>, EdtError> {
-    distance_to_sites(mask, true).ok_or(EdtError::EmptyMask)
+    let bounds = mask.bounding_box().ok_or(EdtError::EmptyMask)?;
+    Ok(distance_to_sites(mask, true, bounds))
 }
 
 /// For every foreground pixel, the distance (px) to the nearest in-image background pixel (0 on
@@ -49,30 +50,56 @@ pub fn distance_to_foreground(mask: &Mask) -> Result<Grid<f32>, EdtError> {
 ///
 /// Pixels outside the image do not count as background: a foreground pixel on the image border
 /// gets the distance to the nearest background pixel inside the image.
+///
+/// Only the foreground's bounding box, one pixel wider on each side (within the image), is
+/// transformed (issue 14): for a foreground pixel `p` and any background pixel `b`, clamping `b`
+/// to that window moves it no further from `p` (which lies in the window), and a clamped `b`
+/// lands on the ring outside the bounding box, which is background. So the nearest background
+/// pixel is always inside the window, and the window's transform is the image's, bit for bit.
+/// Every pixel outside the window is background (0). The window has no background only when it
+/// is the whole image and the whole image is foreground.
 pub fn distance_to_background(mask: &Mask) -> Grid<f32> {
-    distance_to_sites(mask, false)
-        .unwrap_or_else(|| Grid::filled(mask.width(), mask.height(), f32::INFINITY))
+    let (w, h) = (mask.width(), mask.height());
+    let Some((u0, v0, u1, v1)) = mask.bounding_box() else {
+        return Grid::filled(w, h, 0.0);
+    };
+    let (a0, b0) = (u0.saturating_sub(1), v0.saturating_sub(1));
+    let (a1, b1) = ((u1 + 1).min(w - 1), (v1 + 1).min(h - 1));
+    let window = mask.crop(a0, b0, a1 - a0 + 1, b1 - b0 + 1);
+    let inside = if crate::grid::contains_value(window.data(), false) {
+        distance_to_sites(&window, false, (0, 0, a1 - a0, b1 - b0))
+    } else {
+        Grid::filled(window.width(), window.height(), f32::INFINITY)
+    };
+    let mut out = Grid::filled(w, h, 0.0);
+    out.paste(&inside, a0, b0);
+    out
 }
 
-/// Distance from every pixel to the nearest pixel whose mask value is `site`; `None` when there
-/// is no such pixel.
-fn distance_to_sites(mask: &Mask, site: bool) -> Option<Grid<f32>> {
+/// Distance from every pixel to the nearest pixel whose mask value is `site`. Every such pixel
+/// lies in `bounds`, `(u0, v0, u1, v1)` with both corners inclusive, and there is at least one.
+///
+/// The column pass runs over the box alone (issue 14): columns outside it hold no site, and a
+/// row above the box is `k` rows further from every column's nearest site than the box's top
+/// row (the nearest site of a column seen from above the box is its topmost), so its vertical
+/// distances are the top row's plus `k`, and alike below. The row pass builds its envelope from
+/// the box's columns and writes the whole row.
+fn distance_to_sites(mask: &Mask, site: bool, bounds: (usize, usize, usize, usize)) -> Grid<f32> {
     let (w, h) = (mask.width(), mask.height());
-    if !crate::grid::contains_value(mask.data(), site) {
-        return None;
-    }
+    let (u0, v0, u1, v1) = bounds;
+    debug_assert!(u0 <= u1 && u1 < w && v0 <= v1 && v1 < h);
+    let (bw, bh) = (u1 - u0 + 1, v1 - v0 + 1);
     // Column pass, done row by row so that memory is walked contiguously: the 1-D distance to
-    // the nearest site in the same column, `NONE` where the column has no site. The row pass
-    // writes its result (as f32 bits) into the same buffer, each row after reading it (into
-    // `f`): one image-sized buffer instead of two, half the memory to fault in (issue 14).
+    // the nearest site in the same column, `NONE` where the column has no site.
     const NONE: u32 = u32::MAX;
-    let mut vertical = vec![NONE; w * h];
-    for v in 0..h {
-        let (above, row) = vertical.split_at_mut(v * w);
-        let row = &mut row[..w];
-        let sites = &mask.data()[v * w..(v + 1) * w];
-        let prev = v.checked_sub(1).map(|p| &above[p * w..(p + 1) * w]);
-        for u in 0..w {
+    let mut vertical = vec![NONE; bw * bh];
+    for r in 0..bh {
+        let (above, row) = vertical.split_at_mut(r * bw);
+        let row = &mut row[..bw];
+        let start = (v0 + r) * w + u0;
+        let sites = &mask.data()[start..start + bw];
+        let prev = r.checked_sub(1).map(|p| &above[p * bw..(p + 1) * bw]);
+        for u in 0..bw {
             row[u] = if sites[u] == site {
                 0
             } else {
@@ -80,30 +107,38 @@ fn distance_to_sites(mask: &Mask, site: bool) -> Option<Grid<f32>> {
             };
         }
     }
-    for v in (0..h.saturating_sub(1)).rev() {
-        let (row, below) = vertical.split_at_mut((v + 1) * w);
-        let row = &mut row[v * w..];
-        for (d, &b) in row.iter_mut().zip(&below[..w]) {
+    for r in (0..bh.saturating_sub(1)).rev() {
+        let (row, below) = vertical.split_at_mut((r + 1) * bw);
+        let row = &mut row[r * bw..];
+        for (d, &b) in row.iter_mut().zip(&below[..bw]) {
             *d = (*d).min(b.saturating_add(1));
         }
     }
 
     // Row pass: lower envelope of the parabolas (u - q)² + vertical(q)².
-    let mut f = vec![0_i64; w];
-    let mut envelope = Envelope::with_capacity(w);
-    for row in vertical.chunks_exact_mut(w) {
-        for (fq, &g) in f.iter_mut().zip(row.iter()) {
+    let mut out = Grid::filled(w, h, 0.0_f32);
+    let mut f = vec![0_i64; bw];
+    let mut envelope = Envelope::with_capacity(bw);
+    for (v, row) in out.data_mut().chunks_exact_mut(w).enumerate() {
+        let (r, extra) = if v < v0 {
+            (0, v0 - v)
+        } else if v > v1 {
+            (bh - 1, v - v1)
+        } else {
+            (v - v0, 0)
+        };
+        let extra = extra as i64;
+        for (fq, &g) in f.iter_mut().zip(&vertical[r * bw..(r + 1) * bw]) {
             *fq = if g == NONE {
                 MISSING
             } else {
-                i64::from(g) * i64::from(g)
+                let g = i64::from(g) + extra;
+                g * g
             };
         }
-        envelope.transform(&f, row);
+        envelope.transform(&f, u0, row);
     }
-    // in place: a map between types of one size and alignment reuses the allocation
-    let out: Vec<f32> = vertical.into_iter().map(f32::from_bits).collect();
-    Grid::from_vec(w, h, out)
+    out
 }
 
 /// Marks a position without a parabola in [`Envelope::transform`]'s input.
@@ -139,16 +174,16 @@ impl Envelope {
         }
     }
 
-    /// `out[q] = √(min_p (q − p)² + f[p])` over the `f[p] ≠ MISSING` (∞ where all are), as
-    /// f32 bits.
-    fn transform(&mut self, f: &[i64], out: &mut [u32]) {
+    /// `out[q] = √(min_p (q − offset − p)² + f[p])` over the `f[p] ≠ MISSING` (∞ where all
+    /// are): `f[p]` is the parabola rooted at `offset + p` of the row `out`.
+    fn transform(&mut self, f: &[i64], offset: usize, out: &mut [f32]) {
         let env = &mut self.parabolas;
         env.clear();
         for (q, &fq) in f.iter().enumerate() {
             if fq == MISSING {
                 continue;
             }
-            let qi = q as i64;
+            let qi = (offset + q) as i64;
             let key = fq + qi * qi;
             let mut start = (i64::MIN, 1);
             while let Some(last) = env.last() {
@@ -173,7 +208,7 @@ impl Envelope {
             });
         }
         if env.is_empty() {
-            out.fill(f32::INFINITY.to_bits());
+            out.fill(f32::INFINITY);
             return;
         }
         // parabola k is lowest on the integers q with start_k < q ≤ start_{k+1}; write each such
@@ -211,12 +246,12 @@ impl Envelope {
             {
                 for (q, o) in (from as i32..).zip(&mut out[from..to]) {
                     let dq = q - root;
-                    *o = ((dq * dq + height) as f32).sqrt().to_bits();
+                    *o = ((dq * dq + height) as f32).sqrt();
                 }
             } else {
                 for (q, o) in (from as i64..).zip(&mut out[from..to]) {
                     let dq = q - para.root;
-                    *o = ((dq * dq + para.height) as f32).sqrt().to_bits();
+                    *o = ((dq * dq + para.height) as f32).sqrt();
                 }
             }
             from = to;
@@ -354,6 +389,36 @@ mod tests {
                 m.set(u, v, true);
             }
             assert_close(&distance_to_foreground(&m).unwrap(), &brute_force(&m, true), 1e-4);
+        }
+
+        /// The transforms restricted to the box of the sites (the foreground's) and to the
+        /// foreground's widened box (the background's) are the whole image's, bit for bit:
+        /// masks touching the border, filling it, or nearly empty.
+        #[test]
+        fn the_boxed_transforms_are_the_whole_images(
+            (w, h, bits) in (1usize..24, 1usize..24).prop_flat_map(|(w, h)| {
+                (Just(w), Just(h), prop::collection::vec(prop::bool::weighted(0.5), w * h))
+            }),
+            u0 in 0usize..24, v0 in 0usize..24, du in 0usize..24, dv in 0usize..24,
+            invert in any::<bool>(),
+        ) {
+            // the random pixels within a random window, so that the foreground's box varies
+            let m = Mask::from_fn(w, h, |u, v| {
+                let inside = (u0..=u0 + du).contains(&u) && (v0..=v0 + dv).contains(&v);
+                (inside && bits[v * w + u]) != invert
+            });
+            let whole = (0, 0, w - 1, h - 1);
+            let bits_of = |g: &Grid<f32>| g.data().iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            if m.count() > 0 {
+                let boxed = distance_to_foreground(&m).unwrap();
+                prop_assert_eq!(bits_of(&boxed), bits_of(&distance_to_sites(&m, true, whole)));
+            }
+            let inside = distance_to_background(&m);
+            if m.count() < w * h {
+                prop_assert_eq!(bits_of(&inside), bits_of(&distance_to_sites(&m, false, whole)));
+            } else {
+                prop_assert!(inside.data().iter().all(|x| *x == f32::INFINITY));
+            }
         }
 
         /// The transform is exact: the f32 square root of the smallest integer squared distance,

@@ -65,6 +65,9 @@ fn bench_mask(c: &mut Criterion) {
     group.bench_function("edt_to_foreground", |bch| {
         bch.iter(|| distance_to_foreground(black_box(mask)).expect("non-empty"));
     });
+    group.bench_function("edt_to_skeleton", |bch| {
+        bch.iter(|| distance_to_foreground(black_box(&view0.skeleton)).expect("non-empty"));
+    });
     group.bench_function("edt_to_background", |bch| {
         bch.iter(|| distance_to_background(black_box(mask)));
     });
