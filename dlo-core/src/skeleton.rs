@@ -263,11 +263,19 @@ pub fn branches(
     inside_distance: &Grid<f32>,
     params: &SkeletonParams,
 ) -> Vec<Branch> {
-    let (w, h) = (skeleton.width(), skeleton.height());
-    let mut work = skeleton.clone();
-    for (ju, jv) in junctions(skeleton) {
+    // Only the skeleton's bounding box is worked on (issue 14): the walker's scratch buffers
+    // are 21 bytes a pixel, 6.3 MB for a whole 640 × 480 image, and faulting them in cost as
+    // much as the walk. Outside the box everything is background, so each pixel's neighbours,
+    // the excised discs and the components are the same; the window's row-major order is the
+    // image's, so every tie is broken alike; the branches are the image's, bit for bit.
+    let Some((u0, v0, u1, v1)) = skeleton.bounding_box() else {
+        return Vec::new();
+    };
+    let mut work = skeleton.crop(u0, v0, u1 - u0 + 1, v1 - v0 + 1);
+    let (w, h) = (work.width(), work.height());
+    for (ju, jv) in junctions(&work) {
         let half_width = inside_distance
-            .get(ju, jv)
+            .get(u0 + ju, v0 + jv)
             .map(|&d| f64::from(d))
             .filter(|d| d.is_finite());
         let radius = match half_width {
@@ -275,7 +283,7 @@ pub fn branches(
             None => params.min_excision_px,
         };
         let radius = if radius >= 0.0 { radius } else { 0.0 };
-        // the disc's bounding box, clipped to the image (radius may be huge)
+        // the disc's bounding box, clipped to the window (radius may be huge)
         let r = radius.floor().min(w.max(h) as f64) as usize;
         for v in jv.saturating_sub(r)..=(jv + r).min(h - 1) {
             for u in ju.saturating_sub(r)..=(ju + r).min(w - 1) {
@@ -295,6 +303,12 @@ pub fn branches(
         .filter(|c| c.len() >= params.min_branch_px)
         .map(|c| walker.walk(&c))
         .filter(|b| b.len() >= params.min_branch_px && !b.is_empty())
+        .map(|mut b| {
+            for p in &mut b.pixels {
+                *p = (p.0 + u0, p.1 + v0);
+            }
+            b
+        })
         .collect();
     out.sort_by(|a, b| {
         b.len()
@@ -552,6 +566,58 @@ mod tests {
             let u = (a.0 as f64 + t * (b.0 - a.0) as f64).round() as usize;
             let v = (a.1 as f64 + t * (b.1 - a.1) as f64).round() as usize;
             m.set(u, v, true);
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(200))]
+
+        /// The branches are worked out on the skeleton's bounding box: the same strokes drawn
+        /// at an offset in a larger image give the same branches, moved by the offset (the
+        /// window's order of pixels, and so every tie, is the image's).
+        #[test]
+        fn branches_move_with_the_skeleton(
+            strokes in prop::collection::vec(((0i64..60, 0i64..40), (0i64..60, 0i64..40)), 1..5),
+            blobs in prop::collection::vec((0usize..60, 0usize..40, 1usize..5), 0..3),
+            (ou, ov) in (0usize..30, 0usize..30),
+            min_branch in 1usize..6,
+            scale in 0.0f64..2.0,
+        ) {
+            // drawn at (ou, ov) in a larger image; the small image is its window, skeleton and
+            // inside distance alike (thinning and distances near a border are not at issue)
+            let (w, h) = (60 + ou + 7, 40 + ov + 5);
+            let mut m = Mask::filled(w, h, false);
+            for &((a0, a1), (b0, b1)) in &strokes {
+                let d = (ou as i64, ov as i64);
+                line(&mut m, (a0 + d.0, a1 + d.1), (b0 + d.0, b1 + d.1));
+            }
+            for &(u, v, r) in &blobs {
+                for y in v.saturating_sub(r)..(v + r).min(40) {
+                    for x in u.saturating_sub(r)..(u + r).min(60) {
+                        m.set(x + ou, y + ov, true);
+                    }
+                }
+            }
+            let skeleton = zhang_suen(&m);
+            let inside = distance_to_background(&m);
+            let p = SkeletonParams {
+                min_branch_px: min_branch,
+                excision_scale: scale,
+                min_excision_px: 1.5,
+            };
+            let pixels = |bs: Vec<Branch>| -> Vec<Vec<(usize, usize)>> {
+                bs.into_iter().map(|b| b.pixels).collect()
+            };
+            let here = pixels(branches(
+                &skeleton.crop(ou, ov, 60, 40),
+                &inside.crop(ou, ov, 60, 40),
+                &p,
+            ));
+            let moved: Vec<Vec<(usize, usize)>> = here
+                .iter()
+                .map(|b| b.iter().map(|&(u, v)| (u + ou, v + ov)).collect())
+                .collect();
+            prop_assert_eq!(pixels(branches(&skeleton, &inside, &p)), moved);
         }
     }
 
