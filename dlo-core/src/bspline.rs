@@ -552,6 +552,39 @@ impl BSpline {
     /// can differ by one only when the length is a whole number of spacings to that accuracy.
     pub fn resample_by_arc_length_tabulated(&self, spacing: f64) -> Vec<f64> {
         let (a, b) = self.domain();
+        let (panels, total) = self.arc_panels();
+        if spacing.is_nan() || spacing <= 0.0 || total <= 0.0 {
+            return vec![a, b];
+        }
+        let spacing = spacing.max(total / (MAX_RESAMPLE - 1) as f64);
+        let end = total * (1.0 - 1e-12);
+        let lengths = (1..)
+            .map(|k| k as f64 * spacing)
+            .take_while(|&s| s < end)
+            .take(MAX_RESAMPLE - 2);
+        let mut out = vec![a];
+        out.extend(self.invert_in_panels(&panels, total, lengths));
+        out.push(b);
+        out
+    }
+
+    /// [`BSpline::params_at_arc_lengths`] of ascending `lengths`, from the same table of panels
+    /// as [`BSpline::resample_by_arc_length_tabulated`] and to its accuracy (1e-10 of the
+    /// length, not bit for bit), at a fraction of the cost for many close lengths: the quality
+    /// gate's window of points around the grasp point. A length that is not positive (or NaN)
+    /// gives the domain's start, one at or past the length its end; a length below its
+    /// predecessor is solved for from its panel's start, as the first of a panel is.
+    pub fn params_at_arc_lengths_tabulated(
+        &self,
+        lengths: impl IntoIterator<Item = f64>,
+    ) -> Vec<f64> {
+        let (panels, total) = self.arc_panels();
+        self.invert_in_panels(&panels, total, lengths)
+    }
+
+    /// The table of [`BSpline::resample_by_arc_length_tabulated`]: each non-empty span cut into
+    /// [`ARC_PANELS`] panels, their lengths integrated adaptively; and the total length.
+    fn arc_panels(&self) -> (Vec<Panel>, f64) {
         let mut panels: Vec<Panel> = Vec::new();
         let mut total = 0.0;
         for (i, lo, hi) in self.nonempty_spans() {
@@ -578,50 +611,71 @@ impl BSpline {
                 (u0, v0) = (u1, v1);
             }
         }
-        if spacing.is_nan() || spacing <= 0.0 || total <= 0.0 {
-            return vec![a, b];
-        }
-        let spacing = spacing.max(total / (MAX_RESAMPLE - 1) as f64);
-        let end = total * (1.0 - 1e-12);
+        (panels, total)
+    }
+
+    /// The parameters at `lengths` from the domain start, panel by panel (see
+    /// [`BSpline::resample_by_arc_length_tabulated`]).
+    fn invert_in_panels(
+        &self,
+        panels: &[Panel],
+        total: f64,
+        lengths: impl IntoIterator<Item = f64>,
+    ) -> Vec<f64> {
+        let (a, b) = self.domain();
         let tol = 1e-13 * total;
-        let mut out = vec![a];
-        let mut k = 1usize;
-        for panel in &panels {
-            let Panel {
-                span: i,
-                u0,
-                u1,
-                s0,
-                len,
-                ..
-            } = *panel;
-            // One rule over the whole panel as good as the adaptive integral: the speed is smooth
-            // on the panel's scale (no near-cusp), and over a part of it the rule is better still.
-            // Elsewhere the points are solved for as the exact resampling does.
-            let smooth = (self.gauss_legendre(i, u0, u1) - len).abs() <= 1e-13 * len;
-            // the last point placed in this panel: Newton's increments start from it
-            let (mut from_u, mut from_s) = (u0, 0.0);
-            loop {
-                let s = k as f64 * spacing;
-                if s >= end || s >= s0 + len || out.len() >= MAX_RESAMPLE - 1 {
-                    break;
+        // the panel of the last length, whether one rule integrates it well, and the last point
+        // placed in it (Newton's increments start from it)
+        let mut at: Option<(usize, bool)> = None;
+        let (mut from_u, mut from_s) = (a, 0.0);
+        let mut k = 0;
+        lengths
+            .into_iter()
+            .map(|s| {
+                if s.is_nan() || s <= 0.0 || total <= 0.0 {
+                    return a;
                 }
-                let target = s - s0;
+                if s >= total {
+                    return b;
+                }
+                // the panel holding s: onwards from the last one, or searched for afresh
+                if at.is_some_and(|(p, _)| s < panels[p].s0) {
+                    k = panels.partition_point(|p| p.s0 <= s).saturating_sub(1);
+                    at = None;
+                }
+                while k + 1 < panels.len() && s >= panels[k].s0 + panels[k].len {
+                    k += 1;
+                }
+                let panel = &panels[k];
+                let smooth = match at {
+                    Some((p, smooth)) if p == k => smooth,
+                    _ => {
+                        // One rule over the whole panel as good as the adaptive integral: the
+                        // speed is smooth on the panel's scale (no near-cusp), and over a part of
+                        // it the rule is better still. Elsewhere the points are solved for as
+                        // the exact resampling does.
+                        (from_u, from_s) = (panel.u0, 0.0);
+                        let smooth =
+                            (self.gauss_legendre(panel.span, panel.u0, panel.u1) - panel.len).abs()
+                                <= 1e-13 * panel.len;
+                        at = Some((k, smooth));
+                        smooth
+                    }
+                };
+                let target = s - panel.s0;
+                if from_s > target {
+                    (from_u, from_s) = (panel.u0, 0.0);
+                }
                 let u = if smooth {
                     self.invert_in_panel(panel, (from_u, from_s), target, tol)
                 } else {
-                    (self.solve_in_span(u0, u1, len, target, total), target)
+                    let u = self.solve_in_span(panel.u0, panel.u1, panel.len, target, total);
+                    (u, target)
                 };
-                out.push(u.0);
                 (from_u, from_s) = u;
-                k += 1;
-            }
-            if k as f64 * spacing >= end || out.len() >= MAX_RESAMPLE - 1 {
-                break;
-            }
-        }
-        out.push(b);
-        out
+                u.0
+            })
+            .collect()
     }
 
     /// The parameter `u` of `panel` whose arc length from the panel's start is `target`
@@ -1428,6 +1482,34 @@ mod tests {
                 let want = k as f64 * spacing;
                 let (e, f) = (s.arc_length_between(0.0, exact[k]), s.arc_length_between(0.0, fast[k]));
                 prop_assert!((f - want).abs() <= 1e-10 * (1.0 + l), "point {}: {} vs {} (exact {})", k, f, want, e);
+            }
+        }
+
+        /// Any lengths, ascending (a window of close points, as the quality gate asks for) or
+        /// not, outside the curve or on it: each parameter lies at its length along the curve to
+        /// the quadrature's accuracy, and the ends are the domain's.
+        #[test]
+        fn tabulated_params_lie_at_their_arc_lengths(
+            s in arb_spline(),
+            start in -0.1f64..1.2,
+            step in 0.0001f64..0.05,
+            n in 1usize..300,
+            shuffled in prop::collection::vec(-0.2f64..1.6, 0..20),
+        ) {
+            let l = s.arc_length();
+            let window: Vec<f64> = (0..n).map(|i| (start + i as f64 * step) * l).collect();
+            let lengths: Vec<f64> = window.iter().copied().chain(shuffled.iter().map(|x| x * l)).collect();
+            let us = s.params_at_arc_lengths_tabulated(lengths.iter().copied());
+            prop_assert_eq!(us.len(), lengths.len());
+            for (k, (&u, &want)) in us.iter().zip(&lengths).enumerate() {
+                if want <= 0.0 {
+                    prop_assert_eq!(u, 0.0, "length {} of {}", k, want);
+                } else if want >= l * (1.0 + 1e-12) {
+                    prop_assert_eq!(u, 1.0, "length {} of {}", k, want);
+                } else {
+                    let got = s.arc_length_between(0.0, u);
+                    prop_assert!((got - want).abs() <= 1e-10 * (1.0 + l), "length {}: {} vs {}", k, got, want);
+                }
             }
         }
 

@@ -236,13 +236,18 @@ fn bend_radius_over(points: &[Point3<f64>]) -> f64 {
 
 /// The parameters of the part of `spline` within `half_m` of the parameter `u` along its
 /// length, [`BEND_STEP_M`] apart.
+///
+/// They come from the tabulated inversion ([`BSpline::params_at_arc_lengths_tabulated`], issue
+/// 14): each at its arc length to 1e-10 of the spline's length, as the exact inversion's are
+/// (it took 0.8 ms of a gate's call for its 200 points).
 pub fn window(spline: &BSpline, u: f64, half_m: f64) -> Vec<f64> {
     let (u0, _) = spline.domain();
     let total = spline.arc_length();
     let at = spline.arc_length_between(u0, u);
     let (from, to) = ((at - half_m).max(0.0), (at + half_m).min(total));
     let n = (((to - from) / BEND_STEP_M).ceil() as usize).max(1);
-    spline.params_at_arc_lengths((0..=n).map(|i| from + (to - from) * i as f64 / n as f64))
+    spline
+        .params_at_arc_lengths_tabulated((0..=n).map(|i| from + (to - from) * i as f64 / n as f64))
 }
 
 /// The largest angle (degrees) between two views' camera centres seen from `at`.
