@@ -34,15 +34,34 @@ pub fn read_npy_f32(path: &Path, width: usize, height: usize) -> Result<Grid<f32
         ));
     }
     let descr = file.dtype().descr();
+    // The values are decoded from the bytes after the header in one pass (npyz's reader yields a
+    // `Result` per value: 3.5 ms of `reconstruct`'s 75 for a 640 × 480 depth map, issue 14).
+    let data = header_span(&bytes).map_or(&[][..], |(start, len)| {
+        bytes.get(start.saturating_add(len)..).unwrap_or(&[])
+    });
+    let n = width * height;
+    let truncated = |size: usize| {
+        npy_err(
+            path,
+            format!(
+                "truncated or corrupt data: {} bytes after the header, {n} values of {size} bytes \
+                 expected",
+                data.len()
+            ),
+        )
+    };
     let values: Vec<f32> = match descr.as_str() {
-        "'<f4'" => file
-            .into_vec::<f32>()
-            .map_err(|e| npy_err(path, format!("truncated or corrupt data: {e}")))?,
-        "'<f8'" => file
-            .into_vec::<f64>()
-            .map_err(|e| npy_err(path, format!("truncated or corrupt data: {e}")))?
-            .into_iter()
-            .map(|v| v as f32)
+        "'<f4'" => data
+            .get(..n * 4)
+            .ok_or_else(|| truncated(4))?
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect(),
+        "'<f8'" => data
+            .get(..n * 8)
+            .ok_or_else(|| truncated(8))?
+            .chunks_exact(8)
+            .map(|b| f64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]) as f32)
             .collect(),
         other => {
             return Err(npy_err(
@@ -55,6 +74,24 @@ pub fn read_npy_f32(path: &Path, width: usize, height: usize) -> Result<Grid<f32
         .ok_or_else(|| npy_err(path, "data length does not match the shape"))
 }
 
+/// Where a `.npy` file's header text lies, `(start, len)`: after the magic, the version and
+/// the header's length (two bytes in version 1, four after); `None` for bytes that do not begin
+/// so. The data follows the header.
+fn header_span(bytes: &[u8]) -> Option<(usize, usize)> {
+    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
+        return None;
+    }
+    match bytes[6] {
+        1 => Some((usize::from(u16::from_le_bytes([bytes[8], bytes[9]])), 10)),
+        _ if bytes.len() >= 12 => Some((
+            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
+            12,
+        )),
+        _ => None,
+    }
+    .map(|(len, start)| (start, len))
+}
+
 /// Brackets a float array's header nests at most: the dict and the shape tuple.
 const MAX_HEADER_NESTING: usize = 2;
 
@@ -63,16 +100,8 @@ const MAX_HEADER_NESTING: usize = 2;
 /// found by `fuzz/`, target `capture_images`). Bytes that are not a `.npy` header are left to
 /// `npyz`'s own errors.
 fn check_header_nesting(bytes: &[u8]) -> Result<(), String> {
-    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
+    let Some((start, len)) = header_span(bytes) else {
         return Ok(());
-    }
-    let (len, start): (usize, usize) = match bytes[6] {
-        1 => (usize::from(u16::from_le_bytes([bytes[8], bytes[9]])), 10),
-        _ if bytes.len() >= 12 => (
-            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
-            12,
-        ),
-        _ => return Ok(()),
     };
     let header = &bytes[start..bytes.len().min(start.saturating_add(len))];
     let mut depth = 0usize;
@@ -124,6 +153,82 @@ mod tests {
         assert_eq!(read_npy_f32(&p, 4, 3).unwrap(), g);
         let err = read_npy_f32(&p, 3, 4).unwrap_err().to_string();
         assert!(err.contains("d.npy") && err.contains("shape"), "{err}");
+    }
+
+    /// The values decoded from the bytes after the header are npyz's own, bit for bit: float32
+    /// and float64 (converted), a version-1 and a version-2 header, NaN and infinities, and
+    /// bytes after the data (ignored, as npyz ignores them).
+    #[test]
+    fn decoded_values_are_npyzs() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("d.npy");
+        let (w, h) = (7, 5);
+        let f64s: Vec<f64> = (0..w * h)
+            .map(|i| match i {
+                3 => f64::NAN,
+                4 => f64::INFINITY,
+                5 => -0.0,
+                _ => (i as f64 * 0.37).sin() * 1e3,
+            })
+            .collect();
+        for version in [1u8, 2] {
+            for double in [false, true] {
+                let mut bytes = Vec::new();
+                {
+                    let shape = [h as u64, w as u64];
+                    if double {
+                        let mut wr = npyz::WriteOptions::new()
+                            .default_dtype()
+                            .shape(&shape)
+                            .writer(&mut bytes)
+                            .begin_nd()
+                            .unwrap();
+                        wr.extend(f64s.iter().copied()).unwrap();
+                        wr.finish().unwrap();
+                    } else {
+                        let mut wr = npyz::WriteOptions::new()
+                            .default_dtype()
+                            .shape(&shape)
+                            .writer(&mut bytes)
+                            .begin_nd()
+                            .unwrap();
+                        wr.extend(f64s.iter().map(|&v| v as f32)).unwrap();
+                        wr.finish().unwrap();
+                    }
+                }
+                if version == 2 {
+                    // the same header text behind a four-byte length: version 2.0
+                    let len = u16::from_le_bytes([bytes[8], bytes[9]]);
+                    let mut v2 = b"\x93NUMPY\x02\x00".to_vec();
+                    v2.extend_from_slice(&u32::from(len).to_le_bytes());
+                    v2.extend_from_slice(&bytes[10..]);
+                    bytes = v2;
+                }
+                bytes.extend_from_slice(b"trailing");
+                std::fs::write(&p, &bytes).unwrap();
+                let got = read_npy_f32(&p, w, h).unwrap();
+                let want: Vec<f32> = if double {
+                    npyz::NpyFile::new(&bytes[..])
+                        .unwrap()
+                        .into_vec::<f64>()
+                        .unwrap()
+                        .into_iter()
+                        .map(|v| v as f32)
+                        .collect()
+                } else {
+                    npyz::NpyFile::new(&bytes[..])
+                        .unwrap()
+                        .into_vec::<f32>()
+                        .unwrap()
+                };
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(
+                    bits(got.data()),
+                    bits(&want),
+                    "version {version}, f64 {double}"
+                );
+            }
+        }
     }
 
     #[test]
