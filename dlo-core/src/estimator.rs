@@ -49,7 +49,7 @@ use crate::edt::distance_to_background;
 use crate::grasp::Grasp;
 use crate::pipeline::{
     Cycle, Frame, Initialisation, PreparedView, ReconstructError, Reconstruction, Reconstructor,
-    RelativeDepth, StageTiming,
+    RectifiedDepth, RelativeDepth, StageTiming,
 };
 use crate::quality::{view_residual_px, MIN_RESIDUAL_LIMIT_PX};
 use crate::refine::{HeightAt, HeightPrior, RefineReport};
@@ -120,7 +120,7 @@ pub struct Estimator {
     /// The views dropped for disagreeing, as the gate saw them then.
     dropped: Vec<crate::quality::ViewQuality>,
     /// The anchor's depth, until the initialisation.
-    anchor_depth: Option<RelativeDepth>,
+    anchor_depth: Option<RectifiedDepth>,
     /// The anchor's skeleton pixels with a finite depth, and all of them (for the gate).
     anchor_depth_finite: Option<(usize, usize)>,
     init: Option<Initialisation>,
@@ -352,9 +352,14 @@ impl Estimator {
                     let (finite, total) = on_dlo.fold((0, 0), |(f, t), (_, v)| {
                         (f + usize::from(v.is_finite()), t + 1)
                     });
+                    // rectified now, for the initialisation with the next view, rather than a
+                    // copy of the raw map kept until then; timed as the initialisation's part
+                    let t = clock.now_ns();
+                    let rectified = self.method.rectify_depth(&view, d)?;
+                    self.timed(format!("initialise[{index}]"), t, clock);
                     self.anchor_depth_finite = Some((finite, total));
                     self.views.push(view);
-                    self.anchor_depth = Some(d.clone());
+                    self.anchor_depth = Some(rectified);
                     ViewUse::Anchor
                 }
                 None => ViewUse::Skipped {
@@ -365,7 +370,7 @@ impl Estimator {
             (None, false) => {
                 let t = clock.now_ns();
                 let init = match &self.anchor_depth {
-                    Some(d) => self.method.initialise(&self.views[0], &view, d),
+                    Some(d) => self.method.initialise_rectified(&self.views[0], &view, d),
                     None => Err(ReconstructError::NoDepth {
                         frame: self.views[0].frame,
                     }),

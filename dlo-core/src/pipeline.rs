@@ -48,6 +48,18 @@ pub struct RelativeDepth {
     pub values: Grid<f32>,
 }
 
+/// Frame 0's relative depth, rectified where the initialisation reads it
+/// ([`Reconstructor::rectify_depth`]; NaN elsewhere when the lens distorts).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RectifiedDepth {
+    /// Index of the frame it belongs to.
+    pub frame: usize,
+    /// What the values are.
+    pub kind: DepthKind,
+    /// The relative values, rectified.
+    pub values: Grid<f32>,
+}
+
 /// Why a reconstruction failed, or why a view could not be used. Each names the frame concerned.
 #[derive(Debug, Clone, thiserror::Error, PartialEq)]
 pub enum ReconstructError {
@@ -373,13 +385,29 @@ impl Reconstructor {
         })
     }
 
-    /// Initialises the spline from views 0 and 1 and frame 0's relative depth (thesis 4.1).
+    /// Initialises the spline from views 0 and 1 and frame 0's relative depth (thesis 4.1):
+    /// [`Reconstructor::rectify_depth`], then [`Reconstructor::initialise_rectified`].
     pub fn initialise(
         &self,
         view0: &PreparedView,
         view1: &PreparedView,
         depth: &RelativeDepth,
     ) -> Result<Initialisation, ReconstructError> {
+        let rectified = self.rectify_depth(view0, depth)?;
+        self.initialise_rectified(view0, view1, &rectified)
+    }
+
+    /// Frame 0's relative depth rectified where the initialisation reads it. The estimator
+    /// rectifies the anchor's depth as the anchor arrives, instead of keeping a copy of the raw
+    /// map until the next view (issue 14: a 1.2 MB copy fewer).
+    ///
+    /// # Errors
+    /// A depth map of another frame than `view0`'s, or of another size than the camera's.
+    pub fn rectify_depth(
+        &self,
+        view0: &PreparedView,
+        depth: &RelativeDepth,
+    ) -> Result<RectifiedDepth, ReconstructError> {
         if depth.frame != view0.frame {
             return Err(ReconstructError::DepthFrame { frame: depth.frame });
         }
@@ -410,6 +438,28 @@ impl Reconstructor {
                     got,
                 })?
         };
+        Ok(RectifiedDepth {
+            frame: depth.frame,
+            kind: depth.kind,
+            values: relative,
+        })
+    }
+
+    /// [`Reconstructor::initialise`] from the anchor's depth already rectified
+    /// ([`Reconstructor::rectify_depth`] of `view0`).
+    ///
+    /// # Errors
+    /// A depth of another frame than `view0`'s, and every error of the initialisation.
+    pub fn initialise_rectified(
+        &self,
+        view0: &PreparedView,
+        view1: &PreparedView,
+        depth: &RectifiedDepth,
+    ) -> Result<Initialisation, ReconstructError> {
+        if depth.frame != view0.frame {
+            return Err(ReconstructError::DepthFrame { frame: depth.frame });
+        }
+        let relative = &depth.values;
         // Only frame 1's distance to its mask is needed (the affine's Chamfer target).
         let mask_distance = distance_to_foreground(&view1.mask)
             .map_err(|_| ReconstructError::EmptyMask { frame: view1.frame })?;
@@ -419,7 +469,7 @@ impl Reconstructor {
         };
         let affine = estimate_affine(
             &self.rectified,
-            &relative,
+            relative,
             &view0.mask,
             &view0.world_from_camera,
             &mask_distance,
@@ -455,7 +505,7 @@ impl Reconstructor {
         .ok_or(no_branch)?;
         let points = back_project_branch(
             &self.rectified,
-            &relative,
+            relative,
             &affine.affine,
             &view0.world_from_camera,
             &branch.pixels,
