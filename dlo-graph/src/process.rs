@@ -24,9 +24,7 @@ pub fn error_line(error: &dyn std::error::Error) -> String {
 }
 
 /// Keeps freed memory for reuse ([`dlo_ipc::memory::keep_freed_memory`]: no page faults for a
-/// cycle's image buffers) and reserves the heap on huge pages
-/// ([`dlo_ipc::memory::reserve_heap_on_huge_pages`]: the working set faulted in 2 MiB at a
-/// time), parses `--graph FILE`, installs the SIGINT/SIGTERM handler, loads the
+/// cycle's image buffers), parses `--graph FILE`, installs the SIGINT/SIGTERM handler, loads the
 /// configuration and runs `run`; its `Ok(code)` is the exit status. Every error is one stderr
 /// line `<name>: …` (the error and its sources, [`error_line`]), status 1.
 pub fn main<E: std::error::Error>(
@@ -35,7 +33,6 @@ pub fn main<E: std::error::Error>(
 ) -> ExitCode {
     // A tuning, not a requirement: without glibc the process runs as before.
     dlo_ipc::memory::keep_freed_memory();
-    dlo_ipc::memory::reserve_heap_on_huge_pages();
     let mut args = std::env::args().skip(1);
     let graph = match (args.next().as_deref(), args.next(), args.next()) {
         (Some("--graph"), Some(file), None) => PathBuf::from(file),

@@ -29,7 +29,6 @@ struct Args {
 
 fn main() -> ExitCode {
     dlo_ipc::memory::keep_freed_memory();
-    dlo_ipc::memory::reserve_heap_on_huge_pages();
     let args = Args::parse();
     let (prefix, out) = match (args.graph, args.prefix, args.out) {
         (Some(graph), _, _) => match dlo_graph::GraphConfig::load(&graph) {

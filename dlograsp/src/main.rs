@@ -8,8 +8,6 @@ fn main() -> ExitCode {
     // Image-sized buffers freed by one view are reused by the next instead of being faulted in
     // again (issue 14: −1900 page faults, −6 % of `reconstruct`'s CPU time).
     dlo_ipc::memory::keep_freed_memory();
-    // and the working set is faulted in 2 MiB at a time (−4 800 faults, issue 14)
-    dlo_ipc::memory::reserve_heap_on_huge_pages();
     let cli = dlograsp::Cli::parse();
     match dlograsp::run(cli) {
         Ok(()) => ExitCode::SUCCESS,
