@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
 """Whole-process time of `dlograsp reconstruct`: binaries alternated per round, N rounds.
+With two BINs, also the median of the per-round CPU difference (robust to the VM's drift).
 Also the medians of the stage timings that `reconstruct` writes (diagnostics.timings_ms):
 the undistortion map, the prepare of all views, the initialisation, the refinement cycles.
 CPU time (user + system) and minor page faults are the child's own, from wait4's rusage.
@@ -46,3 +47,11 @@ for b in bins:
     if stages[b]:
         print("    stage medians (ms, summed over views): " + ", ".join(
             f"{k} {statistics.median(v):.1f}" for k, v in stages[b].items()))
+if len(bins) == 2:
+    # The VM's speed drifts between phases within a series; the per-round difference of the
+    # alternated pair is robust to that where the medians of each are not.
+    a, b = bins
+    diff = [y - x for x, y in zip(cpu[a], cpu[b])]
+    rel = [y / x - 1.0 for x, y in zip(cpu[a], cpu[b])]
+    print(f"paired (second - first), CPU: median {statistics.median(diff):+.1f} ms "
+          f"({100 * statistics.median(rel):+.1f} %) over {len(diff)} rounds")
