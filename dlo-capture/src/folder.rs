@@ -219,7 +219,8 @@ pub fn read_mask(path: &Path, width: usize, height: usize) -> Result<Mask, Captu
         path: path.to_path_buf(),
         reason: format!("cannot decode: {e}"),
     })?;
-    let luma = img.to_luma8();
+    // into: a grey mask (the usual PNG) is taken as it is, without a copy
+    let luma = img.into_luma8();
     let (w, h) = (luma.width() as usize, luma.height() as usize);
     if (w, h) != (width, height) {
         return Err(CaptureError::Image {
