@@ -568,9 +568,9 @@ impl BSpline {
         out
     }
 
-    /// [`BSpline::params_at_arc_lengths`] of ascending `lengths`, from the same table of panels
-    /// as [`BSpline::resample_by_arc_length_tabulated`] and to its accuracy (1e-10 of the
-    /// length, not bit for bit), at a fraction of the cost for many close lengths: the quality
+    /// [`BSpline::params_at_arc_lengths`] of `lengths`, from the same table of panels as
+    /// [`BSpline::resample_by_arc_length_tabulated`] and to its accuracy (1e-10 of the length,
+    /// not bit for bit), at a fraction of the cost for many close ascending lengths: the quality
     /// gate's window of points around the grasp point. A length that is not positive (or NaN)
     /// gives the domain's start, one at or past the length its end; a length below its
     /// predecessor is solved for from its panel's start, as the first of a panel is.
