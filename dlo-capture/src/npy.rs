@@ -155,6 +155,23 @@ mod tests {
         assert!(err.contains("d.npy") && err.contains("shape"), "{err}");
     }
 
+    /// A `.npy` file of `values` in the shape, written by npyz.
+    fn npy_bytes<T: npyz::AutoSerialize>(
+        shape: &[u64],
+        values: impl IntoIterator<Item = T>,
+    ) -> Vec<u8> {
+        let mut bytes = Vec::new();
+        let mut writer = npyz::WriteOptions::new()
+            .default_dtype()
+            .shape(shape)
+            .writer(&mut bytes)
+            .begin_nd()
+            .unwrap();
+        writer.extend(values).unwrap();
+        writer.finish().unwrap();
+        bytes
+    }
+
     /// The values decoded from the bytes after the header are npyz's own, bit for bit: float32
     /// and float64 (converted), a version-1 and a version-2 header, NaN and infinities, and
     /// bytes after the data (ignored, as npyz ignores them).
@@ -173,29 +190,12 @@ mod tests {
             .collect();
         for version in [1u8, 2] {
             for double in [false, true] {
-                let mut bytes = Vec::new();
-                {
-                    let shape = [h as u64, w as u64];
-                    if double {
-                        let mut wr = npyz::WriteOptions::new()
-                            .default_dtype()
-                            .shape(&shape)
-                            .writer(&mut bytes)
-                            .begin_nd()
-                            .unwrap();
-                        wr.extend(f64s.iter().copied()).unwrap();
-                        wr.finish().unwrap();
-                    } else {
-                        let mut wr = npyz::WriteOptions::new()
-                            .default_dtype()
-                            .shape(&shape)
-                            .writer(&mut bytes)
-                            .begin_nd()
-                            .unwrap();
-                        wr.extend(f64s.iter().map(|&v| v as f32)).unwrap();
-                        wr.finish().unwrap();
-                    }
-                }
+                let shape = [h as u64, w as u64];
+                let mut bytes = if double {
+                    npy_bytes(&shape, f64s.iter().copied())
+                } else {
+                    npy_bytes(&shape, f64s.iter().map(|&v| v as f32))
+                };
                 if version == 2 {
                     // the same header text behind a four-byte length: version 2.0
                     let len = u16::from_le_bytes([bytes[8], bytes[9]]);
