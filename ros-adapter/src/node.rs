@@ -194,6 +194,9 @@ struct Ros {
     inbox: Receiver<Inbox>,
     goals: rosrust::Publisher<geometry_msgs::PoseStamped>,
     gripper: rosrust::Publisher<std_msgs::Bool>,
+    /// The nodes that carry out the hand goals and the gripper commands.
+    goal_servers: Servers,
+    gripper_servers: Servers,
     markers: rosrust::Publisher<visualization_msgs::MarkerArray>,
     grasp: rosrust::Publisher<geometry_msgs::PoseStamped>,
     view_poses: rosrust::Publisher<geometry_msgs::PoseArray>,
@@ -252,6 +255,8 @@ impl Ros {
             inbox,
             goals: ros_node::advertise(&ros.hand_goal_topic, false)?,
             gripper: ros_node::advertise(&ros.gripper_topic, false)?,
+            goal_servers: Servers::answering_on(&ros.hand_goal_result_topic),
+            gripper_servers: Servers::answering_on(&ros.gripper_result_topic),
             markers,
             grasp,
             view_poses,
@@ -349,17 +354,66 @@ enum Pending {
     Gripper(u64, std_msgs::Bool),
 }
 
-/// Sends `pending` if its topic has a subscriber (a hand goal's latency into `goal_latency`);
-/// else gives it back.
+/// The nodes that carry out one command topic's messages: those that publish its result topic,
+/// as the master lists them. A command goes out once all of them are connected to the command
+/// topic. A count of its subscribers would count any listener as well (`rostopic echo`, `rosbag
+/// record`): a goal sent then reaches the listener and misses the node that moves the arm,
+/// whose connection came later (CI's run-stop test through ROS lost its first goal so, under
+/// load, to the test's own observer). No answering node, or one that never connects, keeps the
+/// command back until its deadline: the safe state, no motion.
+struct Servers {
+    result_topic: String,
+    /// The answering nodes as last read from the master.
+    known: Vec<String>,
+}
+
+impl Servers {
+    fn answering_on(result_topic: &str) -> Self {
+        Self {
+            result_topic: result_topic.to_owned(),
+            known: Vec::new(),
+        }
+    }
+
+    /// Whether every answering node is connected to `publisher`, and there is one. The master
+    /// is asked again only when the nodes last read are not all connected: a command whose
+    /// server is there costs no call to the master.
+    fn connected<T: rosrust::Message>(&mut self, publisher: &rosrust::Publisher<T>) -> bool {
+        let subscribed = publisher.subscriber_names();
+        if subscribed.is_empty() {
+            return false;
+        }
+        let all_in = |known: &[String]| {
+            !known.is_empty() && known.iter().all(|node| subscribed.contains(node))
+        };
+        if all_in(&self.known) {
+            return true;
+        }
+        self.known = rosrust::state()
+            .ok()
+            .and_then(|state| {
+                state
+                    .publishers
+                    .into_iter()
+                    .find(|topic| topic.name == self.result_topic)
+            })
+            .map(|topic| topic.connections)
+            .unwrap_or_default();
+        all_in(&self.known)
+    }
+}
+
+/// Sends `pending` once the nodes that carry it out are connected to its topic (a hand goal's
+/// latency into `goal_latency`); else gives it back.
 fn send_pending(
-    ros: &Ros,
+    ros: &mut Ros,
     topics: &dlo_graph::config::RosSection,
     pending: Pending,
     goal_latency: &mut Latencies,
 ) -> Option<Pending> {
     let (result, topic, seq) = match pending {
         Pending::Goal(seq, goal, received_ns) => {
-            if ros.goals.subscriber_count() == 0 {
+            if !ros.goal_servers.connected(&ros.goals) {
                 return Some(Pending::Goal(seq, goal, received_ns));
             }
             let result = ros.goals.send(goal);
@@ -367,7 +421,7 @@ fn send_pending(
             (result, &topics.hand_goal_topic, seq)
         }
         Pending::Gripper(seq, command) => {
-            if ros.gripper.subscriber_count() == 0 {
+            if !ros.gripper_servers.connected(&ros.gripper) {
                 return Some(Pending::Gripper(seq, command));
             }
             (ros.gripper.send(command), &topics.gripper_topic, seq)
@@ -401,7 +455,7 @@ pub fn run(config: &GraphConfig) -> Result<Summary, AdapterError> {
     let settings = settings(config)?;
     let node = config.graph.node(NAME)?;
     let shm = Shm::open(&node)?;
-    let ros = Ros::open(config)?;
+    let mut ros = Ros::open(config)?;
     let topics = &config.ros;
     let mut machine = Machine::new(settings, monotonic_ns(), stamp_ns(&rosrust::now()));
     dlo_ipc::graph::announce_ready(NAME);
@@ -514,7 +568,7 @@ pub fn run(config: &GraphConfig) -> Result<Summary, AdapterError> {
         if machine.safe_state().is_some() {
             pending = None;
         }
-        pending = pending.and_then(|p| send_pending(&ros, topics, p, &mut goal_latency));
+        pending = pending.and_then(|p| send_pending(&mut ros, topics, p, &mut goal_latency));
         let mut latest = None;
         while let Some(sample) = shm
             .splines

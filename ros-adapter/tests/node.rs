@@ -11,7 +11,7 @@ use std::time::Duration;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use serde_json::Value;
 use shm_schema::{ImageEncoding, MotionKind, RobotFault, SplineState};
-use support::{Graph, Master};
+use support::{script, Graph, Master, PYTHON};
 
 /// The fake HSR's palm at the start and the camera's mounting (tests/ros/fake_hsr.py; its
 /// quaternion there is the same double as `FRAC_1_SQRT_2`).
@@ -467,4 +467,47 @@ fn a_guarded_grasp_steps_down_through_ros_until_the_wrist_feels_the_table() {
         );
     }
     assert!(state.is_gripper_closed());
+}
+
+/// A hand goal waits for the node that carries it out, not for any listener of its topic: a
+/// bystander (as `rostopic echo` or `rosbag record` would be) is connected first, the robot's
+/// goal server later. Sent on the bystander's connection alone, the goal would miss the robot.
+#[test]
+fn a_goal_waits_for_the_goal_server_not_for_any_listener() {
+    let master = Master::start();
+    let mut hsr = master.fake_hsr_with(&["--late-goals"]);
+    let echo = script("echo_json.py");
+    let bystander = master.spawn(
+        "bystander",
+        PYTHON,
+        &[
+            "-u",
+            echo.to_str().unwrap(),
+            "/dlograsp/hand_goal",
+            "geometry_msgs/PoseStamped",
+        ],
+    );
+    let mut graph = Graph::new("late_server");
+    let _adapter = master.adapter(&master.graph_file(&graph.prefix, ""));
+    graph.state();
+    graph.frame();
+    // the bystander's connection to the adapter's goal topic has time to form
+    std::thread::sleep(Duration::from_millis(1500));
+    let target = [0.5, 0.05, 0.8];
+    let seq = graph.command(MotionKind::Move, target);
+    // held back: the goal server (the node publishing the goal results) is not connected yet
+    assert_eq!(
+        bystander.lines_within(Duration::from_secs(1)),
+        Vec::<String>::new(),
+        "the goal went out to the bystander alone"
+    );
+    hsr.say("serve_goals");
+    let goal = hsr.line(|l| l.contains("\"goal\""));
+    let goal: Value = serde_json::from_str::<Value>(&goal).unwrap()["goal"].clone();
+    assert_eq!(goal["t"], serde_json::json!(target));
+    let state = graph.state();
+    assert_eq!((state.last_done_seq, state.fault), (seq, 0));
+    // and the bystander saw the same goal
+    let seen = bystander.line(|l| l.contains("position"));
+    assert!(seen.contains("0.8"), "{seen}");
 }

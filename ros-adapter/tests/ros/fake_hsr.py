@@ -18,6 +18,10 @@ table, the wrench's force grows by N newtons along z and the goal is never answe
 `table_at Z`: a table whose top is at z = Z in map, which pushes on fingertips 83 mm below the
 palm with 2000 N/m once a goal has put them below it (the simulator's contact stiffness). It
 prints `ready` once its publishers and subscribers exist.
+
+With `--late-goals` it publishes the goal results from the start but subscribes to the hand
+goals only when told `serve_goals`: a goal server whose connection comes after another
+listener's.
 """
 
 import json
@@ -108,7 +112,13 @@ def main():
         rospy.sleep(0.1)
         gripper_result.publish(Bool(data=True))
 
-    rospy.Subscriber("/dlograsp/hand_goal", PoseStamped, on_goal)
+    goal_subscribers = []
+
+    def serve_goals():
+        goal_subscribers.append(rospy.Subscriber("/dlograsp/hand_goal", PoseStamped, on_goal))
+
+    if "--late-goals" not in sys.argv[1:]:
+        serve_goals()
     rospy.Subscriber("/dlograsp/gripper", Bool, on_gripper)
 
     def commands():
@@ -127,6 +137,8 @@ def main():
                     state["contact"] = float(word.split()[1])
                 elif word.startswith("table_at "):
                     state["table"] = float(word.split()[1])
+                elif word == "serve_goals" and not goal_subscribers:
+                    serve_goals()
             say(done=word)
 
     threading.Thread(target=commands, daemon=True).start()

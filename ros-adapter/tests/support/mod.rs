@@ -19,8 +19,15 @@ use shm_schema::{FrameHeader, MotionCommand, MotionKind, Pose7, RobotState, Spli
 impl Master {
     /// The robot side, once it is ready.
     pub fn fake_hsr(&self) -> Proc {
+        self.fake_hsr_with(&[])
+    }
+
+    /// The robot side with `fake_hsr.py`'s options, once it is ready.
+    pub fn fake_hsr_with(&self, options: &[&str]) -> Proc {
         let script = script("fake_hsr.py");
-        let hsr = self.spawn("fake_hsr", PYTHON, &[script.to_str().unwrap()]);
+        let mut args = vec![script.to_str().unwrap()];
+        args.extend_from_slice(options);
+        let hsr = self.spawn("fake_hsr", PYTHON, &args);
         hsr.line(|l| l.contains("ready"));
         hsr
     }
