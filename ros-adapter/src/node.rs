@@ -126,22 +126,45 @@ enum Inbox {
     GoalResult(bool),
     GripperResult(bool),
     MasterLost(String),
+    /// The nodes that publish the hand goals' and the gripper commands' result topics.
+    Servers(Vec<String>, Vec<String>),
 }
 
 /// How often the master is asked whether it is there.
 const MASTER_PERIOD: Duration = Duration::from_secs(1);
 
-/// Asks the master for its topics every [`MASTER_PERIOD`] on a thread of its own (the call
-/// may block on a lost network); the first failure goes to the main loop, once.
-fn watch_master(tx: Sender<Inbox>) -> Result<(), AdapterError> {
+/// Asks the master for its system state at once and then every [`MASTER_PERIOD`] on a thread
+/// of its own (the call may block on a lost network): the nodes that publish `result_topics`
+/// (the hand goals', the gripper's) go to the main loop each time ([`Servers`]); the first
+/// failure goes to it once, as the master lost.
+fn watch_master(tx: Sender<Inbox>, result_topics: [String; 2]) -> Result<(), AdapterError> {
     std::thread::Builder::new()
         .name("master-watch".into())
         .spawn(move || loop {
-            std::thread::sleep(MASTER_PERIOD);
-            if let Err(e) = rosrust::topics() {
-                let _ = tx.send(Inbox::MasterLost(e.to_string()));
-                return;
+            match rosrust::state() {
+                Ok(state) => {
+                    let publishers = |topic: &str| {
+                        state
+                            .publishers
+                            .iter()
+                            .find(|t| t.name == topic)
+                            .map(|t| t.connections.clone())
+                            .unwrap_or_default()
+                    };
+                    let servers = Inbox::Servers(
+                        publishers(&result_topics[0]),
+                        publishers(&result_topics[1]),
+                    );
+                    if tx.send(servers).is_err() {
+                        return;
+                    }
+                }
+                Err(e) => {
+                    let _ = tx.send(Inbox::MasterLost(e.to_string()));
+                    return;
+                }
             }
+            std::thread::sleep(MASTER_PERIOD);
         })
         .map(|_| ())
         .map_err(|e| AdapterError::Topic {
@@ -245,7 +268,13 @@ impl Ros {
                 |m: std_msgs::Bool| Inbox::GripperResult(m.data),
             )?,
         ];
-        watch_master(tx.clone())?;
+        watch_master(
+            tx.clone(),
+            [
+                ros.hand_goal_result_topic.clone(),
+                ros.gripper_result_topic.clone(),
+            ],
+        )?;
         let markers = ros_node::advertise(&ros.markers_topic, true)?;
         let grasp = ros_node::advertise(&ros.grasp_pose_topic, true)?;
         let view_poses = ros_node::advertise(&ros.view_poses_topic, true)?;
@@ -255,8 +284,8 @@ impl Ros {
             inbox,
             goals: ros_node::advertise(&ros.hand_goal_topic, false)?,
             gripper: ros_node::advertise(&ros.gripper_topic, false)?,
-            goal_servers: Servers::answering_on(&ros.hand_goal_result_topic),
-            gripper_servers: Servers::answering_on(&ros.gripper_result_topic),
+            goal_servers: Servers::default(),
+            gripper_servers: Servers::default(),
             markers,
             grasp,
             view_poses,
@@ -355,58 +384,34 @@ enum Pending {
 }
 
 /// The nodes that carry out one command topic's messages: those that publish its result topic,
-/// as the master lists them. A command goes out once all of them are connected to the command
-/// topic. A count of its subscribers would count any listener as well (`rostopic echo`, `rosbag
-/// record`): a goal sent then reaches the listener and misses the node that moves the arm,
-/// whose connection came later (CI's run-stop test through ROS lost its first goal so, under
-/// load, to the test's own observer). No answering node, or one that never connects, keeps the
-/// command back until its deadline: the safe state, no motion.
+/// as the master lists them (read by [`watch_master`]'s thread, so that no goal waits on a call
+/// to the master). A command goes out once all of them are connected to the command topic. A
+/// count of its subscribers would count any listener as well (`rostopic echo`, `rosbag record`):
+/// a goal sent then reaches the listener and misses the node that moves the arm, whose
+/// connection came later (CI's run-stop test through ROS lost its first goal so, under load, to
+/// the test's own observer). No answering node, or one that never connects, keeps the command
+/// back until its deadline: the safe state, no motion.
+#[derive(Default)]
 struct Servers {
-    result_topic: String,
     /// The answering nodes as last read from the master.
     known: Vec<String>,
 }
 
 impl Servers {
-    fn answering_on(result_topic: &str) -> Self {
-        Self {
-            result_topic: result_topic.to_owned(),
-            known: Vec::new(),
-        }
-    }
-
-    /// Whether every answering node is connected to `publisher`, and there is one. The master
-    /// is asked again only when the nodes last read are not all connected: a command whose
-    /// server is there costs no call to the master.
-    fn connected<T: rosrust::Message>(&mut self, publisher: &rosrust::Publisher<T>) -> bool {
-        let subscribed = publisher.subscriber_names();
-        if subscribed.is_empty() {
+    /// Whether every answering node is connected to `publisher`, and there is one.
+    fn connected<T: rosrust::Message>(&self, publisher: &rosrust::Publisher<T>) -> bool {
+        if self.known.is_empty() {
             return false;
         }
-        let all_in = |known: &[String]| {
-            !known.is_empty() && known.iter().all(|node| subscribed.contains(node))
-        };
-        if all_in(&self.known) {
-            return true;
-        }
-        self.known = rosrust::state()
-            .ok()
-            .and_then(|state| {
-                state
-                    .publishers
-                    .into_iter()
-                    .find(|topic| topic.name == self.result_topic)
-            })
-            .map(|topic| topic.connections)
-            .unwrap_or_default();
-        all_in(&self.known)
+        let subscribed = publisher.subscriber_names();
+        self.known.iter().all(|node| subscribed.contains(node))
     }
 }
 
 /// Sends `pending` once the nodes that carry it out are connected to its topic (a hand goal's
 /// latency into `goal_latency`); else gives it back.
 fn send_pending(
-    ros: &mut Ros,
+    ros: &Ros,
     topics: &dlo_graph::config::RosSection,
     pending: Pending,
     goal_latency: &mut Latencies,
@@ -503,6 +508,10 @@ pub fn run(config: &GraphConfig) -> Result<Summary, AdapterError> {
                 Inbox::GoalResult(ok) => machine.on_goal_result(ok, now_ros, &mut actions),
                 Inbox::GripperResult(ok) => machine.on_gripper_result(ok, now_ros, &mut actions),
                 Inbox::MasterLost(reason) => machine.on_master_lost(&reason, &mut actions),
+                Inbox::Servers(goal, gripper) => {
+                    ros.goal_servers.known = goal;
+                    ros.gripper_servers.known = gripper;
+                }
             }
         }
         while machine.accepts_commands() {
@@ -568,7 +577,7 @@ pub fn run(config: &GraphConfig) -> Result<Summary, AdapterError> {
         if machine.safe_state().is_some() {
             pending = None;
         }
-        pending = pending.and_then(|p| send_pending(&mut ros, topics, p, &mut goal_latency));
+        pending = pending.and_then(|p| send_pending(&ros, topics, p, &mut goal_latency));
         let mut latest = None;
         while let Some(sample) = shm
             .splines
