@@ -624,11 +624,11 @@ impl BSpline {
     ) -> Vec<f64> {
         let (a, b) = self.domain();
         let tol = 1e-13 * total;
-        // the panel of the last length, whether one rule integrates it well, and the last point
-        // placed in it (Newton's increments start from it)
-        let mut at: Option<(usize, bool)> = None;
-        let (mut from_u, mut from_s) = (a, 0.0);
+        // the panel of the last length, whether one rule integrates it well (once asked), and
+        // the last point placed in it (Newton's increments start from it)
         let mut k = 0;
+        let mut smooth: Option<bool> = None;
+        let (mut from_u, mut from_s) = (a, 0.0);
         lengths
             .into_iter()
             .map(|s| {
@@ -639,29 +639,23 @@ impl BSpline {
                     return b;
                 }
                 // the panel holding s: onwards from the last one, or searched for afresh
-                if at.is_some_and(|(p, _)| s < panels[p].s0) {
+                if s < panels[k].s0 {
                     k = panels.partition_point(|p| p.s0 <= s).saturating_sub(1);
-                    at = None;
+                    smooth = None;
                 }
                 while k + 1 < panels.len() && s >= panels[k].s0 + panels[k].len {
                     k += 1;
+                    smooth = None;
                 }
                 let panel = &panels[k];
-                let smooth = match at {
-                    Some((p, smooth)) if p == k => smooth,
-                    _ => {
-                        // One rule over the whole panel as good as the adaptive integral: the
-                        // speed is smooth on the panel's scale (no near-cusp), and over a part of
-                        // it the rule is better still. Elsewhere the points are solved for as
-                        // the exact resampling does.
-                        (from_u, from_s) = (panel.u0, 0.0);
-                        let smooth =
-                            (self.gauss_legendre(panel.span, panel.u0, panel.u1) - panel.len).abs()
-                                <= 1e-13 * panel.len;
-                        at = Some((k, smooth));
-                        smooth
-                    }
-                };
+                // One rule over the whole panel as good as the adaptive integral: the speed is
+                // smooth on the panel's scale (no near-cusp), and over a part of it the rule is
+                // better still. Elsewhere the points are solved for as the exact resampling does.
+                let smooth = *smooth.get_or_insert_with(|| {
+                    (from_u, from_s) = (panel.u0, 0.0);
+                    (self.gauss_legendre(panel.span, panel.u0, panel.u1) - panel.len).abs()
+                        <= 1e-13 * panel.len
+                });
                 let target = s - panel.s0;
                 if from_s > target {
                     (from_u, from_s) = (panel.u0, 0.0);
