@@ -166,12 +166,14 @@ impl Mask {
         let mut v1 = v0;
         for (v, row) in rows {
             v1 = v;
-            // only the columns outside the box so far can widen it
-            if let Some(u) = row[..u0].iter().position(|&b| b) {
-                u0 = u;
+            // only the columns outside the box so far can widen it, and in most rows none
+            // does: memchr says so for the whole part before an element-wise search
+            let (left, right) = (&row[..u0], &row[u1 + 1..]);
+            if any_set(left) {
+                u0 = left.iter().position(|&b| b).unwrap_or(u0);
             }
-            if let Some(u) = row[u1 + 1..].iter().rposition(|&b| b) {
-                u1 += 1 + u;
+            if any_set(right) {
+                u1 += right.iter().rposition(|&b| b).map_or(0, |u| 1 + u);
             }
         }
         Some((u0, v0, u1, v1))

@@ -30,7 +30,7 @@
 
 use crate::camera::Camera;
 use crate::grid::{contains_value, Grid, Mask};
-use crate::rounding::{floor_f32, F64_INTEGRAL};
+use crate::rounding::floor_f32;
 use nalgebra::{Point2, Vector2};
 
 /// Source coordinates this close to an integer (pixels) are snapped onto it, so that rounding
@@ -96,13 +96,6 @@ const TILE: usize = 8;
 /// of the source image.
 const NO_SOURCE: (i64, i64) = (i64::MAX, i64::MIN);
 
-/// `range` widened to hold `lo` and `lo + 1`.
-#[inline]
-fn widen(range: &mut (i64, i64), lo: i64) {
-    range.0 = range.0.min(lo);
-    range.1 = range.1.max(lo.saturating_add(1));
-}
-
 /// One bilinear neighbour: its row-major index ([`OUTSIDE`] when it lies outside the source
 /// image) and weight.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -167,31 +160,33 @@ fn taps(s: [f32; 2], width: usize, height: usize) -> [Tap; 4] {
 
 /// `x`, snapped to the nearest integer when within [`SNAP_PX`] of it.
 ///
-/// Bit for bit `r = x.round(); if (x - r).abs() < SNAP_PX { r } else { x }`, without the
-/// rounding: `round` chooses between `t`, `t + 1` and `t - 1` (`t` the truncation) on the
-/// fraction, which is random from one pixel to the next, and the map's build is about a tenth
-/// faster without it (`cargo bench -p dlo-core --bench undistort`). Here the three candidates are
-/// tested in turn and only the rare snap is taken. Below 2^52 the fraction `x - t` is exact, and
-/// so are `frac - 1` and `frac + 1` wherever the old test could pass (they are `x - r` for
-/// `r = t ± 1`, which is what `round` gives there, with `x`'s sign). From 2^52 on, and for NaN
-/// and ±∞, the old form gave `x` itself.
+/// Bit for bit `r = x.round(); if (x - r).abs() < SNAP_PX { r } else { x }`, without libm's
+/// `round` and without a branch, so that the map's loop over a row is vectorised (issue 14).
+/// Below 2^51, `(x + 1.5·2^52) − 1.5·2^52` is `x` rounded to the nearest integer (ties to even:
+/// a tie lies half a pixel from both integers and is never snapped, so the tie rule of `round`
+/// does not matter), and a zero takes `x`'s sign as `round`'s does. From 2^51 on every `f64` is
+/// an integer or half of one, whose snap is itself; NaN and ±∞ fail the magnitude test and
+/// are kept as they are.
 #[inline]
 fn snap(x: f64) -> f64 {
-    if x.is_nan() || x.abs() >= F64_INTEGRAL {
-        return x;
-    }
-    let t = (x as i64) as f64;
-    let frac = x - t;
-    if frac.abs() < SNAP_PX {
-        // `round`'s sign of a zero: the argument's
-        t.copysign(x)
-    } else if (frac - 1.0).abs() < SNAP_PX {
-        t + 1.0
-    } else if (frac + 1.0).abs() < SNAP_PX {
-        t - 1.0
+    /// 1.5 · 2^52: adding it leaves no fraction bit for any `|x| < 2^51`.
+    const ROUNDING: f64 = 6_755_399_441_055_744.0;
+    /// 2^51.
+    const ROUNDABLE: f64 = 2_251_799_813_685_248.0;
+    let r = ((x + ROUNDING) - ROUNDING).copysign(x);
+    if x.abs() < ROUNDABLE && (x - r).abs() < SNAP_PX {
+        r
     } else {
         x
     }
+}
+
+/// `range` widened to hold the corners `⌊lo⌋ ..= ⌊hi⌋` of a tile's taps and the pixels right
+/// of (below) them: `(first, last)`, with `last` saturating.
+#[inline]
+fn widen_to(range: &mut (i64, i64), lo: f32, hi: f32) {
+    range.0 = range.0.min(floor_f32(lo) as i64);
+    range.1 = range.1.max((floor_f32(hi) as i64).saturating_add(1));
 }
 
 impl UndistortMap {
@@ -214,24 +209,40 @@ impl UndistortMap {
         // a row's distorted positions first, in a loop of its own that the compiler vectorises
         let mut raw_row = vec![Point2::origin(); if identity { 0 } else { width }];
         for v in 0..height {
-            let tile_row = &mut tiles[v / TILE * tiles_wide..(v / TILE + 1) * tiles_wide];
             let y = camera.pixel_to_normalized(Point2::new(0.0, v as f64)).y;
             for (raw, &x) in raw_row.iter_mut().zip(&xs) {
                 *raw = camera.distort_normalized_to_pixel(Vector2::new(x, y));
             }
-            for u in 0..width {
-                let s = if identity {
-                    [u as f32, v as f32]
-                } else {
-                    let raw = raw_row[u];
-                    [snap(raw.x) as f32, snap(raw.y) as f32]
-                };
-                if let Some((x0, y0)) = corner(s) {
-                    let tile = &mut tile_row[u / TILE];
-                    widen(&mut tile[0], x0);
-                    widen(&mut tile[1], y0);
+            let start = source.len();
+            if identity {
+                source.extend((0..width).map(|u| [u as f32, v as f32]));
+            } else {
+                source.extend(
+                    raw_row
+                        .iter()
+                        .map(|raw| [snap(raw.x) as f32, snap(raw.y) as f32]),
+                );
+            }
+            // The tiles' ranges from each tile's smallest and largest finite source coordinate:
+            // `⌊·⌋` is monotone, so the least and greatest corner of a tile's pixels are those
+            // of its least and greatest coordinate, and one `widen` per tile and row gives the
+            // ranges that widening by every pixel's corner gave.
+            let tile_row = &mut tiles[v / TILE * tiles_wide..(v / TILE + 1) * tiles_wide];
+            for (tile, chunk) in tile_row.iter_mut().zip(source[start..].chunks(TILE)) {
+                let mut lo = [f32::INFINITY; 2];
+                let mut hi = [f32::NEG_INFINITY; 2];
+                for s in chunk {
+                    if s[0].is_finite() && s[1].is_finite() {
+                        for d in 0..2 {
+                            lo[d] = lo[d].min(s[d]);
+                            hi[d] = hi[d].max(s[d]);
+                        }
+                    }
                 }
-                source.push(s);
+                if lo[0] <= hi[0] {
+                    widen_to(&mut tile[0], lo[0], hi[0]);
+                    widen_to(&mut tile[1], lo[1], hi[1]);
+                }
             }
         }
         Self {
@@ -476,8 +487,61 @@ impl UndistortMap {
 mod tests {
     use super::*;
     use crate::camera::Distortion;
+    use crate::rounding::F64_INTEGRAL;
     use nalgebra::Point3;
     use proptest::prelude::*;
+
+    /// The tiles' ranges as the map's build widened them before issue 14's ninth step: every
+    /// pixel with a finite source widens its tile by its bilinear corner and the pixel after it.
+    fn tiles_widened_by_every_pixel(map: &UndistortMap) -> Vec<[(i64, i64); 2]> {
+        let w = map.width;
+        let tiles_wide = w.div_ceil(TILE);
+        let mut tiles = vec![[NO_SOURCE; 2]; tiles_wide * map.height.div_ceil(TILE)];
+        for (i, &s) in map.source.iter().enumerate() {
+            if let Some((x0, y0)) = corner(s) {
+                let tile = &mut tiles[i / w / TILE * tiles_wide + i % w / TILE];
+                for (range, lo) in tile.iter_mut().zip([x0, y0]) {
+                    range.0 = range.0.min(lo);
+                    range.1 = range.1.max(lo.saturating_add(1));
+                }
+            }
+        }
+        tiles
+    }
+
+    #[test]
+    fn the_tiles_are_those_every_pixel_widens() {
+        let cameras = [
+            wide(640, 480),
+            wide(53, 31),
+            Camera::new(
+                41,
+                29,
+                33.0,
+                27.5,
+                19.3,
+                14.1,
+                Distortion::from_array([0.12, -0.05, 3e-3, -2e-3, 0.01]),
+            )
+            .unwrap(),
+            Camera::new(37, 23, 30.0, 28.0, 18.0, 11.0, Distortion::NONE).unwrap(),
+            // folds over beyond the image's half-diagonal: huge and negative coordinates
+            Camera::new(
+                61,
+                45,
+                20.0,
+                20.0,
+                30.0,
+                22.0,
+                Distortion::from_array([-0.9, 0.4, 0.0, 0.0, 0.3]),
+            )
+            .unwrap(),
+        ];
+        for cam in &cameras {
+            let map = UndistortMap::new(cam);
+            assert_eq!(map.tiles, tiles_widened_by_every_pixel(&map), "{cam:?}");
+        }
+    }
 
     fn wide(width: usize, height: usize) -> Camera {
         let d = Distortion::from_array([-0.28, 0.07, 1e-4, -2e-4, 0.0]);
@@ -918,6 +982,19 @@ mod tests {
         #[test]
         fn snap_is_the_round_based_snap_on_pixel_coordinates(x in -1e4f64..1e4) {
             prop_assert_eq!(snap(x).to_bits(), snap_by_round(x).to_bits(), "{:e}", x);
+        }
+
+        #[test]
+        fn the_tiles_are_those_every_pixel_widens_for_any_lens(
+            w in 1usize..70, h in 1usize..50,
+            k in (-0.9f64..0.5, -0.3f64..0.4, -0.2f64..0.3),
+            p in (-0.01f64..0.01, -0.01f64..0.01), f in 0.3f64..1.5,
+        ) {
+            let d = Distortion::from_array([k.0, k.1, p.0, p.1, k.2]);
+            let f = f * w as f64;
+            let cam = Camera::new(w, h, f, 0.9 * f, w as f64 / 2.0, h as f64 / 2.0, d).unwrap();
+            let map = UndistortMap::new(&cam);
+            prop_assert_eq!(&map.tiles, &tiles_widened_by_every_pixel(&map));
         }
 
         #[test]
