@@ -123,6 +123,32 @@ impl AffineCost<'_> {
     }
 }
 
+impl AffineCost<'_> {
+    /// [`Objective::evaluate`]'s cost alone, bit for bit: the coarse grid's 336 candidates need
+    /// no gradient (issue 14). The sums are the same terms in the same order.
+    fn value(&self, x: &[f64]) -> f64 {
+        let (ln_m, s) = (x[0], if self.log_slope { x[1].exp() } else { x[1] });
+        let mut total = 0.0;
+        for (ray, &r) in self.rays_in_1.iter().zip(&self.r) {
+            let Some((z, _, _)) = self.depth(ln_m, s, r) else {
+                total += INVALID_COST_PX;
+                continue;
+            };
+            let p1 = Point3::from(ray * z + self.t_10);
+            let Some(uv) = self.camera.project_pinhole(&p1) else {
+                total += INVALID_COST_PX;
+                continue;
+            };
+            if p1.z < MIN_DEPTH_M {
+                total += INVALID_COST_PX;
+                continue;
+            }
+            total += sample_bilinear(self.dt1, uv.x, uv.y).value;
+        }
+        total / self.r.len().max(1) as f64
+    }
+}
+
 impl Objective for AffineCost<'_> {
     fn evaluate(&self, x: &[f64], grad: &mut [f64]) -> f64 {
         let (ln_m, s) = (x[0], if self.log_slope { x[1].exp() } else { x[1] });
@@ -255,7 +281,6 @@ pub fn estimate_affine(
         dt1,
     };
     let mut seeds: Vec<(f64, [f64; 2])> = Vec::new();
-    let mut scratch = [0.0; 2];
     const DEPTH_STEPS: usize = 48;
     for i in 0..DEPTH_STEPS {
         let z_med = 0.08 * (4.0f64 / 0.08).powf(i as f64 / (DEPTH_STEPS - 1) as f64);
@@ -276,7 +301,7 @@ pub fn estimate_affine(
         };
         for &s in &slopes {
             let x = [ln_m, s];
-            let c = coarse.evaluate(&x, &mut scratch);
+            let c = coarse.value(&x);
             if c.is_finite() {
                 seeds.push((c, x));
             }
@@ -368,4 +393,41 @@ pub fn back_project_branch(
             Some(world_from_camera.transform_point(&p_cam))
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Distortion;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// The coarse grid's cost alone is the full evaluation's cost, bit for bit, also where
+        /// points fall behind the camera, off the image or at an invalid depth.
+        #[test]
+        fn the_value_alone_is_the_evaluated_cost(
+            ln_m in -3.0f64..2.0, s in -1.5f64..1.5,
+            rays in prop::collection::vec((-0.8f64..0.8, -0.6f64..0.6, -0.4f64..1.2), 1..60),
+            t in (-0.3f64..0.3, -0.3f64..0.3, -0.5f64..0.5),
+            disparity in any::<bool>(), log_slope in any::<bool>(),
+        ) {
+            let camera = Camera::new(64, 48, 50.0, 52.0, 31.5, 23.5, Distortion::NONE).unwrap();
+            let dt1 = Grid::from_fn(64, 48, |u, v| ((u * 7 + v * 3) % 11) as f32 * 0.7);
+            let n = rays.len() as f64;
+            let cost = AffineCost {
+                kind: if disparity { DepthKind::Disparity } else { DepthKind::Depth },
+                log_slope,
+                rays_in_1: rays.iter().map(|&(x, y, z)| Vector3::new(x, y, z)).collect(),
+                r: (0..rays.len()).map(|i| 2.0 * i as f64 / n - 1.0).collect(),
+                t_10: Vector3::new(t.0, t.1, t.2),
+                camera: &camera,
+                dt1: &dt1,
+            };
+            let x = [ln_m, s];
+            let mut grad = [0.0; 2];
+            prop_assert_eq!(cost.value(&x).to_bits(), cost.evaluate(&x, &mut grad).to_bits());
+        }
+    }
 }
