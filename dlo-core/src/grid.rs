@@ -180,7 +180,10 @@ impl Mask {
     }
 
     /// The foreground pixels as `(u, v)`, in row-major order. Rows without foreground (most of
-    /// a mask's) are passed over by the standard library's `memchr` rather than pixel by pixel.
+    /// a mask's) are passed over by the standard library's `memchr` rather than pixel by pixel,
+    /// and a row's pixels are found by the `memchr` crate's search for the next set byte: a
+    /// skeleton has one or two in a row of hundreds (issue 14: its spur pruning scanned its
+    /// window byte by byte, twice).
     pub fn foreground(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
         let w = self.width;
         self.data
@@ -188,10 +191,7 @@ impl Mask {
             .enumerate()
             .filter(|(_, row)| contains_value(row, true))
             .flat_map(|(v, row)| {
-                row.iter()
-                    .enumerate()
-                    .filter(|(_, &b)| b)
-                    .map(move |(u, _)| (u, v))
+                memchr::memchr_iter(1, bytemuck::cast_slice::<bool, u8>(row)).map(move |u| (u, v))
             })
     }
 }
