@@ -118,10 +118,9 @@ pub fn zhang_suen(mask: &Mask) -> Mask {
     let mut queued = vec![0u8; img.len()];
     let mut lists: [Vec<usize>; 2] = [Vec::new(), Vec::new()];
     for v in 1..=h {
-        for i in v * pw + 1..v * pw + 1 + w {
-            if img[i] == 0 {
-                continue;
-            }
+        let start = v * pw + 1;
+        // the foreground's bytes found by SIMD search (issue 14), in the same order
+        for i in memchr::memchr_iter(1, &img[start..start + w]).map(|u| start + u) {
             let code = code_at(&img, i);
             for (s, list) in lists.iter_mut().enumerate() {
                 if DELETABLE[s][code as usize] {
@@ -171,7 +170,18 @@ pub fn zhang_suen(mask: &Mask) -> Mask {
         }
     }
 
-    Mask::from_fn(w, h, |u, v| img[(v + 1) * pw + u + 1] != 0)
+    // row by row, in a loop the compiler vectorises (a closure per pixel was not)
+    let mut out = Mask::filled(w, h, false);
+    for (row, src) in out
+        .data_mut()
+        .chunks_exact_mut(w)
+        .zip(img[pw + 1..].chunks(pw))
+    {
+        for (o, &b) in row.iter_mut().zip(src) {
+            *o = b != 0;
+        }
+    }
+    out
 }
 
 #[cfg(test)]
