@@ -350,12 +350,9 @@ impl UndistortMap {
         let data = src.data();
         let (w, h) = (self.width, self.height);
         let (u0, v0, u1, v1) = window;
-        Ok(Grid::from_fn(w, h, |u, v| {
-            if u < u0 || u > u1 || v < v0 || v > v1 {
-                return fill;
-            }
+        let blend = |i: usize| {
             let mut acc = 0.0f32;
-            for t in self.taps_at(v * w + u) {
+            for t in self.taps_at(i) {
                 if t.weight > 0.0 {
                     if !t.inside() {
                         return fill;
@@ -368,7 +365,24 @@ impl UndistortMap {
                 }
             }
             acc
-        }))
+        };
+        // `fill` everywhere, then the window's pixels (issue 14: a test per pixel of the image
+        // was a fifth of the work for a window of a quarter of it)
+        let mut out = Grid::filled(w, h, fill);
+        for (v, row) in out.data_mut().chunks_exact_mut(w.max(1)).enumerate() {
+            if v < v0 || v > v1 {
+                continue;
+            }
+            for (u, o) in row
+                .iter_mut()
+                .enumerate()
+                .take(u1.saturating_add(1))
+                .skip(u0)
+            {
+                *o = blend(v * w + u);
+            }
+        }
+        Ok(out)
     }
 
     /// Resampling of a mask: bilinear on 0/1, then foreground where the result is `>= 0.5`.
