@@ -53,7 +53,7 @@ pub struct Sample {
 /// Degenerate grids do not panic: a grid one pixel wide (high) is constant along u (v); a grid
 /// with no pixel gives `value = f64::INFINITY` and a zero gradient (no distance is known). NaN
 /// coordinates give NaN values; non-finite grid values propagate.
-#[inline]
+#[inline(always)]
 pub fn sample_bilinear(grid: &Grid<f32>, u: f64, v: f64) -> Sample {
     let (w, h) = (grid.width(), grid.height());
     if w == 0 || h == 0 {
@@ -82,7 +82,7 @@ pub fn sample_bilinear(grid: &Grid<f32>, u: f64, v: f64) -> Sample {
 }
 
 /// Eq. 3.5 at a point of `[0, w−1]×[0, h−1]` of a non-empty grid.
-#[inline]
+#[inline(always)]
 fn sample_inside(grid: &Grid<f32>, u: f64, v: f64) -> Sample {
     let (u0, u1, g) = cell(u, grid.width());
     let (v0, v1, e) = cell(v, grid.height());
@@ -100,7 +100,7 @@ fn sample_inside(grid: &Grid<f32>, u: f64, v: f64) -> Sample {
 /// The interpolation cell along one axis of length `n ≥ 1` for `x ∈ [0, n−1]`: indices of its
 /// two ends and the fractional position in it. With `n = 1` both ends are pixel 0, which makes
 /// the interpolant constant along this axis.
-#[inline]
+#[inline(always)]
 fn cell(x: f64, n: usize) -> (usize, usize, f64) {
     if n < 2 {
         return (0, 0, 0.0);
