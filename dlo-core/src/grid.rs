@@ -180,7 +180,7 @@ impl Mask {
     }
 
     /// The foreground pixels as `(u, v)`, in row-major order. Rows without foreground (most of
-    /// a mask's) are passed over by the standard library's `memchr` rather than pixel by pixel,
+    /// a mask's) are passed over by `memchr` ([`contains_value`]) rather than pixel by pixel,
     /// and a row's pixels are found by the `memchr` crate's search for the next set byte: a
     /// skeleton has one or two in a row of hundreds (issue 14: its spur pruning scanned its
     /// window byte by byte, twice).
@@ -196,11 +196,12 @@ impl Mask {
     }
 }
 
-/// Whether any of `pixels` is `value`: the standard library's `memchr` over the bytes (a bool is
-/// one byte, 0 or 1), where `[bool]::contains` compares one element at a time. Most of a mask's
-/// rows are all background, and a bounding box or an EDT's check reads each of them whole.
+/// Whether any of `pixels` is `value`: `memchr` over the bytes (a bool is one byte, 0 or 1),
+/// where `[bool]::contains` compares one element at a time. Most of a mask's rows are all
+/// background, and a bounding box or an EDT's check reads each of them whole. The `memchr`
+/// crate's search uses the CPU's widest vectors where the standard library's uses SSE2 words.
 pub(crate) fn contains_value(pixels: &[bool], value: bool) -> bool {
-    bytemuck::cast_slice::<bool, u8>(pixels).contains(&u8::from(value))
+    memchr::memchr(u8::from(value), bytemuck::cast_slice::<bool, u8>(pixels)).is_some()
 }
 
 /// Whether any of `pixels` is foreground ([`contains_value`]).
