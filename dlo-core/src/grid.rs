@@ -180,7 +180,7 @@ impl Mask {
     }
 
     /// The foreground pixels as `(u, v)`, in row-major order. Rows without foreground (most of
-    /// a mask's) are passed over by `memchr` ([`contains_value`]) rather than pixel by pixel,
+    /// a mask's) are passed over by `memchr` rather than pixel by pixel,
     /// and a row's pixels are found by the `memchr` crate's search for the next set byte: a
     /// skeleton has one or two in a row of hundreds (issue 14: its spur pruning scanned its
     /// window byte by byte, twice).
