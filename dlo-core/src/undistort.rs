@@ -192,8 +192,8 @@ fn widen_to(range: &mut (i64, i64), lo: f32, hi: f32) {
 impl UndistortMap {
     /// Builds the map for `camera`: output size = camera size, output K = camera K.
     ///
-    /// One pass over the pixels computes each source coordinate and its tile's ranges of
-    /// bilinear neighbours, so that nothing is stored and then read back. The source
+    /// One pass over the rows computes each row's source coordinates and, while the row is in
+    /// cache, its tiles' ranges of bilinear neighbours. The source
     /// coordinate is [`Camera::distort_pixel`]'s, bit for bit, with K⁻¹ taken once per column
     /// and once per row (a coordinate of K⁻¹ depends only on the same coordinate of the pixel)
     /// instead of two divisions per pixel.
@@ -539,7 +539,7 @@ mod tests {
             )
             .unwrap(),
             Camera::new(37, 23, 30.0, 28.0, 18.0, 11.0, Distortion::NONE).unwrap(),
-            // folds over beyond the image's half-diagonal: huge and negative coordinates
+            // strong distortion: sources far outside the image, on both sides
             Camera::new(
                 61,
                 45,
