@@ -335,17 +335,22 @@ impl Camera {
         p_cam: &Point3<f64>,
     ) -> Option<(Point2<f64>, Matrix2x3<f64>)> {
         let uv = self.project_pinhole(p_cam)?;
+        Some((uv, self.pinhole_jacobian(p_cam)))
+    }
+
+    /// The Jacobian `∂(u, v)/∂(x, y, z)` of [`Camera::project_pinhole`] at a camera-frame point
+    /// in front of the camera.
+    pub(crate) fn pinhole_jacobian(&self, p_cam: &Point3<f64>) -> Matrix2x3<f64> {
         let inv_z = 1.0 / p_cam.z;
         let inv_z2 = inv_z * inv_z;
-        let jac = Matrix2x3::new(
+        Matrix2x3::new(
             self.fx * inv_z,
             0.0,
             -self.fx * p_cam.x * inv_z2,
             0.0,
             self.fy * inv_z,
             -self.fy * p_cam.y * inv_z2,
-        );
-        Some((uv, jac))
+        )
     }
 
     /// Raw (distorted) pixel → pixel of the rectified image (same K), by

@@ -125,12 +125,21 @@ impl AffineCost<'_> {
 
 impl AffineCost<'_> {
     /// [`Objective::evaluate`]'s cost alone, bit for bit: the coarse grid's 336 candidates need
-    /// no gradient (issue 14). The sums are the same terms in the same order.
+    /// no gradient (issue 14).
     fn value(&self, x: &[f64]) -> f64 {
+        self.cost_and_gradient::<false>(x, &mut [0.0; 2])
+    }
+
+    /// The cost at `x` and, with `GRADIENT`, its gradient into `grad`. Without it, the
+    /// gradient's terms and the projection's Jacobian are not computed; the cost's sums are the
+    /// same terms in the same order either way.
+    fn cost_and_gradient<const GRADIENT: bool>(&self, x: &[f64], grad: &mut [f64]) -> f64 {
         let (ln_m, s) = (x[0], if self.log_slope { x[1].exp() } else { x[1] });
+        grad[0] = 0.0;
+        grad[1] = 0.0;
         let mut total = 0.0;
         for (ray, &r) in self.rays_in_1.iter().zip(&self.r) {
-            let Some((z, _, _)) = self.depth(ln_m, s, r) else {
+            let Some((z, dz_dlnm, dz_ds)) = self.depth(ln_m, s, r) else {
                 total += INVALID_COST_PX;
                 continue;
             };
@@ -143,39 +152,15 @@ impl AffineCost<'_> {
                 total += INVALID_COST_PX;
                 continue;
             }
-            total += sample_bilinear(self.dt1, uv.x, uv.y).value;
-        }
-        total / self.r.len().max(1) as f64
-    }
-}
-
-impl Objective for AffineCost<'_> {
-    fn evaluate(&self, x: &[f64], grad: &mut [f64]) -> f64 {
-        let (ln_m, s) = (x[0], if self.log_slope { x[1].exp() } else { x[1] });
-        grad[0] = 0.0;
-        grad[1] = 0.0;
-        let mut total = 0.0;
-        for (ray, &r) in self.rays_in_1.iter().zip(&self.r) {
-            let Some((z, dz_dlnm, dz_ds)) = self.depth(ln_m, s, r) else {
-                total += INVALID_COST_PX;
-                continue;
-            };
-            let p1 = Point3::from(ray * z + self.t_10);
-            let Some((uv, jac)) = self.camera.project_pinhole_with_jacobian(&p1) else {
-                total += INVALID_COST_PX;
-                continue;
-            };
-            if p1.z < MIN_DEPTH_M {
-                total += INVALID_COST_PX;
-                continue;
-            }
             let sample = sample_bilinear(self.dt1, uv.x, uv.y);
             total += sample.value;
-            // d(value)/dZ = ∇DT · J · ray
-            let d_uv = jac * ray;
-            let dv_dz = sample.d_du * d_uv.x + sample.d_dv * d_uv.y;
-            grad[0] += dv_dz * dz_dlnm;
-            grad[1] += dv_dz * dz_ds;
+            if GRADIENT {
+                // d(value)/dZ = ∇DT · J · ray
+                let d_uv = self.camera.pinhole_jacobian(&p1) * ray;
+                let dv_dz = sample.d_du * d_uv.x + sample.d_dv * d_uv.y;
+                grad[0] += dv_dz * dz_dlnm;
+                grad[1] += dv_dz * dz_ds;
+            }
         }
         let n = self.r.len().max(1) as f64;
         grad[0] /= n;
@@ -185,6 +170,12 @@ impl Objective for AffineCost<'_> {
             grad[1] *= s;
         }
         total / n
+    }
+}
+
+impl Objective for AffineCost<'_> {
+    fn evaluate(&self, x: &[f64], grad: &mut [f64]) -> f64 {
+        self.cost_and_gradient::<true>(x, grad)
     }
 }
 
