@@ -155,44 +155,37 @@ impl Mask {
         if w == 0 {
             return None;
         }
-        let mut rows = self
-            .data
-            .chunks_exact(w)
-            .enumerate()
-            .filter(|(_, row)| any_set(row));
-        let (v0, first) = rows.next()?;
-        let mut u0 = first.iter().position(|&b| b).unwrap_or(0);
-        let mut u1 = first.iter().rposition(|&b| b).unwrap_or(0);
+        let mut rows = self.data.chunks_exact(w).enumerate();
+        let (v0, mut u0, mut u1) = rows
+            .by_ref()
+            .find_map(|(v, row)| Some((v, first_set(row)?, last_set(row)?)))?;
         let mut v1 = v0;
         for (v, row) in rows {
-            v1 = v;
-            // only the columns outside the box so far can widen it, and in most rows none
-            // does: memchr says so for the whole part before an element-wise search
-            let (left, right) = (&row[..u0], &row[u1 + 1..]);
-            if any_set(left) {
-                u0 = left.iter().position(|&b| b).unwrap_or(u0);
+            if !any_set(row) {
+                continue;
             }
-            if any_set(right) {
-                u1 += right.iter().rposition(|&b| b).map_or(0, |u| 1 + u);
+            v1 = v;
+            // only the columns outside the box so far can widen it
+            if let Some(u) = first_set(&row[..u0]) {
+                u0 = u;
+            }
+            if let Some(u) = last_set(&row[u1 + 1..]) {
+                u1 += 1 + u;
             }
         }
         Some((u0, v0, u1, v1))
     }
 
-    /// The foreground pixels as `(u, v)`, in row-major order. Rows without foreground (most of
-    /// a mask's) are passed over by `memchr` rather than pixel by pixel,
-    /// and a row's pixels are found by the `memchr` crate's search for the next set byte: a
-    /// skeleton has one or two in a row of hundreds (issue 14: its spur pruning scanned its
-    /// window byte by byte, twice).
+    /// The foreground pixels as `(u, v)`, in row-major order. A row's pixels are found by the
+    /// `memchr` crate's search for the next set byte, which passes over a row without
+    /// foreground (most of a mask's) in one vectorised scan: a skeleton has one or two set
+    /// bytes in a row of hundreds (issue 14: its spur pruning scanned its window byte by byte).
     pub fn foreground(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
         let w = self.width;
         self.data
             .chunks_exact(w.max(1))
             .enumerate()
-            .filter(|(_, row)| contains_value(row, true))
-            .flat_map(|(v, row)| {
-                memchr::memchr_iter(1, bytemuck::cast_slice::<bool, u8>(row)).map(move |u| (u, v))
-            })
+            .flat_map(|(v, row)| memchr::memchr_iter(1, as_bytes(row)).map(move |u| (u, v)))
     }
 }
 
@@ -201,7 +194,22 @@ impl Mask {
 /// background, and a bounding box or an EDT's check reads each of them whole. The `memchr`
 /// crate's search uses the CPU's widest vectors where the standard library's uses SSE2 words.
 pub(crate) fn contains_value(pixels: &[bool], value: bool) -> bool {
-    memchr::memchr(u8::from(value), bytemuck::cast_slice::<bool, u8>(pixels)).is_some()
+    memchr::memchr(u8::from(value), as_bytes(pixels)).is_some()
+}
+
+/// A mask's pixels as the bytes they are (a bool is one byte, 0 or 1).
+fn as_bytes(pixels: &[bool]) -> &[u8] {
+    bytemuck::cast_slice(pixels)
+}
+
+/// The index of the first foreground pixel of `pixels`, by `memchr`.
+fn first_set(pixels: &[bool]) -> Option<usize> {
+    memchr::memchr(1, as_bytes(pixels))
+}
+
+/// The index of the last foreground pixel of `pixels`, by `memchr`.
+fn last_set(pixels: &[bool]) -> Option<usize> {
+    memchr::memrchr(1, as_bytes(pixels))
 }
 
 /// Whether any of `pixels` is foreground ([`contains_value`]).
